@@ -1,0 +1,201 @@
+"""TreeSpec: a validated, serialisable behaviour tree (a pydantic discriminated union on ``type``).
+
+This is what planners produce and what the executive builds into py_trees behaviours. It is
+plain data: JSON in and out, a JSON Schema for constrained decoding, and ``validate(library)``
+that names every unknown skill or bad argument with the valid choices.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Annotated, Any, Literal, Union
+
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
+
+from skills.library import SkillLibrary, nearest
+
+MAX_DEPTH = 12
+MAX_NODES = 256
+TREE_FORMAT_VERSION = 1
+
+
+class TreeSpecError(ValueError):
+    """A tree that cannot run: every problem found, one per line, each naming where it is."""
+
+    def __init__(self, problems: list[str]) -> None:
+        self.problems = problems
+        super().__init__("invalid tree:\n" + "\n".join(f"  - {p}" for p in problems))
+
+
+class _Node(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    label: str | None = Field(default=None, description="Optional human-readable name of this node.")
+
+
+class SkillNodeSpec(_Node):
+    """Run one library skill until its checker says done (SUCCESS) or it fails/times out."""
+
+    type: Literal["skill"] = "skill"
+    name: str = Field(description="A skill name from the library.")
+    args: dict[str, Any] = Field(default_factory=dict, description="Arguments of the skill.")
+    timeout_s: float | None = Field(default=None, gt=0, description="Overrides the skill's timeout.")
+
+
+class SequenceSpec(_Node):
+    """Run children in order; fails as soon as one fails."""
+
+    type: Literal["sequence"] = "sequence"
+    children: list[TreeSpec] = Field(min_length=1)
+
+
+class FallbackSpec(_Node):
+    """Try children in order until one succeeds."""
+
+    type: Literal["fallback"] = "fallback"
+    children: list[TreeSpec] = Field(min_length=1)
+
+
+class ParallelSpec(_Node):
+    """Tick children together; succeed when all (or one) succeed."""
+
+    type: Literal["parallel"] = "parallel"
+    children: list[TreeSpec] = Field(min_length=1)
+    policy: Literal["all", "one"] = "all"
+
+
+class RetrySpec(_Node):
+    """Run the child again after a failure, up to ``attempts`` tries in all."""
+
+    type: Literal["retry"] = "retry"
+    child: TreeSpec
+    attempts: int = Field(default=2, ge=1, le=20)
+
+
+class ConditionSpec(_Node):
+    """SUCCESS when the named checker says done, else FAILURE (one tick, no action)."""
+
+    type: Literal["condition"] = "condition"
+    checker: str = Field(description="A named checker or a skill name (its success checker).")
+    args: dict[str, Any] = Field(default_factory=dict)
+
+
+TreeSpec = Annotated[
+    Union[SkillNodeSpec, SequenceSpec, FallbackSpec, ParallelSpec, RetrySpec, ConditionSpec],  # noqa: UP007
+    Field(discriminator="type"),
+]
+
+for _m in (SequenceSpec, FallbackSpec, ParallelSpec, RetrySpec):
+    _m.model_rebuild()
+
+_ADAPTER: TypeAdapter[Any] = TypeAdapter(TreeSpec)
+
+AnyNode = SkillNodeSpec | SequenceSpec | FallbackSpec | ParallelSpec | RetrySpec | ConditionSpec
+
+
+def tree_from_json(text: str | bytes) -> AnyNode:
+    """Parse a tree from JSON text; raise ``TreeSpecError`` naming every schema problem."""
+    try:
+        raw = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise TreeSpecError([f"not valid JSON: {exc}"]) from exc
+    return tree_from_dict(raw)
+
+
+def tree_from_dict(raw: Any) -> AnyNode:
+    if isinstance(raw, dict) and "tree" in raw and "type" not in raw:
+        raw = raw["tree"]  # accept {"version": 1, "tree": {...}} files too
+    try:
+        node: AnyNode = _ADAPTER.validate_python(raw)
+    except ValidationError as exc:
+        raise TreeSpecError([_format_error(e) for e in exc.errors()]) from exc
+    return node
+
+
+def _format_error(err: Any) -> str:
+    loc = "/".join(str(p) for p in err.get("loc", ())) or "(root)"
+    msg = err.get("msg", "invalid")
+    if err.get("type") == "union_tag_invalid" or err.get("type") == "union_tag_not_found":
+        msg += " (type must be one of: skill, sequence, fallback, parallel, retry, condition)"
+    return f"at {loc}: {msg}"
+
+
+def tree_to_dict(tree: AnyNode) -> dict[str, Any]:
+    return tree.model_dump(mode="json", exclude_none=True)
+
+
+def tree_to_json(tree: AnyNode, indent: int | None = 2) -> str:
+    return json.dumps(tree_to_dict(tree), indent=indent)
+
+
+def tree_json_schema() -> dict[str, Any]:
+    """The JSON Schema of a tree (for constrained decoding and documentation)."""
+    schema: dict[str, Any] = _ADAPTER.json_schema()
+    schema.setdefault("title", "TreeSpec")
+    return schema
+
+
+def iter_nodes(tree: AnyNode, path: str = "") -> list[tuple[str, AnyNode, int]]:
+    """Every node with its path (``root/0/1``) and depth (root = 1), depth-first."""
+    here = path or "root"
+    out: list[tuple[str, AnyNode, int]] = []
+
+    def walk(node: AnyNode, p: str, depth: int) -> None:
+        out.append((p, node, depth))
+        if isinstance(node, SequenceSpec | FallbackSpec | ParallelSpec):
+            for i, c in enumerate(node.children):
+                walk(c, f"{p}/{i}", depth + 1)
+        elif isinstance(node, RetrySpec):
+            walk(node.child, f"{p}/child", depth + 1)
+
+    walk(tree, here, 1)
+    return out
+
+
+def skill_names(tree: AnyNode) -> list[str]:
+    """The skills a tree runs, in depth-first order."""
+    return [n.name for _, n, _ in iter_nodes(tree) if isinstance(n, SkillNodeSpec)]
+
+
+def problems(tree: AnyNode, library: SkillLibrary) -> list[str]:
+    """Every reason ``tree`` cannot run against ``library`` (empty when it can)."""
+    found: list[str] = []
+    nodes = iter_nodes(tree)
+    if len(nodes) > MAX_NODES:
+        found.append(f"the tree has {len(nodes)} nodes; at most {MAX_NODES} are allowed")
+    depth = max(d for _, _, d in nodes)
+    if depth > MAX_DEPTH:
+        found.append(f"the tree is {depth} levels deep; at most {MAX_DEPTH} are allowed")
+    names = library.names()
+    for path, node, _ in nodes:
+        if isinstance(node, SkillNodeSpec):
+            if node.name not in library:
+                close = nearest(node.name, names)
+                hint = f" (did you mean {', '.join(close)}?)" if close else ""
+                found.append(f"at {path}: unknown skill {node.name!r}{hint}; valid skills: {', '.join(sorted(names))}")
+                continue
+            model = library.get(node.name).spec.args
+            try:
+                model.model_validate(node.args)
+            except ValidationError as exc:
+                for e in exc.errors():
+                    field = ".".join(str(p) for p in e.get("loc", ())) or "(args)"
+                    allowed = ", ".join(model.model_fields) or "none"
+                    found.append(
+                        f"at {path}: skill {node.name!r} argument {field}: {e.get('msg')} (its arguments: {allowed})"
+                    )
+        elif isinstance(node, ConditionSpec) and node.checker not in library.checker_names():
+            valid = library.checker_names()
+            close = nearest(node.checker, valid)
+            hint = f" (did you mean {', '.join(close)}?)" if close else ""
+            found.append(
+                f"at {path}: unknown checker {node.checker!r}{hint}; valid checkers: {', '.join(sorted(valid))}"
+            )
+    return found
+
+
+def validate(tree: AnyNode, library: SkillLibrary) -> AnyNode:
+    """Return ``tree`` if it can run against ``library``; else raise ``TreeSpecError`` with all problems."""
+    found = problems(tree, library)
+    if found:
+        raise TreeSpecError(found)
+    return tree

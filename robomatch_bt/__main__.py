@@ -1,0 +1,5 @@
+import sys
+
+from robomatch_bt.cli import main
+
+sys.exit(main())

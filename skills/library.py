@@ -1,0 +1,157 @@
+"""SkillLibrary: name -> Skill, the catalogue planners ground in.
+
+Importing this module pulls in neither a simulator nor torch: planners import it. The
+constructors that need them (``sim_experts``, ``from_directory``) import lazily.
+"""
+
+from __future__ import annotations
+
+import difflib
+import importlib
+import json
+import logging
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from skills.base import Skill, SuccessChecker
+
+log = logging.getLogger(__name__)
+
+SKILL_FILE = "skill.json"
+"""Every trained skill directory holds this file; its ``kind`` picks the loader."""
+
+_LOADERS: dict[str, str] = {}
+"""kind -> "module:function" taking (directory: Path) and returning a Skill."""
+
+
+def register_loader(kind: str, target: str) -> None:
+    """Register how a skill directory of ``kind`` loads (a new policy family = one line)."""
+    _LOADERS[kind] = target
+
+
+register_loader("pvedp", "skills.pvedp.skill:load_skill")
+
+
+class UnknownSkillError(KeyError):
+    """A name that is not in the library; the message lists the nearest valid names."""
+
+    def __str__(self) -> str:  # KeyError quotes its message; we want it plain.
+        return str(self.args[0]) if self.args else ""
+
+
+def nearest(name: str, choices: list[str], n: int = 3) -> list[str]:
+    return difflib.get_close_matches(name, choices, n=n, cutoff=0.4)
+
+
+class SkillLibrary:
+    """A set of named skills plus named checkers usable in ``condition`` nodes."""
+
+    def __init__(self, skills: list[Skill] | None = None) -> None:
+        self._skills: dict[str, Skill] = {}
+        self._checkers: dict[str, tuple[SuccessChecker, str]] = {}
+        for s in skills or []:
+            self.add(s)
+
+    # -- building -------------------------------------------------------------------------
+    def add(self, skill: Skill, replace: bool = False) -> None:
+        if skill.name in self._skills and not replace:
+            raise ValueError(f"skill {skill.name!r} is already in the library (pass replace=True)")
+        self._skills[skill.name] = skill
+
+    def add_checker(self, name: str, checker: SuccessChecker, description: str) -> None:
+        self._checkers[name] = (checker, description)
+
+    def merge(self, other: SkillLibrary, replace: bool = True) -> SkillLibrary:
+        """Add every skill and checker of ``other`` (theirs win when ``replace``)."""
+        for s in other:
+            self.add(s, replace=replace)
+        for name, (checker, desc) in other._checkers.items():
+            if replace or name not in self._checkers:
+                self._checkers[name] = (checker, desc)
+        return self
+
+    # -- lookup ---------------------------------------------------------------------------
+    def __contains__(self, name: object) -> bool:
+        return name in self._skills
+
+    def __iter__(self) -> Iterator[Skill]:
+        return iter(self._skills.values())
+
+    def __len__(self) -> int:
+        return len(self._skills)
+
+    def names(self) -> list[str]:
+        return list(self._skills)
+
+    def get(self, name: str) -> Skill:
+        try:
+            return self._skills[name]
+        except KeyError:
+            raise UnknownSkillError(self.unknown_message("skill", name, self.names())) from None
+
+    def checker_names(self) -> list[str]:
+        """Names a ``condition`` node may use: named checkers and every skill's checker."""
+        return list(self._checkers) + self.names()
+
+    def checker(self, name: str) -> SuccessChecker:
+        if name in self._checkers:
+            return self._checkers[name][0]
+        if name in self._skills:
+            return self._skills[name].checker
+        raise UnknownSkillError(self.unknown_message("checker", name, self.checker_names()))
+
+    @staticmethod
+    def unknown_message(kind: str, name: str, valid: list[str]) -> str:
+        close = nearest(name, valid)
+        hint = f" Did you mean {', '.join(repr(c) for c in close)}?" if close else ""
+        return f"unknown {kind} {name!r}.{hint} Valid {kind}s: {', '.join(sorted(valid)) or '(none)'}"
+
+    def describe(self) -> list[dict[str, Any]]:
+        """The JSON catalogue planners ground in: one entry per skill, then the named checkers."""
+        out = [s.spec.describe() for s in self._skills.values()]
+        for name, (_, desc) in self._checkers.items():
+            out.append({"name": name, "description": desc, "kind": "checker"})
+        return out
+
+    def subset(self, names: list[str]) -> SkillLibrary:
+        return SkillLibrary([self.get(n) for n in names])
+
+    # -- constructors ---------------------------------------------------------------------
+    @classmethod
+    def sim_experts(cls, tasks: list[str] | None = None) -> SkillLibrary:
+        """Every simulated task's scripted expert segments as skills, plus the classical skills."""
+        from skills.sim_experts import sim_expert_library
+
+        return sim_expert_library(tasks)
+
+    @classmethod
+    def from_directory(cls, root: str | Path) -> SkillLibrary:
+        """Load every trained skill below ``root`` (each a folder with ``skill.json``)."""
+        root = Path(root)
+        if not root.is_dir():
+            raise FileNotFoundError(f"skill directory {root} does not exist")
+        lib = cls()
+        dirs = sorted(p.parent for p in root.rglob(SKILL_FILE))
+        if not dirs:
+            raise FileNotFoundError(f"no trained skills under {root} (expected folders with {SKILL_FILE})")
+        for d in dirs:
+            lib.add(load_skill_dir(d), replace=True)
+        return lib
+
+
+def load_skill_dir(directory: Path) -> Skill:
+    """Load one trained skill directory through the loader registered for its kind."""
+    meta_path = directory / SKILL_FILE
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{meta_path}: not a readable skill file ({exc})") from exc
+    kind = meta.get("kind")
+    if kind not in _LOADERS:
+        raise ValueError(f"{meta_path}: unknown skill kind {kind!r}; registered kinds: {sorted(_LOADERS)}")
+    module, func = _LOADERS[kind].split(":")
+    loader = getattr(importlib.import_module(module), func)
+    log.info("loading skill %s (%s) from %s", meta.get("name"), kind, directory)
+    skill: Skill = loader(directory)
+    return skill
