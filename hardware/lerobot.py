@@ -156,7 +156,7 @@ def _export(readers: list[EpisodeReader], out: Path, robot_type: str) -> Path:
         video = out / VIDEO_PATH.format(video_key=key, chunk_index=0, file_index=0)
         video.parent.mkdir(parents=True)
         h, w = shapes[cam][:2]
-        writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
+        writer = cv2.VideoWriter(str(video), cv2.VideoWriter.fourcc(*"mp4v"), fps, (w, h))
         if not writer.isOpened():
             raise RuntimeError(f"OpenCV could not open an mp4v video writer for {video}")
         pixel_sum = np.zeros(3)
