@@ -1,0 +1,143 @@
+"""Compose trees in Python: builders that produce ``TreeSpec`` data, and ``build`` that turns a
+``TreeSpec`` into py_trees behaviours bound to a skill library.
+
+    tree = sequence(skill("grasp_trash"), retry(skill("move_to_bin"), attempts=2),
+                    fallback(condition("throw_trash"), skill("throw_trash")))
+    root = build(tree, library)
+
+Sequences and fallbacks have memory: a child that finished is not re-run while its parent keeps
+running (a finished subtask stays finished). ``parallel`` runs children together; their actions
+are merged by each skill's ``arms``.
+
+Raw py_trees behaviours mix in at the py_trees level: put ``build(spec, library)`` and your own
+behaviours under any py_trees composite and give that to ``Executive.run`` (``build`` also
+passes a behaviour through unchanged).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import py_trees
+from py_trees.common import ParallelPolicy
+from pydantic import BaseModel, ValidationError
+
+from planners.spec import (
+    AnyNode,
+    ConditionSpec,
+    FallbackSpec,
+    ParallelSpec,
+    RetrySpec,
+    SequenceSpec,
+    SkillNodeSpec,
+    TreeSpecError,
+    tree_from_dict,
+    tree_from_json,
+    validate,
+)
+from robomatch_bt.nodes import ConditionNode, FreeArgs, SkillNode
+from skills.library import SkillLibrary
+
+Child = AnyNode | dict[str, Any]
+
+
+def _spec(child: Child) -> AnyNode:
+    if isinstance(child, py_trees.behaviour.Behaviour):
+        raise TypeError(
+            "builders make TreeSpec data and take TreeSpec children; to mix in a raw py_trees behaviour, "
+            "put build(spec, library) and the behaviour under a py_trees composite"
+        )
+    if isinstance(child, dict):
+        return tree_from_dict(child)
+    return child
+
+
+def skill(name: str, timeout_s: float | None = None, label: str | None = None, **args: Any) -> SkillNodeSpec:
+    """A leaf that runs library skill ``name`` with ``args`` until its checker says done."""
+    return SkillNodeSpec(name=name, args=args, timeout_s=timeout_s, label=label)
+
+
+def condition(checker: str, label: str | None = None, **args: Any) -> ConditionSpec:
+    """A leaf that is SUCCESS when checker ``checker`` (a named checker or a skill name) says done."""
+    return ConditionSpec(checker=checker, args=args, label=label)
+
+
+def sequence(*children: Child, label: str | None = None) -> SequenceSpec:
+    """Run children in order; FAILURE as soon as one fails."""
+    return SequenceSpec(children=[_spec(c) for c in children], label=label)
+
+
+def fallback(*children: Child, label: str | None = None) -> FallbackSpec:
+    """Try children in order until one succeeds."""
+    return FallbackSpec(children=[_spec(c) for c in children], label=label)
+
+
+def parallel(*children: Child, policy: str = "all", label: str | None = None) -> ParallelSpec:
+    """Tick children together; SUCCESS when all (``policy="all"``) or one (``"one"``) succeed."""
+    return ParallelSpec(children=[_spec(c) for c in children], policy=policy, label=label)  # type: ignore[arg-type]
+
+
+def retry(child: Child, attempts: int = 2, label: str | None = None) -> RetrySpec:
+    """Run ``child`` again after a failure, up to ``attempts`` tries in all."""
+    return RetrySpec(child=_spec(child), attempts=attempts, label=label)
+
+
+def load_tree(path: str | Path) -> AnyNode:
+    """Read a tree JSON file (a bare tree or ``{"version": 1, "tree": {...}}``)."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise TreeSpecError([f"cannot read tree file {p}: {exc}"]) from exc
+    return tree_from_json(text)
+
+
+def _condition_args(spec: ConditionSpec, library: SkillLibrary, path: str) -> BaseModel:
+    model: type[BaseModel] = library.get(spec.checker).spec.args if spec.checker in library else FreeArgs
+    try:
+        return model.model_validate(spec.args)
+    except ValidationError as exc:
+        raise TreeSpecError(
+            [
+                f"at {path}: condition {spec.checker!r} argument "
+                f"{'.'.join(str(p) for p in e.get('loc', ())) or '(args)'}: {e.get('msg')}"
+                for e in exc.errors()
+            ]
+        ) from exc
+
+
+def build(spec: AnyNode | py_trees.behaviour.Behaviour, library: SkillLibrary) -> py_trees.behaviour.Behaviour:
+    """Validate ``spec`` against ``library`` (``TreeSpecError`` lists every problem) and build behaviours."""
+    if isinstance(spec, py_trees.behaviour.Behaviour):
+        return spec
+    validate(spec, library)
+    return _build(spec, library, "root")
+
+
+def _build(spec: AnyNode, library: SkillLibrary, path: str) -> py_trees.behaviour.Behaviour:
+    if isinstance(spec, SkillNodeSpec):
+        return SkillNode(library.get(spec.name), spec.args, timeout_s=spec.timeout_s, name=spec.label or spec.name)
+    if isinstance(spec, ConditionSpec):
+        return ConditionNode(
+            library.checker(spec.checker),
+            _condition_args(spec, library, path),
+            name=spec.label or f"{spec.checker}?",
+            checker_name=spec.checker,
+        )
+    if isinstance(spec, SequenceSpec):
+        kids = [_build(c, library, f"{path}/{i}") for i, c in enumerate(spec.children)]
+        return py_trees.composites.Sequence(spec.label or "sequence", memory=True, children=kids)
+    if isinstance(spec, FallbackSpec):
+        kids = [_build(c, library, f"{path}/{i}") for i, c in enumerate(spec.children)]
+        return py_trees.composites.Selector(spec.label or "fallback", memory=True, children=kids)
+    if isinstance(spec, ParallelSpec):
+        kids = [_build(c, library, f"{path}/{i}") for i, c in enumerate(spec.children)]
+        policy: ParallelPolicy.Base = (
+            ParallelPolicy.SuccessOnAll(synchronise=True) if spec.policy == "all" else ParallelPolicy.SuccessOnOne()
+        )
+        return py_trees.composites.Parallel(spec.label or f"parallel({spec.policy})", policy=policy, children=kids)
+    if isinstance(spec, RetrySpec):
+        child = _build(spec.child, library, f"{path}/child")
+        return py_trees.decorators.Retry(spec.label or f"retry(x{spec.attempts})", child, num_failures=spec.attempts)
+    raise TypeError(f"at {path}: not a tree node: {type(spec).__name__}")

@@ -1,0 +1,411 @@
+"""The executive: ticks a behaviour tree at the control rate and drives a robot with it.
+
+One control step: observe -> tick the tree (running skills post actions) -> merge the posted
+actions by each skill's arms (joints nobody commands hold their last target, the base stops)
+-> safety filter -> act. In simulation (a robot with ``step_count``) it runs in lockstep: one
+tick is one control step and a run is deterministic for a seed. On real hardware it keeps a
+wall-clock rate and counts missed deadlines. ``robot.stop()`` runs on every way out of ``run``.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import uuid
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import py_trees
+from py_trees.common import Status
+from pydantic import BaseModel, Field
+
+from hardware.interface import DT, FloatArray, Observation, Robot
+from planners.spec import AnyNode
+from robomatch_bt.compose import build
+from robomatch_bt.context import SubtaskRecord, TickContext, assign_paths
+from robomatch_bt.nodes import SkillNode
+from robomatch_bt.safety import SafetyFilter
+from robomatch_bt.transitions import Listener, TransitionEvent, TransitionLog
+from skills.library import SkillLibrary
+
+log = logging.getLogger(__name__)
+
+RunStatus = Literal["SUCCESS", "FAILURE", "INTERRUPTED"]
+
+ARM_SLICES: dict[str, slice] = {"left": slice(0, 7), "right": slice(7, 14), "both": slice(0, 14)}
+"""Which entries of ``Action.qpos`` a skill's ``arms`` covers; ``base`` covers ``base_vel``."""
+
+
+class WatchdogTrip(RuntimeError):
+    """Observations or policy output went stale: the robot is stopped."""
+
+
+@dataclass
+class FailureContext:
+    """What a replan hook is told about a failure."""
+
+    failed_node_path: str | None
+    skill: str | None
+    reason: str
+    completed_subtasks: list[SubtaskRecord]
+    subtasks: list[SubtaskRecord]
+    tree: AnyNode | None
+    """The tree the run started with (None when it was a raw py_trees behaviour)."""
+    current_tree: AnyNode | None
+    instruction: str | None
+    attempt: int
+    """1 for the first replan of this run, 2 for the second, ..."""
+    observation: Observation | None = None
+
+
+ReplanHook = Callable[[FailureContext], "AnyNode | None"]
+
+
+class RunResult(BaseModel):
+    """How a run ended and what ran."""
+
+    status: RunStatus
+    reason: str = ""
+    ticks: int = 0
+    sim_time: float = 0.0
+    wall_time: float = 0.0
+    subtasks: list[SubtaskRecord] = Field(default_factory=list)
+    replans: int = 0
+    transitions_file: str | None = None
+    run_id: str = ""
+    instruction: str | None = None
+    lockstep: bool = True
+    failed_node: str | None = None
+    tick_ms: dict[str, float] = Field(default_factory=dict)
+    """Control-step durations (observe + tick + act), ms: p50, p95, p99, max."""
+    missed_deadlines: int = 0
+    """Real-time mode: control steps that overran the period."""
+    safety_clamped_steps: int = 0
+    transitions: list[TransitionEvent] = Field(default_factory=list, exclude=True)
+
+    def summary(self) -> dict[str, Any]:
+        """The JSON the CLI prints."""
+        return self.model_dump(mode="json")
+
+
+@dataclass
+class _Watch:
+    """Composite / raw behaviours the executive reports transitions for (ours report themselves)."""
+
+    last: dict[int, Status] = field(default_factory=dict)
+    since: dict[int, float] = field(default_factory=dict)
+    running: dict[int, py_trees.behaviour.Behaviour] = field(default_factory=dict)
+
+
+class Executive:
+    """Runs trees on a robot. See the module docstring for one control step."""
+
+    def __init__(
+        self,
+        robot: Robot,
+        library: SkillLibrary,
+        dt: float = DT,
+        lockstep: bool | None = None,
+        log: TransitionLog | None = None,
+        safety: SafetyFilter | None = None,
+        watchdog_s: float | None = 0.5,
+        replan: ReplanHook | None = None,
+        max_replans: int = 2,
+        listeners: list[Listener] | None = None,
+        log_dir: str | Path | None = None,
+    ) -> None:
+        if dt <= 0:
+            raise ValueError(f"dt must be positive, got {dt}")
+        if max_replans < 0:
+            raise ValueError(f"max_replans must be >= 0, got {max_replans}")
+        self.robot = robot
+        self.library = library
+        self.dt = float(dt)
+        self.lockstep = hasattr(robot, "step_count") if lockstep is None else bool(lockstep)
+        self.log = log
+        self.log_dir = Path(log_dir) if log_dir is not None else None
+        self.safety = safety if safety is not None else SafetyFilter(robot.spec)
+        self.watchdog_s = watchdog_s
+        self.replan = replan
+        self.max_replans = max_replans
+        self.listeners = list(listeners or [])
+        self._warned_overlap: set[tuple[str, str]] = set()
+
+    # -- public -------------------------------------------------------------------------------
+    def run(
+        self,
+        tree: AnyNode | py_trees.behaviour.Behaviour,
+        instruction: str | None = None,
+        max_seconds: float | None = None,
+    ) -> RunResult:
+        """Run ``tree`` until it succeeds or fails (after replans), time runs out, or Ctrl-C.
+
+        A tree that does not validate raises ``TreeSpecError`` before the robot is commanded.
+        """
+        run_id = uuid.uuid4().hex[:12]
+        own_log = self.log is None
+        if self.log is not None:
+            tlog = self.log
+        elif self.log_dir is not None:
+            tlog = TransitionLog(self.log_dir / f"{run_id}.transitions.jsonl")
+        else:
+            tlog = TransitionLog(None)
+        for listener in self.listeners:
+            tlog.add_listener(listener)
+        first_event = len(tlog.events)
+        ctx = TickContext(dt=self.dt, lockstep=self.lockstep, log=tlog, run_id=run_id)
+        spec: AnyNode | None = None if isinstance(tree, py_trees.behaviour.Behaviour) else tree
+        result = RunResult(status="FAILURE", run_id=run_id, instruction=instruction, lockstep=self.lockstep)
+        result.transitions_file = str(tlog.path) if tlog.path is not None else None
+        tick_s: list[float] = []
+        root: py_trees.behaviour.Behaviour | None = None
+        try:
+            root = build(tree, self.library)
+            status, reason, root = self._loop(root, spec, ctx, instruction, max_seconds, tick_s, result)
+        except KeyboardInterrupt:
+            status, reason = "INTERRUPTED", "interrupted (KeyboardInterrupt)"
+            log.warning("run %s interrupted; stopping the robot", run_id)
+        except WatchdogTrip as exc:
+            status, reason = "FAILURE", f"watchdog: {exc}"
+            log.error("run %s: %s; robot stopped", run_id, reason)
+        except Exception as exc:
+            from planners.spec import TreeSpecError
+
+            if isinstance(exc, TreeSpecError) and root is None:
+                self._safe_stop()
+                self._finish_log(tlog, own_log)
+                raise
+            status, reason = "FAILURE", f"{type(exc).__name__}: {exc}"
+            log.exception("run %s failed with an exception; robot stopped", run_id)
+        finally:
+            if root is not None and root.status is Status.RUNNING:
+                try:
+                    root.stop(Status.INVALID)
+                except Exception:
+                    log.exception("stopping the tree raised")
+            self._safe_stop()
+            self._finish_log(tlog, own_log)
+        result.status = status  # type: ignore[assignment]
+        result.reason = reason
+        result.ticks = ctx.tick
+        result.sim_time = round(ctx.sim_time, 6)
+        result.wall_time = round(ctx.wall_time(), 6)
+        result.subtasks = list(ctx.subtasks)
+        result.safety_clamped_steps = self.safety.clamped_steps
+        if status == "FAILURE" and ctx.last_failure is not None and result.failed_node is None:
+            result.failed_node = ctx.last_failure["node_path"]
+        result.tick_ms = _percentiles(tick_s)
+        result.transitions = tlog.events[first_event:]
+        return result
+
+    # -- internals ------------------------------------------------------------------------------
+    def _safe_stop(self) -> None:
+        try:
+            self.robot.stop()
+        except Exception:
+            log.exception("robot.stop() raised (it must not); continuing")
+
+    @staticmethod
+    def _finish_log(tlog: TransitionLog, own: bool) -> None:
+        try:
+            if own:
+                tlog.close()
+            else:
+                tlog.flush()
+        except Exception:
+            log.exception("closing the transition log raised")
+
+    def _bind(self, root: py_trees.behaviour.Behaviour, ctx: TickContext, watch: _Watch) -> None:
+        ctx.paths = assign_paths(root)
+        watch.last.clear()
+        watch.since.clear()
+        watch.running.clear()
+        for node in root.iterate():
+            bind = getattr(node, "bind", None)
+            if callable(bind):
+                bind(ctx)
+            if isinstance(node, SkillNode):
+                node.watchdog_s = self.watchdog_s
+            if not getattr(node, "self_reporting", False):
+                watch.last[id(node)] = node.status
+
+    def _loop(
+        self,
+        root: py_trees.behaviour.Behaviour,
+        spec: AnyNode | None,
+        ctx: TickContext,
+        instruction: str | None,
+        max_seconds: float | None,
+        tick_s: list[float],
+        result: RunResult,
+    ) -> tuple[str, str, py_trees.behaviour.Behaviour]:
+        robot = self.robot
+        safety = self.safety
+        watch = _Watch()
+        self._bind(root, ctx, watch)
+        current_spec = spec
+        wd = self.watchdog_s
+        lockstep = self.lockstep
+        dt = self.dt
+        perf = time.perf_counter
+        target: FloatArray | None = None
+        last_t = -np.inf
+        last_t_change = 0.0
+        next_deadline = perf() + dt
+        replans = 0
+        while True:
+            t0 = perf()
+            obs = robot.observe()
+            observe_s = perf() - t0
+            now = ctx.tick * dt if lockstep else ctx.wall_time()
+            if target is None:
+                target = np.array(obs.qpos, dtype=np.float64)
+                safety.reset(target)
+                last_t_change = now
+            if wd is not None:
+                if obs.t > last_t:
+                    last_t = obs.t
+                    last_t_change = now
+                elif now - last_t_change > wd:
+                    raise WatchdogTrip(
+                        f"observation timestamp stuck at t={obs.t:.3f} s for {now - last_t_change:.2f} s"
+                    )
+                if not lockstep and observe_s > wd:
+                    raise WatchdogTrip(f"robot.observe() took {observe_s:.3f} s (watchdog {wd} s)")
+            ctx.obs = obs
+            ctx.commands.clear()
+            self._tick(root, ctx, watch)
+            if ctx.stale_reason is not None:
+                raise WatchdogTrip(ctx.stale_reason)
+            status = root.status
+            if status is Status.SUCCESS:
+                ctx.tick += 1
+                tick_s.append(perf() - t0)
+                return "SUCCESS", root.feedback_message or "the tree succeeded", root
+            if status is not Status.RUNNING:
+                ctx.tick += 1
+                tick_s.append(perf() - t0)
+                failure = ctx.last_failure or {}
+                reason = failure.get("reason") or root.feedback_message or f"the tree ended {status.name}"
+                result.failed_node = failure.get("node_path")
+                new_tree = None
+                if self.replan is not None and replans < self.max_replans:
+                    fc = FailureContext(
+                        failed_node_path=failure.get("node_path"),
+                        skill=failure.get("skill"),
+                        reason=reason,
+                        completed_subtasks=[s for s in ctx.subtasks if s.status == "SUCCESS"],
+                        subtasks=list(ctx.subtasks),
+                        tree=spec,
+                        current_tree=current_spec,
+                        instruction=instruction,
+                        attempt=replans + 1,
+                        observation=obs,
+                    )
+                    new_tree = self.replan(fc)
+                    replans += 1
+                    result.replans = replans
+                    log.info("replan %d/%d after %s: %s", replans, self.max_replans, reason, new_tree is not None)
+                if new_tree is None:
+                    return "FAILURE", reason, root
+                root = build(new_tree, self.library)
+                current_spec = new_tree if not isinstance(new_tree, py_trees.behaviour.Behaviour) else None
+                ctx.last_failure = None
+                self._bind(root, ctx, watch)
+                continue
+            q_cmd, base_cmd = self._merge(ctx, target)
+            action = safety.filter_arrays(q_cmd, base_cmd)
+            robot.act(action)
+            target = action.qpos
+            ctx.tick += 1
+            end = perf()
+            tick_s.append(end - t0)
+            if max_seconds is not None and (ctx.sim_time if lockstep else ctx.wall_time()) >= max_seconds:
+                return "FAILURE", f"time limit of {max_seconds:g} s reached with the tree still running", root
+            if not lockstep:
+                if end > next_deadline:
+                    result.missed_deadlines += 1
+                    next_deadline = end + dt
+                else:
+                    time.sleep(next_deadline - end)
+                    next_deadline += dt
+
+    def _tick(self, root: py_trees.behaviour.Behaviour, ctx: TickContext, watch: _Watch) -> None:
+        last = watch.last
+        running = watch.running
+        for node in root.tick():
+            i = id(node)
+            prev = last.get(i)
+            if prev is None:
+                continue  # self-reporting node
+            cur = node.status
+            if cur is not prev:
+                self._report(node, prev, cur, ctx, watch)
+        if running:
+            for node in list(running.values()):
+                cur = node.status
+                if cur is not Status.RUNNING:
+                    self._report(node, Status.RUNNING, cur, ctx, watch)
+
+    def _report(
+        self, node: py_trees.behaviour.Behaviour, prev: Status, cur: Status, ctx: TickContext, watch: _Watch
+    ) -> None:
+        i = id(node)
+        watch.last[i] = cur
+        now = ctx.now()
+        duration = None
+        if cur is Status.RUNNING:
+            watch.running[i] = node
+            watch.since[i] = now
+        else:
+            watch.running.pop(i, None)
+            start = watch.since.pop(i, None)
+            duration = now - start if start is not None else None
+        if prev is Status.INVALID and cur is Status.INVALID:
+            return
+        if cur is Status.INVALID and prev is not Status.RUNNING:
+            return  # reset of a finished node
+        ctx.transition(node, prev, cur, reason=node.feedback_message, duration_s=duration)
+
+    def _merge(self, ctx: TickContext, target: FloatArray) -> tuple[FloatArray, FloatArray]:
+        qpos = target.copy()
+        base = np.zeros(2)
+        commands = ctx.commands
+        if len(commands) > 1:
+            self._warn_overlaps(ctx)
+        for cmd in commands:
+            if cmd.arms == "base":
+                base[:] = cmd.action.base_vel
+            else:
+                sl = ARM_SLICES[cmd.arms]
+                qpos[sl] = cmd.action.qpos[sl]
+        return qpos, base
+
+    def _warn_overlaps(self, ctx: TickContext) -> None:
+        seen: dict[int, str] = {}
+        for cmd in ctx.commands:
+            idx = range(14, 16) if cmd.arms == "base" else range(14)[ARM_SLICES[cmd.arms]]
+            for j in idx:
+                other = seen.get(j)
+                if other is not None and other != cmd.node_path:
+                    key = (other, cmd.node_path)
+                    if key not in self._warned_overlap:
+                        self._warned_overlap.add(key)
+                        log.warning("skills at %s and %s command the same joints; the later one wins", *key)
+                seen[j] = cmd.node_path
+
+
+def _percentiles(samples: list[float]) -> dict[str, float]:
+    if not samples:
+        return {}
+    arr = np.asarray(samples) * 1000.0
+    p50, p95, p99 = np.percentile(arr, [50, 95, 99])
+    return {
+        "p50": round(float(p50), 4),
+        "p95": round(float(p95), 4),
+        "p99": round(float(p99), 4),
+        "max": round(float(arr.max()), 4),
+    }

@@ -1,0 +1,261 @@
+"""The leaves of a RoboMatch tree: ``SkillNode`` (a skill runs until its checker says done) and
+``ConditionNode`` (one checker verdict, no action).
+
+Both read the observation from the executive's ``TickContext`` (bound with ``bind``), post
+their actions to it and report every status change to its transition log.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from typing import Any
+
+import numpy as np
+import py_trees
+from py_trees.common import Status
+from pydantic import BaseModel, ConfigDict
+
+from hardware.interface import Action, ActionError
+from robomatch_bt.context import SubtaskRecord, TickContext
+from skills.base import Check, Skill, SuccessChecker
+
+log = logging.getLogger(__name__)
+
+
+class FreeArgs(BaseModel):
+    """Arguments of a named checker that declares no argument model: passed through as given."""
+
+    model_config = ConfigDict(extra="allow")
+
+
+def _arms_for(skill: Skill, args: BaseModel) -> str:
+    """The joints a skill commands: its spec's ``arms``, narrowed by an ``arm`` argument when it has one."""
+    arm = getattr(args, "arm", None)
+    if skill.spec.arms in ("both", "left", "right") and arm in ("left", "right"):
+        return str(arm)
+    return skill.spec.arms
+
+
+def _as_action(out: Any) -> Action:
+    if isinstance(out, Action):
+        return out
+    arr = np.asarray(out, dtype=np.float64)
+    return Action.from_vector(arr)
+
+
+class SkillNode(py_trees.behaviour.Behaviour):
+    """Run one skill: ``initialise`` resets policy and checker, ``update`` checks then acts.
+
+    SUCCESS when the checker says done. FAILURE on timeout, on an exception from the policy or
+    the checker, or on a non-finite action, with the reason in ``feedback_message`` and in the
+    transition log. Preempted by a parent (``terminate(INVALID)``), it stops commanding: its
+    arms hold their last target and the base stops (the executive's default for uncommanded
+    joints).
+    """
+
+    self_reporting = True
+
+    def __init__(
+        self,
+        skill: Skill,
+        args: dict[str, Any] | BaseModel | None = None,
+        timeout_s: float | None = None,
+        name: str | None = None,
+    ) -> None:
+        super().__init__(name=name or skill.name)
+        self.skill = skill
+        model = skill.spec.args
+        if isinstance(args, BaseModel):
+            self.args: BaseModel = model.model_validate(args.model_dump())
+        else:
+            self.args = model.model_validate(args or {})
+        self.args_dict: dict[str, Any] = self.args.model_dump(mode="json")
+        self.timeout_s = float(timeout_s if timeout_s is not None else skill.spec.timeout_s)
+        self.arms = _arms_for(skill, self.args)
+        self.ctx: TickContext | None = None
+        self._start = 0.0
+        self._start_tick = 0
+        self._init_error: str | None = None
+        self._outcome_reason = ""
+        self._outcome_check: Check | None = None
+        self._last_action: Action | None = None
+        self._last_output = 0.0
+        self.watchdog_s: float | None = None
+        """Set by the executive: trip when the policy gives no action (or is this slow) for longer."""
+
+    def bind(self, ctx: TickContext) -> None:
+        self.ctx = ctx
+
+    def _context(self) -> TickContext:
+        if self.ctx is None:
+            raise RuntimeError(
+                f"skill node {self.name!r} is not bound to a TickContext; run the tree with Executive.run()"
+            )
+        return self.ctx
+
+    # -- lifecycle --------------------------------------------------------------------------
+    def initialise(self) -> None:
+        ctx = self._context()
+        self._start = ctx.now()
+        self._start_tick = ctx.tick
+        self._last_output = self._start
+        self._init_error = None
+        self._outcome_reason = ""
+        self._outcome_check = None
+        self._last_action = None
+        try:
+            self.skill.policy.reset(self.args)
+            self.skill.checker.reset(self.args)
+        except Exception as exc:
+            self._init_error = f"reset of skill {self.skill.name!r} raised {type(exc).__name__}: {exc}"
+            log.warning("%s", self._init_error)
+
+    def update(self) -> Status:
+        ctx = self._context()
+        status = self._decide(ctx)
+        if status is Status.RUNNING and self.status is not Status.RUNNING:
+            ctx.transition(self, self.status, status, skill=self.skill.name, args=self.args_dict, reason="started")
+        return status
+
+    def _fail(self, reason: str, check: Check | None = None) -> Status:
+        self._outcome_reason = reason
+        self._outcome_check = check
+        self.feedback_message = reason
+        return Status.FAILURE
+
+    def _decide(self, ctx: TickContext) -> Status:
+        if self._init_error is not None:
+            return self._fail(self._init_error)
+        obs = ctx.obs
+        if obs is None:
+            return self._fail("no observation in the tick context")
+        try:
+            check = self.skill.checker.check(obs)
+        except Exception as exc:
+            return self._fail(f"checker of {self.skill.name!r} raised {type(exc).__name__}: {exc}")
+        if check.done:
+            self._outcome_reason = check.reason or "checker says done"
+            self._outcome_check = check
+            self.feedback_message = self._outcome_reason
+            return Status.SUCCESS
+        now = ctx.now()
+        elapsed = now - self._start
+        if elapsed >= self.timeout_s:
+            why = f"; last check: {check.reason}" if check.reason else ""
+            return self._fail(f"timed out after {elapsed:.2f} s (timeout {self.timeout_s:g} s){why}", check)
+        t0 = time.perf_counter()
+        try:
+            out = self.skill.policy.act(obs)
+        except ActionError as exc:
+            return self._fail(f"non-finite or malformed action from {self.skill.name!r} blocked: {exc}", check)
+        except Exception as exc:
+            return self._fail(f"policy of {self.skill.name!r} raised {type(exc).__name__}: {exc}", check)
+        act_s = time.perf_counter() - t0
+        wd = self.watchdog_s
+        if out is None:
+            if wd is not None and now - self._last_output > wd:
+                ctx.stale_reason = f"policy of {self.skill.name!r} gave no action for {now - self._last_output:.2f} s"
+            return Status.RUNNING
+        if wd is not None and not ctx.lockstep and act_s > wd:
+            ctx.stale_reason = f"policy of {self.skill.name!r} took {act_s:.3f} s for one action (watchdog {wd} s)"
+        try:
+            action = _as_action(out)
+        except ActionError as exc:
+            return self._fail(f"non-finite or malformed action from {self.skill.name!r} blocked: {exc}", check)
+        self._last_action = action
+        self._last_output = now
+        ctx.post(self.arms, action, ctx.path_of(self))
+        return Status.RUNNING
+
+    def terminate(self, new_status: Status) -> None:
+        ctx = self.ctx
+        if ctx is None:
+            return
+        old = self.status
+        if new_status is Status.INVALID and old is not Status.RUNNING:
+            return  # a finished node reset by its parent: nothing ran
+        if new_status is Status.INVALID:
+            reason, label = "preempted", "INTERRUPTED"
+        else:
+            reason, label = self._outcome_reason, new_status.name
+        duration = ctx.now() - self._start
+        record = SubtaskRecord(
+            skill=self.skill.name,
+            status=label,
+            start_tick=self._start_tick,
+            end_tick=ctx.tick,
+            duration_s=round(duration, 6),
+            reason=reason,
+            node_path=ctx.path_of(self),
+            args=self.args_dict,
+        )
+        ctx.subtasks.append(record)
+        if new_status is Status.FAILURE:
+            ctx.last_failure = {"node_path": record.node_path, "skill": self.skill.name, "reason": reason}
+        ctx.transition(
+            self,
+            old,
+            new_status,
+            skill=self.skill.name,
+            args=self.args_dict,
+            reason=reason,
+            duration_s=duration,
+            check=self._outcome_check,
+            with_state=new_status is Status.SUCCESS,
+            action=self._last_action,
+        )
+
+
+class ConditionNode(py_trees.behaviour.Behaviour):
+    """SUCCESS when its checker says done, else FAILURE: one verdict per tick, no action."""
+
+    self_reporting = True
+
+    def __init__(
+        self,
+        checker: SuccessChecker,
+        args: BaseModel | None = None,
+        name: str = "condition",
+        checker_name: str | None = None,
+    ) -> None:
+        super().__init__(name=name)
+        self.checker = checker
+        self.checker_name = checker_name or name
+        self.args = args if args is not None else FreeArgs()
+        self.args_dict: dict[str, Any] = self.args.model_dump(mode="json")
+        self.ctx: TickContext | None = None
+        self._reset_error: str | None = None
+
+    def bind(self, ctx: TickContext) -> None:
+        self.ctx = ctx
+
+    def initialise(self) -> None:
+        self._reset_error = None
+        try:
+            self.checker.reset(self.args)
+        except Exception as exc:
+            self._reset_error = f"reset of checker {self.checker_name!r} raised {type(exc).__name__}: {exc}"
+
+    def update(self) -> Status:
+        ctx = self.ctx
+        if ctx is None:
+            raise RuntimeError(f"condition {self.name!r} is not bound to a TickContext; run it with Executive.run()")
+        check: Check | None = None
+        if self._reset_error is not None:
+            status, reason = Status.FAILURE, self._reset_error
+        elif ctx.obs is None:
+            status, reason = Status.FAILURE, "no observation in the tick context"
+        else:
+            try:
+                check = self.checker.check(ctx.obs)
+                status = Status.SUCCESS if check.done else Status.FAILURE
+                reason = check.reason
+            except Exception as exc:
+                status, reason = Status.FAILURE, f"checker {self.checker_name!r} raised {type(exc).__name__}: {exc}"
+        self.feedback_message = reason
+        if status is not self.status:
+            if status is Status.FAILURE:
+                ctx.last_failure = {"node_path": ctx.path_of(self), "skill": None, "reason": reason}
+            ctx.transition(self, self.status, status, args=self.args_dict, reason=reason, check=check)
+        return status

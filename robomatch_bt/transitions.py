@@ -1,0 +1,195 @@
+"""The transition log: every node status change as a ``TransitionEvent``, in memory, to listeners,
+and to a JSONL file that survives a crash.
+
+Each event is written and flushed to the operating system before ``emit`` returns, so an event
+logged before a process is killed is in the file afterwards. ``fsync`` (surviving a power loss
+too) runs per event, by default on a small background thread so that a slow disk never stalls
+the 50 Hz tick.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import threading
+from collections.abc import Callable
+from pathlib import Path
+from typing import IO, Any, Literal
+
+from pydantic import BaseModel, Field
+
+log = logging.getLogger(__name__)
+
+TRANSITION_FORMAT_VERSION = 1
+
+Listener = Callable[["TransitionEvent"], None]
+
+
+class CheckRecord(BaseModel):
+    """A checker verdict as logged."""
+
+    done: bool
+    score: float = 0.0
+    reason: str = ""
+
+
+class StateRecord(BaseModel):
+    """The state s_t at a subtask boundary (the paper's step-wise saving)."""
+
+    t: float
+    qpos: list[float]
+    ee_quat: list[list[float]]
+    base_pose: list[float]
+
+
+class ActionRecord(BaseModel):
+    """The action a_t at a subtask boundary: the last command the skill produced."""
+
+    qpos: list[float]
+    base_vel: list[float]
+
+
+class TransitionEvent(BaseModel):
+    """One status change of one tree node."""
+
+    version: int = TRANSITION_FORMAT_VERSION
+    run_id: str
+    seq: int
+    tick: int
+    sim_time: float
+    wall_time: float
+    """Seconds since the run started (monotonic clock)."""
+    node_path: str
+    node_name: str
+    node_type: str = ""
+    skill: str | None = None
+    args: dict[str, Any] = Field(default_factory=dict)
+    from_status: str
+    to_status: str
+    reason: str = ""
+    duration_s: float | None = None
+    """For a node that finished or was preempted: how long it ran (sim time in lockstep)."""
+    check: CheckRecord | None = None
+    state: StateRecord | None = None
+    action: ActionRecord | None = None
+
+
+class TransitionLog:
+    """Collects transition events: an in-memory list, listeners, and optionally a JSONL file.
+
+    ``fsync``: ``"background"`` (default) fsyncs each event on a helper thread, ``"sync"`` fsyncs
+    inside ``emit``, ``"off"`` only flushes (still safe against a killed process).
+    """
+
+    def __init__(
+        self,
+        path: str | Path | None = None,
+        listeners: list[Listener] | None = None,
+        fsync: Literal["background", "sync", "off"] = "background",
+        keep_in_memory: bool = True,
+    ) -> None:
+        if fsync not in ("background", "sync", "off"):
+            raise ValueError(f"fsync must be 'background', 'sync' or 'off', got {fsync!r}")
+        self.path: Path | None = Path(path) if path is not None else None
+        self.events: list[TransitionEvent] = []
+        self._listeners: list[Listener] = list(listeners or [])
+        self._keep = keep_in_memory
+        self._fsync = fsync
+        self._file: IO[str] | None = None
+        self._pending = threading.Event()
+        self._closing = False
+        self._thread: threading.Thread | None = None
+        if self.path is not None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._file = open(self.path, "a", encoding="utf-8")  # noqa: SIM115 - closed in close()
+            if fsync == "background":
+                self._thread = threading.Thread(target=self._fsync_loop, name="transition-fsync", daemon=True)
+                self._thread.start()
+
+    def add_listener(self, listener: Listener) -> None:
+        self._listeners.append(listener)
+
+    def emit(self, event: TransitionEvent) -> None:
+        """Record one event: memory, file (written and flushed now), then listeners."""
+        if self._keep:
+            self.events.append(event)
+        f = self._file
+        if f is not None:
+            f.write(event.model_dump_json(exclude_none=True))
+            f.write("\n")
+            f.flush()
+            if self._fsync == "sync":
+                os.fsync(f.fileno())
+            elif self._fsync == "background":
+                self._pending.set()
+        for listener in self._listeners:
+            try:
+                listener(event)
+            except Exception:  # a broken listener must not stop the robot's control loop
+                log.exception("transition listener %r raised; continuing", listener)
+
+    def _fsync_loop(self) -> None:
+        while True:
+            self._pending.wait()
+            self._pending.clear()
+            f = self._file
+            if f is None:
+                return
+            try:
+                os.fsync(f.fileno())
+            except (OSError, ValueError):
+                return
+            if self._closing:
+                return
+
+    def flush(self) -> None:
+        """Flush and fsync the file now."""
+        f = self._file
+        if f is not None and not f.closed:
+            f.flush()
+            os.fsync(f.fileno())
+
+    def close(self) -> None:
+        """Flush, fsync and close the file (idempotent)."""
+        f = self._file
+        if f is None:
+            return
+        self._closing = True
+        try:
+            self.flush()
+        finally:
+            self._file = None
+            self._pending.set()
+            if self._thread is not None:
+                self._thread.join(timeout=2.0)
+            f.close()
+
+    def __enter__(self) -> TransitionLog:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def read_transitions(path: str | Path) -> list[TransitionEvent]:
+    """Read a transition JSONL file; a torn last line (a crash mid-write) is skipped with a warning."""
+    events: list[TransitionEvent] = []
+    lines = Path(path).read_text(encoding="utf-8").splitlines()
+    for i, line in enumerate(lines):
+        if not line.strip():
+            continue
+        try:
+            raw = json.loads(line)
+        except json.JSONDecodeError:
+            if i == len(lines) - 1:
+                log.warning("%s: skipping a torn last line", path)
+                continue
+            raise ValueError(f"{path}:{i + 1}: not a JSON transition event") from None
+        if raw.get("version") != TRANSITION_FORMAT_VERSION:
+            raise ValueError(
+                f"{path}:{i + 1}: transition format version {raw.get('version')!r}; "
+                f"this library reads version {TRANSITION_FORMAT_VERSION}"
+            )
+        events.append(TransitionEvent.model_validate(raw))
+    return events
