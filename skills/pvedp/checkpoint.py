@@ -1,0 +1,176 @@
+"""PVE-DP checkpoints: safetensors weights + one JSON (config, normalisation stats, data
+fingerprint, format version, weights hash). Loading never unpickles anything.
+
+Directory layout::
+
+    model.safetensors     the network's tensors (the EMA weights after training)
+    checkpoint.json       {"format": "pvedp-checkpoint", "format_version": 1, "config": {...},
+                           "stats": {"state": {"min", "max"}, "action": {...}},
+                           "data_fingerprint": "...", "weights_sha256": "...", "extra": {...}}
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from pydantic import ValidationError
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
+
+from skills.pvedp.config import PVEDPConfig
+from skills.pvedp.model import PVEDPModel
+from skills.pvedp.normalize import MinMaxNormalizer
+
+log = logging.getLogger(__name__)
+
+CHECKPOINT_FORMAT = "pvedp-checkpoint"
+CHECKPOINT_VERSION = 1
+WEIGHTS_FILE = "model.safetensors"
+META_FILE = "checkpoint.json"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that is missing, corrupt, of another format version, or does not fit its config."""
+
+
+@dataclass
+class LoadedCheckpoint:
+    model: PVEDPModel
+    config: PVEDPConfig
+    normalizer: MinMaxNormalizer
+    data_fingerprint: str
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def state_tensors(module: torch.nn.Module) -> dict[str, torch.Tensor]:
+    """Contiguous CPU copies of a module's persistent state (what safetensors stores)."""
+    return {k: v.detach().to("cpu").contiguous() for k, v in module.state_dict().items()}
+
+
+def save_checkpoint(
+    directory: str | Path,
+    model: torch.nn.Module,
+    config: PVEDPConfig,
+    normalizer: MinMaxNormalizer,
+    data_fingerprint: str = "",
+    extra: dict[str, Any] | None = None,
+) -> Path:
+    """Write ``model.safetensors`` and ``checkpoint.json`` into ``directory`` (atomically each)."""
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    weights = d / WEIGHTS_FILE
+    tmp = weights.with_suffix(".safetensors.tmp")
+    save_file(
+        state_tensors(model), str(tmp), metadata={"format": CHECKPOINT_FORMAT, "version": str(CHECKPOINT_VERSION)}
+    )
+    tmp.replace(weights)
+    meta = {
+        "format": CHECKPOINT_FORMAT,
+        "format_version": CHECKPOINT_VERSION,
+        "config": config.model_dump(mode="json"),
+        "stats": normalizer.to_json(),
+        "data_fingerprint": data_fingerprint,
+        "weights_sha256": sha256_file(weights),
+        "extra": extra or {},
+    }
+    meta_tmp = d / (META_FILE + ".tmp")
+    meta_tmp.write_text(json.dumps(meta, indent=1))
+    meta_tmp.replace(d / META_FILE)
+    return d
+
+
+def read_meta(directory: str | Path) -> dict[str, Any]:
+    """The checkpoint's JSON, validated for format and version."""
+    path = Path(directory) / META_FILE
+    if not path.is_file():
+        raise CheckpointError(f"{path} does not exist: {directory} is not a PVE-DP checkpoint directory")
+    try:
+        meta = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise CheckpointError(f"{path} is not valid JSON ({exc}); the checkpoint is corrupt") from exc
+    if not isinstance(meta, dict) or meta.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"{path} is not a {CHECKPOINT_FORMAT} file (format={meta.get('format')!r})")
+    version = meta.get("format_version")
+    if version != CHECKPOINT_VERSION:
+        raise CheckpointError(
+            f"{path} has format_version {version!r}; this code reads version {CHECKPOINT_VERSION}. "
+            "Retrain or convert the checkpoint."
+        )
+    for key in ("config", "stats"):
+        if key not in meta:
+            raise CheckpointError(f"{path} lacks its {key!r} entry; the checkpoint is incomplete")
+    return meta
+
+
+def load_checkpoint(directory: str | Path, device: str | torch.device = "cpu") -> LoadedCheckpoint:
+    """Rebuild the model from the config, then load and verify its weights (strict: every tensor
+    must exist with the right shape)."""
+    d = Path(directory)
+    meta = read_meta(d)
+    try:
+        config = PVEDPConfig.model_validate(meta["config"])
+    except ValidationError as exc:
+        raise CheckpointError(f"{d / META_FILE}: the stored config is not a valid PVEDPConfig: {exc}") from exc
+    try:
+        normalizer = MinMaxNormalizer(meta["stats"])
+        if normalizer.dim("state") != config.state_dim or normalizer.dim("action") != config.action_dim:
+            raise CheckpointError(
+                f"{d}: normalisation stats are for state {normalizer.dim('state')} / action "
+                f"{normalizer.dim('action')} dims, the config expects {config.state_dim} / {config.action_dim}"
+            )
+    except (KeyError, TypeError) as exc:
+        raise CheckpointError(f"{d / META_FILE}: malformed normalisation stats ({exc})") from exc
+    weights = d / WEIGHTS_FILE
+    if not weights.is_file():
+        raise CheckpointError(f"{weights} is missing")
+    expected_hash = meta.get("weights_sha256")
+    if expected_hash and sha256_file(weights) != expected_hash:
+        raise CheckpointError(
+            f"{weights} does not match the hash in {META_FILE}: the weights are corrupt or were replaced"
+        )
+    try:
+        tensors = load_file(str(weights), device="cpu")
+    except (SafetensorError, OSError, ValueError) as exc:
+        raise CheckpointError(
+            f"{weights} is not a readable safetensors file ({exc}); the checkpoint is corrupt"
+        ) from exc
+    model = PVEDPModel(config)
+    expected = model.state_dict()
+    missing = sorted(set(expected) - set(tensors))
+    unexpected = sorted(set(tensors) - set(expected))
+    wrong = [k for k in expected if k in tensors and tuple(tensors[k].shape) != tuple(expected[k].shape)]
+    if missing or unexpected or wrong:
+        parts = []
+        if missing:
+            parts.append(f"{len(missing)} missing (e.g. {missing[:3]})")
+        if unexpected:
+            parts.append(f"{len(unexpected)} unexpected (e.g. {unexpected[:3]})")
+        if wrong:
+            k = wrong[0]
+            parts.append(
+                f"{len(wrong)} of the wrong shape (e.g. {k}: file {tuple(tensors[k].shape)}, "
+                f"config {tuple(expected[k].shape)})"
+            )
+        raise CheckpointError(
+            f"{weights} does not fit the config in {META_FILE} (preset {config.name!r}, fe_ema={config.fe_ema}, "
+            f"quat={config.quat}): tensors " + "; ".join(parts)
+        )
+    model.load_state_dict(tensors, strict=True)
+    model.to(device).eval()
+    return LoadedCheckpoint(
+        model, config, normalizer, str(meta.get("data_fingerprint", "")), dict(meta.get("extra", {}))
+    )

@@ -1,0 +1,213 @@
+"""PVEDPConfig: every size and switch of a PVE-DP policy, and its named presets.
+
+``fe_ema`` and ``quat`` both off is plain Diffusion Policy from the same code (the baseline).
+Presets: ``paper`` (3 cameras, full 240x320 frames, ResNet18, U-Net dims 256/512/1024: the
+paper's ~101.7 M parameters), ``cpu-small`` (one small camera, reduced ResNet, one observation
+step: trains on 2 CPU cores in well under an hour) and ``tiny`` (unit tests).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from hardware.interface import CAMERA_NAMES
+
+CONFIG_VERSION = 1
+
+QPOS_DIM = 14
+QUAT_DIM = 8
+ACTION_DIM = 16
+"""14 joint targets then base (v, omega): ``Action.vector()``."""
+
+
+class EncoderConfig(BaseModel):
+    """The per-camera image encoder: a ResNet (GroupNorm), optional FE-EMA, spatial softmax."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    widths: tuple[int, int, int, int] = (64, 128, 256, 512)
+    """Channels of the four ResNet stages; (64, 128, 256, 512) is torchvision's resnet18."""
+    blocks: tuple[int, int, int, int] = (2, 2, 2, 2)
+    """BasicBlocks per stage; (2, 2, 2, 2) is resnet18."""
+    stem_width: int = 64
+    gn_group_size: int = 16
+    """GroupNorm replaces BatchNorm with channels // gn_group_size groups (Diffusion Policy's choice)."""
+    num_keypoints: int = 32
+    """Spatial-softmax keypoints; each gives (x, y)."""
+    feature_dim: int = 64
+    """Per-camera feature vector after the keypoint projection."""
+    ema_groups: int = 32
+    """EMA attention's group factor (channels are split into this many groups)."""
+    separate_per_camera: bool = True
+    """One encoder per camera (LeRobot's 102.5 M configuration) or one shared."""
+
+    @property
+    def is_torchvision_resnet18(self) -> bool:
+        return self.widths == (64, 128, 256, 512) and self.blocks == (2, 2, 2, 2) and self.stem_width == 64
+
+
+class UNetConfig(BaseModel):
+    """The FiLM-conditioned 1-D U-Net over the action chunk."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    down_dims: tuple[int, ...] = (256, 512, 1024)
+    kernel_size: int = 5
+    n_groups: int = 8
+    step_embed_dim: int = 128
+
+
+class DiffusionConfig(BaseModel):
+    """DDPM training and DDIM sampling."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    num_train_timesteps: int = 100
+    beta_schedule: Literal["squaredcos_cap_v2"] = "squaredcos_cap_v2"
+    prediction_type: Literal["epsilon"] = "epsilon"
+    clip_sample: bool = True
+    clip_sample_range: float = 1.0
+    num_inference_steps: int = 10
+
+
+class TrainConfig(BaseModel):
+    """Optimiser and loop settings (the CLI may override ``steps``)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    steps: int = 20000
+    batch_size: int = 64
+    lr: float = 1e-4
+    weight_decay: float = 1e-6
+    betas: tuple[float, float] = (0.95, 0.999)
+    warmup_steps: int = 500
+    grad_clip: float = 10.0
+    ema_decay: float = 0.995
+    """Upper bound of the weight-EMA decay (it warms up from 0)."""
+    checkpoint_every: int = 2000
+    log_every: int = 50
+
+
+class PVEDPConfig(BaseModel):
+    """A whole PVE-DP policy: observation layout, model sizes, diffusion, training."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    version: int = CONFIG_VERSION
+    name: str = "custom"
+    cameras: tuple[str, ...] = CAMERA_NAMES
+    image_size: tuple[int, int] = (240, 320)
+    """(H, W) the frames are resized to before the encoder (full frame, no random crop)."""
+    n_obs_steps: int = 2
+    horizon: int = 16
+    n_action_steps: int = 8
+    fe_ema: bool = True
+    quat: bool = True
+    """Append both end-effector IMU quaternions (8 numbers) to qpos in the proprioception."""
+    encoder: EncoderConfig = Field(default_factory=EncoderConfig)
+    unet: UNetConfig = Field(default_factory=UNetConfig)
+    diffusion: DiffusionConfig = Field(default_factory=DiffusionConfig)
+    train: TrainConfig = Field(default_factory=TrainConfig)
+
+    @model_validator(mode="after")
+    def _check(self) -> PVEDPConfig:
+        if self.version != CONFIG_VERSION:
+            raise ValueError(f"PVEDPConfig version {self.version} is not supported (this code reads {CONFIG_VERSION})")
+        if not self.cameras:
+            raise ValueError("a PVE-DP policy needs at least one camera")
+        factor = 2 ** (len(self.unet.down_dims) - 1)
+        if self.horizon % factor:
+            raise ValueError(
+                f"horizon {self.horizon} must be a multiple of {factor} for a U-Net with {len(self.unet.down_dims)} levels"
+            )
+        if self.n_obs_steps < 1:
+            raise ValueError("n_obs_steps must be >= 1")
+        if self.n_obs_steps - 1 + self.n_action_steps > self.horizon:
+            raise ValueError(
+                f"n_obs_steps - 1 + n_action_steps = {self.n_obs_steps - 1 + self.n_action_steps} "
+                f"exceeds horizon {self.horizon}"
+            )
+        if self.diffusion.num_inference_steps > self.diffusion.num_train_timesteps:
+            raise ValueError("num_inference_steps cannot exceed num_train_timesteps")
+        return self
+
+    @property
+    def state_dim(self) -> int:
+        return QPOS_DIM + (QUAT_DIM if self.quat else 0)
+
+    @property
+    def action_dim(self) -> int:
+        return ACTION_DIM
+
+    @property
+    def obs_feature_dim(self) -> int:
+        """Conditioning per observation step: state plus every camera's feature vector."""
+        return self.state_dim + len(self.cameras) * self.encoder.feature_dim
+
+    @property
+    def global_cond_dim(self) -> int:
+        return self.n_obs_steps * self.obs_feature_dim
+
+
+def _paper() -> PVEDPConfig:
+    return PVEDPConfig(name="paper")
+
+
+def _cpu_small() -> PVEDPConfig:
+    return PVEDPConfig(
+        name="cpu-small",
+        cameras=("cam_high",),
+        image_size=(72, 96),
+        n_obs_steps=1,
+        horizon=16,
+        n_action_steps=8,
+        encoder=EncoderConfig(
+            widths=(16, 32, 64, 128),
+            blocks=(1, 1, 1, 1),
+            stem_width=16,
+            gn_group_size=8,
+            num_keypoints=32,
+            feature_dim=64,
+            ema_groups=8,
+        ),
+        unet=UNetConfig(down_dims=(64, 128, 256), kernel_size=5, n_groups=8, step_embed_dim=64),
+        train=TrainConfig(
+            steps=3000, batch_size=32, lr=3e-4, warmup_steps=200, ema_decay=0.99, checkpoint_every=500, log_every=25
+        ),
+    )
+
+
+def _tiny() -> PVEDPConfig:
+    return PVEDPConfig(
+        name="tiny",
+        cameras=("cam_high",),
+        image_size=(32, 32),
+        n_obs_steps=2,
+        horizon=8,
+        n_action_steps=4,
+        encoder=EncoderConfig(
+            widths=(8, 16, 16, 32),
+            blocks=(1, 1, 1, 1),
+            stem_width=8,
+            gn_group_size=4,
+            num_keypoints=8,
+            feature_dim=16,
+            ema_groups=4,
+        ),
+        unet=UNetConfig(down_dims=(32, 64), kernel_size=3, n_groups=4, step_embed_dim=32),
+        train=TrainConfig(
+            steps=200, batch_size=16, lr=1e-3, warmup_steps=10, ema_decay=0.9, checkpoint_every=100, log_every=10
+        ),
+    )
+
+
+PRESETS = {"paper": _paper, "cpu-small": _cpu_small, "tiny": _tiny}
+
+
+def preset(name: str) -> PVEDPConfig:
+    """A fresh copy of a named preset (``paper``, ``cpu-small``, ``tiny``)."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown PVE-DP preset {name!r}; choose one of {sorted(PRESETS)}")
+    return PRESETS[name]()

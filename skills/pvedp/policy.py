@@ -1,0 +1,189 @@
+"""PVEDPPolicy: a trained PVE-DP network acting through ``skills.base.Policy``.
+
+Each ``act`` records the observation (proprioception, resized frames) in a history of
+``n_obs_steps``; when the action queue is empty it samples a chunk (encode the frames that are
+not yet encoded, run the DDIM loop) and queues ``n_action_steps`` actions from the chunk's
+current step on.
+
+With ``background=True`` the next chunk is computed in a worker thread while the current one
+executes: it starts when ``prefetch_lead`` actions remain, from the observation of that step,
+and its actions are taken ``prefetch_lead + 1`` steps further along the chunk so that they line
+up in time with when they run. A robot at 50 Hz then never waits as long as one chunk takes
+less than ``prefetch_lead + 1`` control periods; the price is a plan that is that many steps
+older than the newest observation.
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+import threading
+import time
+from concurrent.futures import Future, ThreadPoolExecutor
+from typing import Any
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+from pydantic import BaseModel
+
+from hardware.interface import Action, Observation
+from skills.base import Policy
+from skills.pvedp.config import PVEDPConfig
+from skills.pvedp.model import PVEDPModel
+from skills.pvedp.normalize import MinMaxNormalizer
+
+log = logging.getLogger(__name__)
+
+
+class _Frame:
+    """One observation step as the network sees it; its features are computed at most once."""
+
+    __slots__ = ("features", "images", "state")
+
+    def __init__(self, state: NDArray[np.float32], images: NDArray[np.uint8]) -> None:
+        self.state = state
+        self.images = images
+        self.features: torch.Tensor | None = None
+
+
+class PVEDPPolicy(Policy):
+    """Chunked diffusion policy with an action queue, optional prefetching and torch.compile."""
+
+    def __init__(
+        self,
+        model: PVEDPModel,
+        normalizer: MinMaxNormalizer,
+        *,
+        device: str | torch.device = "cpu",
+        num_threads: int | None = None,
+        compile: bool = False,
+        background: bool = False,
+        prefetch_lead: int | None = None,
+        num_inference_steps: int | None = None,
+        seed: int = 0,
+    ) -> None:
+        self.cfg: PVEDPConfig = model.cfg
+        self.device = torch.device(device)
+        if num_threads is not None:
+            torch.set_num_threads(int(num_threads))  # process-wide: torch has no per-module setting
+        self.model = model.to(self.device).eval()
+        self.normalizer = normalizer
+        if num_inference_steps is not None:
+            self.model.schedule.set_inference_steps(num_inference_steps)
+        self._unet: Any = torch.compile(self.model.unet, dynamic=False) if compile else self.model.unet
+        cfg = self.cfg
+        room = cfg.horizon - cfg.n_obs_steps - cfg.n_action_steps
+        lead = cfg.n_action_steps // 2 if prefetch_lead is None else int(prefetch_lead)
+        if background and not 0 <= lead <= max(room, 0):
+            raise ValueError(
+                f"prefetch_lead {lead} must be in [0, {max(room, 0)}] for horizon {cfg.horizon}, "
+                f"n_obs_steps {cfg.n_obs_steps}, n_action_steps {cfg.n_action_steps}"
+            )
+        self.background = background
+        self.prefetch_lead = lead
+        self.seed = seed
+        self._history: collections.deque[_Frame] = collections.deque(maxlen=cfg.n_obs_steps)
+        self._queue: collections.deque[NDArray[np.float64]] = collections.deque()
+        self._pool: ThreadPoolExecutor | None = None
+        self._pending: Future[NDArray[np.float64]] | None = None
+        self._lock = threading.Lock()
+        self._gen = torch.Generator(device=self.device)
+        self.chunk_ms: list[float] = []
+        """Wall time of every chunk computed since the last reset (encoding + DDIM), ms."""
+        self.wait_ms: list[float] = []
+        """How long ``act`` blocked on a chunk, per chunk (0 when prefetching hid it)."""
+        self.reset_seed(seed)
+
+    # -- Policy interface ----------------------------------------------------------------------
+    def reset(self, args: BaseModel | None = None) -> None:
+        """Forget history and queued actions; reseed, so a reset policy repeats its actions."""
+        self._drop_pending()
+        self._history.clear()
+        self._queue.clear()
+        self.chunk_ms.clear()
+        self.wait_ms.clear()
+        self.reset_seed(self.seed)
+
+    def act(self, obs: Observation) -> Action:
+        frame = self._frame(obs)
+        self._history.append(frame)
+        while len(self._history) < self.cfg.n_obs_steps:
+            self._history.appendleft(self._history[0])  # the first step is repeated, as in training
+        if not self._queue:
+            t0 = time.perf_counter()
+            if self._pending is not None:
+                actions = self._pending.result()
+                self._pending = None
+            else:
+                actions = self._compute(list(self._history), offset=0)
+            self.wait_ms.append((time.perf_counter() - t0) * 1e3)
+            self._queue.extend(actions)
+        vec = self._queue.popleft()
+        if self.background and self._pending is None and len(self._queue) == self.prefetch_lead:
+            if self._pool is None:
+                self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="pvedp-prefetch")
+            self._pending = self._pool.submit(self._compute, list(self._history), self.prefetch_lead + 1)
+        return Action.from_vector(vec)
+
+    def close(self) -> None:
+        self._drop_pending()
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
+    # -- inference -------------------------------------------------------------------------------
+    def reset_seed(self, seed: int) -> None:
+        self._gen.manual_seed(int(seed))
+
+    def _frame(self, obs: Observation) -> _Frame:
+        from skills.data import resize_frame
+
+        state = self.normalizer.normalize("state", obs.proprio(quat=self.cfg.quat)).astype(np.float32)
+        imgs = []
+        for cam in self.cfg.cameras:
+            if cam not in obs.images:
+                raise KeyError(
+                    f"PVE-DP policy needs camera {cam!r}; the observation has {sorted(obs.images)} "
+                    f"(trained cameras: {list(self.cfg.cameras)})"
+                )
+            imgs.append(resize_frame(np.asarray(obs.images[cam], dtype=np.uint8), self.cfg.image_size))
+        return _Frame(state, np.stack(imgs))
+
+    @torch.inference_mode()
+    def _features(self, frames: list[_Frame]) -> torch.Tensor:
+        """(1, n_obs, n_cams * F): encodes, in one batch, only the frames never encoded before."""
+        todo = [f for f in dict.fromkeys(frames) if f.features is None]
+        if todo:
+            imgs = torch.from_numpy(np.stack([f.images for f in todo])).to(self.device)
+            feats = self.model.encode_frames(imgs.movedim(-1, -3).float())
+            for f, x in zip(todo, feats):
+                f.features = x
+        return torch.stack([f.features for f in frames if f.features is not None]).unsqueeze(0)
+
+    @torch.inference_mode()
+    def predict_chunk(self, frames: list[_Frame]) -> NDArray[np.float64]:
+        """The whole un-normalised chunk (horizon, 16) for a history of frames."""
+        with self._lock:
+            t0 = time.perf_counter()
+            state = torch.from_numpy(np.stack([f.state for f in frames])).unsqueeze(0).to(self.device)
+            cond = self.model.global_cond(state, self._features(frames))
+            shape = (1, self.cfg.horizon, self.cfg.action_dim)
+            noise = torch.randn(shape, generator=self._gen, device=self.device)
+            chunk = self.model.schedule.sample(lambda x, t: self._unet(x, t, cond), noise)
+            out = self.normalizer.unnormalize("action", chunk[0].cpu().numpy().astype(np.float64))
+            self.chunk_ms.append((time.perf_counter() - t0) * 1e3)
+            return out
+
+    def _compute(self, frames: list[_Frame], offset: int) -> NDArray[np.float64]:
+        chunk = self.predict_chunk(frames)
+        start = self.cfg.n_obs_steps - 1 + offset
+        return chunk[start : start + self.cfg.n_action_steps]
+
+    def _drop_pending(self) -> None:
+        if self._pending is not None:
+            try:
+                self._pending.result()
+            except Exception:  # a failed prefetch of an abandoned episode must not stop a reset
+                log.exception("the abandoned prefetched chunk failed")
+            self._pending = None
