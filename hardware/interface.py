@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from types import TracebackType
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, Protocol, Self, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -186,7 +186,7 @@ class Robot(Protocol):
 class RobotBase:
     """Context-manager plumbing shared by robots: ``with robot:`` connects, then stops and disconnects."""
 
-    def __enter__(self) -> RobotBase:
+    def __enter__(self) -> Self:
         self.connect()  # type: ignore[attr-defined]
         return self
 
