@@ -1,8 +1,8 @@
 """The executive: ticks a behaviour tree at the control rate and drives a robot with it.
 
 One control step: observe -> tick the tree (running skills post actions) -> merge the posted
-actions by each skill's arms (joints nobody commands hold their last target, the base stops)
--> safety filter -> act. In simulation (a robot with ``step_count``) it runs in lockstep: one
+actions (a lone skill commands the whole robot; parallel skills each their declared ``arms``;
+joints nobody commands hold their last target, the base stops) -> safety filter -> act. In simulation (a robot with ``step_count``) it runs in lockstep: one
 tick is one control step and a run is deterministic for a seed. On real hardware it keeps a
 wall-clock rate and counts missed deadlines. ``robot.stop()`` runs on every way out of ``run``.
 """
@@ -371,9 +371,19 @@ class Executive:
         ctx.transition(node, prev, cur, reason=node.feedback_message, duration_s=duration)
 
     def _merge(self, ctx: TickContext, target: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """One command for the robot from the actions the running skills posted this tick.
+
+        A skill acting alone commands the whole robot (its action is complete: experts and
+        learned policies predict all 16 values). Skills acting together each command only the
+        joints their ``arms`` declare; joints none of them declares hold their last target and
+        the base stops unless a ``base`` skill runs.
+        """
+        commands = ctx.commands
+        if len(commands) == 1:
+            only = commands[0].action
+            return only.qpos.astype(np.float64, copy=True), only.base_vel.astype(np.float64, copy=True)
         qpos = target.copy()
         base = np.zeros(2)
-        commands = ctx.commands
         if len(commands) > 1:
             self._warn_overlaps(ctx)
         for cmd in commands:

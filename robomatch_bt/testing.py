@@ -204,7 +204,7 @@ def run_tree_in_sim(
     The library defaults to the simulated-expert skills of ``task``; ``max_seconds`` defaults to
     the task's ``max_steps`` plus 50 % headroom.
     """
-    from hardware.sim import SimRobot  # type: ignore[attr-defined,unused-ignore]
+    from hardware.sim.robot import SimRobot
     from robomatch_bt.compose import load_tree
     from skills.sim_experts import sim_expert_library
 
