@@ -75,7 +75,12 @@ class Task(abc.ABC):
 
     @abc.abstractmethod
     def add_to_scene(self, spec: Any) -> None:
-        """Add this task's objects (tables, bins, props) to the robot's model being built."""
+        """Add this task's objects (tables, bins, props) to the robot's model being built.
+
+        ``spec`` is a ``hardware.sim.model.Scene``: MJCF fragments plus helpers (``add_table``,
+        ``add_free_box``, ``add_static_box``, raw ``add``), in world coordinates; the robot
+        starts at the world origin facing +x.
+        """
 
     @abc.abstractmethod
     def reset(self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator) -> None:
@@ -84,6 +89,10 @@ class Task(abc.ABC):
     @abc.abstractmethod
     def controllers(self) -> dict[str, SubtaskController]:
         """One fresh scripted controller per subtask name."""
+
+    def sim_extras(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, Any]:
+        """Task-specific privileged values added to ``SimState.extras`` (bin position, start pose, ...)."""
+        return {}
 
     def success(self, state: SimState) -> bool:
         """Final success: by default the last stage's predicate."""

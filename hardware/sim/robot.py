@@ -1,0 +1,347 @@
+"""``SimRobot``: the MuJoCo RoboMatch behind the ``Robot`` interface, in 50 Hz lockstep.
+
+One ``act`` runs ten physics steps. The arms follow their position actuators; the base is
+kinematic: before every physics step its planar joints get the velocity (v cos theta,
+v sin theta, omega) and after it their pose is set to the exact solution of the unicycle
+equations, so odometry is exact and a command sequence always gives the same path.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from hardware.interface import (
+    CAMERA_NAMES,
+    DT,
+    JOINT_NAMES,
+    Action,
+    ActionError,
+    FloatArray,
+    Observation,
+    RobotBase,
+    RobotSpec,
+    SimState,
+)
+from hardware.sim import model as rm
+from hardware.sim.model import Vec
+from hardware.sim.tasks import get_task
+from hardware.sim.tasks.base import Task
+
+if TYPE_CHECKING:
+    import mujoco
+
+    from hardware.sim.render import CameraRenderer
+    from hardware.sim.rollout import ExpertResult, StepCallback
+
+log = logging.getLogger(__name__)
+
+
+def wrap_angle(a: float) -> float:
+    """An angle in [-pi, pi)."""
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def unicycle_step(pose: Vec, v: float, omega: float, dt: float) -> FloatArray:
+    """Exact pose after ``dt`` at constant (v, omega) from ``pose`` (x, y, theta); theta unwrapped."""
+    x, y, th = (float(p) for p in pose)
+    th1 = th + omega * dt
+    if abs(omega) < 1e-9:
+        return np.array([x + v * dt * math.cos(th), y + v * dt * math.sin(th), th1])
+    r = v / omega
+    return np.array([x + r * (math.sin(th1) - math.sin(th)), y - r * (math.cos(th1) - math.cos(th)), th1])
+
+
+def canonical_quat(q: Vec) -> FloatArray:
+    """Unit quaternion with w >= 0 (q and -q are the same rotation)."""
+    arr = np.asarray(q, dtype=np.float64)
+    arr = arr / np.linalg.norm(arr)
+    return -arr if arr[0] < 0 else arr
+
+
+class SimRobot(RobotBase):
+    """The simulated RoboMatch running one task (a registered name, or a ``Task`` instance).
+
+    ``cameras`` are the cameras rendered into ``Observation.images`` (any of ``cam_high``,
+    ``cam_left_wrist``, ``cam_right_wrist``); ``render=False`` renders none (fast rollouts).
+    The constructor compiles the model and resets to ``seed``.
+    """
+
+    def __init__(
+        self,
+        task: str | Task,
+        seed: int = 0,
+        cameras: Sequence[str] = ("cam_high",),
+        image_size: tuple[int, int] = (240, 320),
+        render: bool = True,
+    ) -> None:
+        import mujoco
+
+        self._mj = mujoco
+        unknown = [c for c in cameras if c not in CAMERA_NAMES]
+        if unknown:
+            raise ValueError(f"unknown camera(s) {unknown}; valid cameras: {', '.join(CAMERA_NAMES)}")
+        if len(image_size) != 2 or min(image_size) <= 0 or image_size[0] > 480 or image_size[1] > 640:
+            raise ValueError(
+                f"image_size must be (height, width) with 0 < height <= 480, 0 < width <= 640, got {image_size}"
+            )
+        self.task: Task = get_task(task) if isinstance(task, str) else task
+        self.task_name = task if isinstance(task, str) else (task.name or type(task).__name__)
+        self.seed = int(seed)
+        self.cameras: tuple[str, ...] = tuple(cameras)
+        self.image_size = (int(image_size[0]), int(image_size[1]))
+        self.render_images = bool(render)
+        self.model: mujoco.MjModel = rm.build_model(self.task.add_to_scene)
+        self.data: mujoco.MjData = mujoco.MjData(self.model)
+        self._index_model()
+        self._renderer: CameraRenderer | None = None
+        self._connected = False
+        self.step_count = 0
+        self._base_cmd = np.zeros(2)
+        self._base_pose = np.zeros(3)
+        self._spec = self._make_spec()
+        self.reset(self.seed)
+
+    # -- model bookkeeping -------------------------------------------------------------------
+
+    def _index_model(self) -> None:
+        m = self.model
+        self._arm_qadr: list[int] = []
+        self._arm_dadr: list[int] = []
+        self._arm_act: list[int] = []
+        self._finger_qadr: list[tuple[int, int]] = []
+        self._finger_dadr: list[int] = []
+        self._finger_act: list[tuple[int, int]] = []
+        for side in rm.SIDES:
+            for j in rm.ARM_JOINT_NAMES:
+                self._arm_qadr.append(int(m.joint(f"{side}_{j}").qposadr[0]))
+                self._arm_dadr.append(int(m.joint(f"{side}_{j}").dofadr[0]))
+                self._arm_act.append(int(m.actuator(f"{side}_{j}").id))
+            lf, rf = m.joint(f"{side}_left_finger"), m.joint(f"{side}_right_finger")
+            self._finger_qadr.append((int(lf.qposadr[0]), int(rf.qposadr[0])))
+            self._finger_dadr.append(int(lf.dofadr[0]))
+            self._finger_act.append(
+                (int(m.actuator(f"{side}_left_finger").id), int(m.actuator(f"{side}_right_finger").id))
+            )
+        self._base_qadr = [int(m.joint(n).qposadr[0]) for n in ("base_x", "base_y", "base_yaw")]
+        self._base_dadr = [int(m.joint(n).dofadr[0]) for n in ("base_x", "base_y", "base_yaw")]
+        self._arm_lo = np.array([m.jnt_range[m.joint(f"{s}_{j}").id][0] for s in rm.SIDES for j in rm.ARM_JOINT_NAMES])
+        self._arm_hi = np.array([m.jnt_range[m.joint(f"{s}_{j}").id][1] for s in rm.SIDES for j in rm.ARM_JOINT_NAMES])
+        self._sensor = {
+            (side, kind): (int(m.sensor(f"{side}_imu_{kind}").adr[0]), int(m.sensor(f"{side}_imu_{kind}").dim[0]))
+            for side in rm.SIDES
+            for kind in ("quat", "gyro", "acc")
+        }
+        self._body_names = [m.body(i).name for i in range(m.nbody)]
+        self._free_bodies: list[tuple[str, int]] = [
+            (m.body(int(m.jnt_bodyid[j])).name, int(m.jnt_qposadr[j]))
+            for j in range(m.njnt)
+            if m.jnt_type[j] == self._mj.mjtJoint.mjJNT_FREE
+        ]
+        self._grip_site = {side: int(m.site(f"{side}_grip").id) for side in rm.SIDES}
+
+    def _make_spec(self) -> RobotSpec:
+        lower: list[float] = []
+        upper: list[float] = []
+        for side in range(2):
+            lower += [*self._arm_lo[6 * side : 6 * side + 6], 0.0]
+            upper += [*self._arm_hi[6 * side : 6 * side + 6], 1.0]
+        return RobotSpec(
+            joint_names=JOINT_NAMES,
+            joint_lower=tuple(float(v) for v in lower),
+            joint_upper=tuple(float(v) for v in upper),
+            camera_names=self.cameras,
+            image_shape=self.image_size,
+            dt=DT,
+            max_base_linear=rm.MAX_BASE_LINEAR,
+            max_base_angular=rm.MAX_BASE_ANGULAR,
+        )
+
+    @property
+    def spec(self) -> RobotSpec:
+        return self._spec
+
+    # -- lifecycle ---------------------------------------------------------------------------
+
+    def connect(self) -> None:
+        """Ready the renderer (if rendering); the simulation itself is ready from construction."""
+        self._connected = True
+        if self.render_images and self.cameras:
+            self._ensure_renderer()
+
+    def disconnect(self) -> None:
+        """Release the renderer; safe to call twice."""
+        self._connected = False
+        if self._renderer is not None:
+            try:
+                self._renderer.close()
+            except Exception:
+                log.warning("renderer close failed", exc_info=True)
+            self._renderer = None
+
+    def _ensure_renderer(self) -> CameraRenderer:
+        if self._renderer is None:
+            from hardware.sim.render import CameraRenderer
+
+            self._renderer = CameraRenderer(self.model, *self.image_size)
+        return self._renderer
+
+    def reset(self, seed: int | None = None) -> Observation:
+        """Reset to the start pose and the task's layout for ``seed`` (default: the current seed)."""
+        if seed is not None:
+            self.seed = int(seed)
+        m, d = self.model, self.data
+        self._mj.mj_resetData(m, d)
+        start = rm.start_qpos_arm()
+        for side in rm.SIDES:
+            for j, q in zip((*rm.ARM_JOINT_NAMES, "left_finger", "right_finger"), start):
+                d.qpos[m.joint(f"{side}_{j}").qposadr[0]] = q
+                d.ctrl[m.actuator(f"{side}_{j}").id] = q
+        rng = np.random.default_rng(self.seed)
+        self.task.reset(m, d, rng)
+        self._mj.mj_forward(m, d)
+        self._base_pose = np.array([d.qpos[a] for a in self._base_qadr], dtype=np.float64)
+        self._base_cmd = np.zeros(2)
+        self.step_count = 0
+        return self.observe()
+
+    # -- acting ------------------------------------------------------------------------------
+
+    def act(self, action: Action) -> None:
+        """Apply one control step: arm targets (clipped to the joint ranges), base (v, omega) clamped."""
+        if not isinstance(action, Action):
+            raise ActionError(f"SimRobot.act needs a hardware.interface.Action, got {type(action).__name__}")
+        d = self.data
+        q = action.qpos
+        for side in range(2):
+            arm = np.clip(
+                q[7 * side : 7 * side + 6], self._arm_lo[6 * side : 6 * side + 6], self._arm_hi[6 * side : 6 * side + 6]
+            )
+            for k in range(6):
+                d.ctrl[self._arm_act[6 * side + k]] = arm[k]
+            finger = float(rm.gripper_to_finger(q[7 * side + 6]))
+            la, ra = self._finger_act[side]
+            d.ctrl[la] = finger
+            d.ctrl[ra] = -finger
+        v = float(np.clip(action.base_vel[0], -rm.MAX_BASE_LINEAR, rm.MAX_BASE_LINEAR))
+        w = float(np.clip(action.base_vel[1], -rm.MAX_BASE_ANGULAR, rm.MAX_BASE_ANGULAR))
+        self._base_cmd = np.array([v, w])
+        self._physics(rm.SUBSTEPS)
+        self.step_count += 1
+
+    def _physics(self, n: int) -> None:
+        m, d = self.model, self.data
+        v, w = self._base_cmd
+        bq, bd = self._base_qadr, self._base_dadr
+        for _ in range(n):
+            th = self._base_pose[2]
+            d.qvel[bd[0]] = v * math.cos(th)
+            d.qvel[bd[1]] = v * math.sin(th)
+            d.qvel[bd[2]] = w
+            self._mj.mj_step(m, d)
+            self._base_pose = unicycle_step(self._base_pose, v, w, m.opt.timestep)
+            th = self._base_pose[2]
+            d.qpos[bq[0]], d.qpos[bq[1]], d.qpos[bq[2]] = self._base_pose
+            d.qvel[bd[0]] = v * math.cos(th)
+            d.qvel[bd[1]] = v * math.sin(th)
+            d.qvel[bd[2]] = w
+        self._mj.mj_forward(m, d)
+
+    def stop(self) -> None:
+        """Hold the arms where they are and zero the base. Idempotent; never raises."""
+        try:
+            d = self.data
+            for k, adr in enumerate(self._arm_qadr):
+                d.ctrl[self._arm_act[k]] = float(np.clip(d.qpos[adr], self._arm_lo[k], self._arm_hi[k]))
+            for side in range(2):
+                la, ra = self._finger_act[side]
+                lq, rq = self._finger_qadr[side]
+                d.ctrl[la] = float(np.clip(d.qpos[lq], rm.FINGER_CLOSED, rm.FINGER_OPEN))
+                d.ctrl[ra] = float(np.clip(d.qpos[rq], -rm.FINGER_OPEN, -rm.FINGER_CLOSED))
+            self._base_cmd = np.zeros(2)
+        except Exception:
+            log.exception("SimRobot.stop failed")
+
+    # -- observing ---------------------------------------------------------------------------
+
+    def _sensor_data(self, side: str, kind: str) -> FloatArray:
+        adr, dim = self._sensor[(side, kind)]
+        return np.array(self.data.sensordata[adr : adr + dim], dtype=np.float64)
+
+    def gripper_state(self) -> FloatArray:
+        """Normalised gripper openings (left, right) from the left finger slides."""
+        return np.array([float(rm.finger_to_gripper(self.data.qpos[lq])) for lq, _ in self._finger_qadr])
+
+    def observe(self) -> Observation:
+        """The observation now: proprioception, IMUs, odometry, requested images, privileged state."""
+        d = self.data
+        qpos = np.empty(14)
+        qvel = np.empty(14)
+        effort = np.empty(14)
+        grip = self.gripper_state()
+        for side in range(2):
+            for k in range(6):
+                qpos[7 * side + k] = d.qpos[self._arm_qadr[6 * side + k]]
+                qvel[7 * side + k] = d.qvel[self._arm_dadr[6 * side + k]]
+                effort[7 * side + k] = d.actuator_force[self._arm_act[6 * side + k]]
+            qpos[7 * side + 6] = grip[side]
+            qvel[7 * side + 6] = float(rm.finger_speed_to_gripper(d.qvel[self._finger_dadr[side]]))
+            effort[7 * side + 6] = d.actuator_force[self._finger_act[side][0]]
+        ee_quat = np.stack([canonical_quat(self._sensor_data(s, "quat")) for s in rm.SIDES])
+        ee_gyro = np.stack([self._sensor_data(s, "gyro") for s in rm.SIDES])
+        base_pose = np.array([self._base_pose[0], self._base_pose[1], wrap_angle(self._base_pose[2])])
+        images: dict[str, Any] = {}
+        if self.render_images and self.cameras:
+            images = self._ensure_renderer().render(d, self.cameras)
+        return Observation(
+            t=self.step_count * DT,
+            qpos=qpos,
+            qvel=qvel,
+            effort=effort,
+            ee_quat=ee_quat,
+            ee_gyro=ee_gyro,
+            base_vel=self._base_cmd.copy(),
+            base_pose=base_pose,
+            images=images,
+            sim=self.sim_state(),
+        )
+
+    def sim_state(self) -> SimState:
+        """Privileged state: free-object poses, touching body pairs, extras, then every stage/subtask flag."""
+        m, d = self.model, self.data
+        poses = {name: np.array(d.qpos[adr : adr + 7], dtype=np.float64) for name, adr in self._free_bodies}
+        contacts: set[tuple[str, str]] = set()
+        for i in range(d.ncon):
+            c = d.contact[i]
+            a = self._body_names[m.geom_bodyid[c.geom1]]
+            b = self._body_names[m.geom_bodyid[c.geom2]]
+            if a != b:
+                contacts.add((a, b) if a < b else (b, a))
+        grip = self.gripper_state()
+        extras: dict[str, Any] = {
+            "step": self.step_count,
+            "base_pose": np.array([self._base_pose[0], self._base_pose[1], wrap_angle(self._base_pose[2])]),
+            "grip_pos": {s: np.array(d.site_xpos[self._grip_site[s]]) for s in rm.SIDES},
+            "gripper": {s: float(grip[k]) for k, s in enumerate(rm.SIDES)},
+        }
+        extras.update(self.task.sim_extras(m, d))
+        state = SimState(object_poses=poses, contacts=contacts, extras=extras)
+        flags: dict[str, bool] = {}
+        for stage in self.task.stages():
+            flags[stage.name] = bool(stage.predicate(state))
+        for sub in self.task.subtasks():
+            flags[sub.name] = bool(sub.done(state))
+        state.stages = flags
+        return state
+
+    # -- expert ------------------------------------------------------------------------------
+
+    def rollout_expert(self, max_steps: int | None = None, on_step: StepCallback | None = None) -> ExpertResult:
+        """Run the task's scripted expert from the current state (see ``hardware.sim.rollout``)."""
+        from hardware.sim.rollout import rollout_expert
+
+        return rollout_expert(self, max_steps=max_steps, on_step=on_step)
