@@ -15,7 +15,7 @@ import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import py_trees
@@ -30,6 +30,9 @@ from robomatch_bt.nodes import SkillNode
 from robomatch_bt.safety import SafetyFilter
 from robomatch_bt.transitions import Listener, TransitionEvent, TransitionLog
 from skills.library import SkillLibrary
+
+if TYPE_CHECKING:
+    from planners.base import PlanContext
 
 log = logging.getLogger(__name__)
 
@@ -59,6 +62,22 @@ class FailureContext:
     attempt: int
     """1 for the first replan of this run, 2 for the second, ..."""
     observation: Observation | None = None
+    tree_start_tick: int = 0
+    """The tick at which ``current_tree`` started (0, or the tick of the last replan)."""
+
+    def to_plan_context(self) -> PlanContext:
+        """The planners' ``PlanContext``: the failure located in ``current_tree`` and what it completed."""
+        from planners.base import PlanContext
+
+        done = [s.skill for s in self.completed_subtasks if s.start_tick >= self.tree_start_tick]
+        return PlanContext(
+            reason=self.reason,
+            failed_skill=self.skill,
+            failed_path=self.failed_node_path,
+            completed=done,
+            original=self.current_tree,
+            attempt=self.attempt,
+        )
 
 
 ReplanHook = Callable[[FailureContext], "AnyNode | None"]
@@ -256,6 +275,7 @@ class Executive:
         last_t_change = 0.0
         next_deadline = perf() + dt
         replans = 0
+        tree_start_tick = 0
         while True:
             t0 = perf()
             obs = robot.observe()
@@ -304,6 +324,7 @@ class Executive:
                         instruction=instruction,
                         attempt=replans + 1,
                         observation=obs,
+                        tree_start_tick=tree_start_tick,
                     )
                     new_tree = self.replan(fc)
                     replans += 1
@@ -314,6 +335,7 @@ class Executive:
                 root = build(new_tree, self.library)
                 current_spec = new_tree if not isinstance(new_tree, py_trees.behaviour.Behaviour) else None
                 ctx.last_failure = None
+                tree_start_tick = ctx.tick
                 self._bind(root, ctx, watch)
                 continue
             q_cmd, base_cmd = self._merge(ctx, target)
