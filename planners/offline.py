@@ -10,6 +10,7 @@ validated before it is returned. Anything it cannot do is a ``PlanError`` listin
 from __future__ import annotations
 
 import logging
+import re
 from typing import Any
 
 from planners.base import Image, Plan, PlanContext, PlanError, check_instruction
@@ -17,7 +18,17 @@ from planners.grammar import Intent, parse_instruction
 from planners.recipes import COLOURS, RECIPES, STEP_SKILLS, Recipe, StepSkills
 from planners.replan import remaining_work
 from planners.scene import Scene, parse_scene
-from planners.spec import AnyNode, RetrySpec, SequenceSpec, SkillNodeSpec, problems, skill_names, tree_to_json
+from planners.spec import (
+    AnyNode,
+    ConditionSpec,
+    FallbackSpec,
+    RetrySpec,
+    SequenceSpec,
+    SkillNodeSpec,
+    problems,
+    skill_names,
+    tree_to_json,
+)
 from skills.library import SkillLibrary
 
 log = logging.getLogger(__name__)
@@ -45,15 +56,41 @@ class OfflinePlanner:
         self.replan_retry_attempts = replan_retry_attempts
 
     # -- what it can do --------------------------------------------------------------------------
-    def _resolve(self, step: str, library: SkillLibrary) -> str | None:
-        """The library name for a recipe step (alternatives ``a|b``, optional ``?``); None if absent."""
+    def _resolve(self, step: str, library: SkillLibrary, task: str | None = None) -> str | None:
+        """The library name for a recipe step (alternatives ``a|b``, optional ``?``); None if absent.
+
+        A task-qualified name (``deliver_tool.return_to_start``, how a library keeps two tasks'
+        skills of the same name apart) wins over the plain one.
+        """
         for name in step.rstrip("?").split("|"):
+            if "{k}" in name:
+                if self._series(name, library, task):
+                    return name
+                continue
+            if task is not None and f"{task}.{name}" in library:
+                return f"{task}.{name}"
             if name in library:
                 return name
         return None
 
+    @staticmethod
+    def _series(template: str, library: SkillLibrary, task: str | None) -> list[str]:
+        """Library names of an indexed step (``sort_piece_{k}`` -> sort_piece_1, sort_piece_2, ...), by k."""
+        pattern = re.compile(
+            "^"
+            + ("(?:" + re.escape(f"{task}.") + ")?" if task else "")
+            + r"(\d+)".join(re.escape(part) for part in template.split("{k}"))
+            + "$"
+        )
+        found = [(int(m.group(1)), n) for n in library.names() if (m := pattern.match(n))]
+        return [n for _, n in sorted(found)]
+
     def _missing(self, recipe: Recipe, library: SkillLibrary) -> list[str]:
-        return [s.rstrip("?") for s in recipe.steps if not s.endswith("?") and self._resolve(s, library) is None]
+        return [
+            s.rstrip("?")
+            for s in recipe.steps
+            if not s.endswith("?") and self._resolve(s, library, recipe.name) is None
+        ]
 
     def abilities(self, library: SkillLibrary) -> list[str]:
         """What this planner can do with ``library``, one phrase each with an example."""
@@ -97,11 +134,10 @@ class OfflinePlanner:
             kind = self._disambiguate(intent, scene, notes)
             recipe = self.recipes.get(kind)
             if recipe is None:
-                resolved_return = self._resolve(self.steps.return_to_start, library)
                 if (
                     kind == "return_to_start"
                     and prev_task is not None
-                    and self._resolve(prev_task.steps[-1], library) == resolved_return
+                    and prev_task.steps[-1].rstrip("?").split("|")[0] == self.steps.return_to_start
                 ):
                     notes.append(f"'{intent.text}' is already the last step of {prev_task.name}.")
                     continue
@@ -210,10 +246,14 @@ class OfflinePlanner:
             notes.append(f"For {recipe.name}: {where}.")
         leaves: list[AnyNode] = []
         for i, step in enumerate(recipe.steps):
-            name = self._resolve(step, library)
+            name = self._resolve(step, library, recipe.name)
             if name is None:
                 continue
-            if recipe.per_colour and i == len(recipe.steps) - 1:
+            if "{k}" in name:
+                leaves.extend(self._indexed(name, recipe, intent, scene, library, trouble, notes))
+                if trouble:
+                    return None
+            elif recipe.per_colour and i == len(recipe.steps) - 1:
                 nodes = self._per_colour(name, intent, scene, library, trouble, notes)
                 if nodes is None:
                     return None
@@ -221,6 +261,42 @@ class OfflinePlanner:
             else:
                 leaves.append(self._leaf(name))
         return SequenceSpec(label=recipe.name, children=leaves)
+
+    def _indexed(
+        self,
+        template: str,
+        recipe: Recipe,
+        intent: Intent,
+        scene: Scene | None,
+        library: SkillLibrary,
+        trouble: list[str],
+        notes: list[str],
+    ) -> list[AnyNode]:
+        """Skills numbered per object (``sort_piece_1`` ...): each guarded by the task's success check.
+
+        How many objects are in play varies with the layout, so every numbered skill runs only
+        while the task is not yet done: ``fallback(condition(<task>_success), skill_k)``.
+        """
+        names = self._series(template, library, recipe.name)
+        if intent.colours:
+            trouble.append(
+                f"'{intent.text}' names colours, but the library's skills ({', '.join(names)}) go by object number, "
+                f"not colour; ask for all of them (e.g. '{recipe.example.split(' the ')[0]} the workpieces')"
+            )
+            return []
+        if scene is not None:
+            seen = [b.colour for o in recipe.scene_objects for b in scene.find(o)]
+            counts = ", ".join(f"{seen.count(c)} {c}" for c in dict.fromkeys(seen))
+            notes.append(f"I see about {len(seen)} pieces ({counts}).")
+        guard = f"{recipe.name}_success"
+        if guard not in library.checker_names():
+            notes.append(f"No {guard} checker, so all {len(names)} numbered skills run.")
+            return [self._leaf(n) for n in names]
+        notes.append(f"Each of {', '.join(names)} runs only while {guard} does not hold yet.")
+        return [
+            FallbackSpec(label=f"{n} unless done", children=[ConditionSpec(checker=guard), self._leaf(n)])
+            for n in names
+        ]
 
     def _per_colour(
         self,

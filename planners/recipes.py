@@ -28,7 +28,10 @@ class Recipe:
     scene_objects: tuple[str, ...] = ()
     """Names of ``planners.scene`` objects that show this task's scene (any one suffices)."""
     per_colour: bool = False
-    """Run the (last) step once per colour: named in the instruction, else seen in the scene."""
+    """Run the (last) step once per colour: named in the instruction, else seen in the scene.
+
+    A step ``name_{k}`` is a numbered series instead (``sort_piece_1``, ``sort_piece_2``, ...):
+    all of them run, each only while the task's ``<task>_success`` checker does not hold yet."""
 
 
 MIN_SCORE = 2.0
@@ -70,7 +73,7 @@ RECIPES: tuple[Recipe, ...] = (
         name="sort_workpiece",
         summary="sort the workpieces by colour (all seen, or the colours you name)",
         example="sort the red and blue workpieces",
-        steps=("sort_workpiece",),
+        steps=("sort_piece_{k}|sort_workpiece",),
         cues={"sort": 3, "piece": 2, "bycolour": 1, "colour": 0.5},
         scene_objects=("piece",),
         per_colour=True,

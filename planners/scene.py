@@ -54,7 +54,7 @@ SCENE_OBJECTS: dict[str, ObjectCue] = {
     "cube": ObjectCue(colours=("red",)),
     "peg": ObjectCue(colours=("red",), max_aspect=8.0),
     "socket": ObjectCue(colours=("blue",)),
-    "piece": ObjectCue(colours=("red", "green", "blue", "yellow")),
+    "piece": ObjectCue(colours=("red", "green", "blue", "yellow"), max_area=0.0015, max_aspect=2.5),
     "bin": ObjectCue(colours=("blue",), max_area=0.15),
 }
 """Task object name -> how it looks in ``cam_high``. Tuned on the simulated scenes."""

@@ -1,0 +1,110 @@
+"""``robomatch plan "INSTRUCTION"``: turn an instruction (and a scene image) into a behaviour tree.
+
+The image comes from a PNG (``--image``) or from a simulated task's ``cam_high`` (``--task`` and
+``--seed``). ``--planner offline`` (the default) needs no network; ``--planner vlm`` asks an
+OpenAI-compatible server (``--vlm-url`` / ``ROBOMATCH_VLM_BASE_URL``; the API key only from
+``ROBOMATCH_VLM_API_KEY``, never the command line). Prints the reasoning and the tree, or with
+``--json`` one object ``{"reasoning": ..., "tree": ...}``; a planning failure exits 1 with the
+error on stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser("plan", help="plan a behaviour tree for an instruction (offline grammar or a VLM)")
+    p.add_argument("instruction", help='what the robot should do, e.g. "clean up the trash on the table"')
+    scene = p.add_mutually_exclusive_group()
+    scene.add_argument("--image", default=None, help="scene image (PNG/JPEG) seen from the high camera")
+    scene.add_argument("--task", default=None, help="render the scene of this simulated task (cam_high)")
+    p.add_argument("--seed", type=int, default=0, help="layout seed of --task (default 0)")
+    p.add_argument("--planner", choices=("offline", "vlm"), default="offline", help="which planner (default offline)")
+    p.add_argument("--vlm-url", default=None, help="chat-completions server (default: $ROBOMATCH_VLM_BASE_URL)")
+    p.add_argument("--vlm-model", default=None, help="model name (default: $ROBOMATCH_VLM_MODEL or the server's first)")
+    p.add_argument("--vlm-timeout", type=float, default=60.0, help="seconds per request (default 60)")
+    p.add_argument("--vlm-retries", type=int, default=3, help="validation-feedback rounds (default 3)")
+    p.add_argument(
+        "--skills",
+        default="sim-experts",
+        help="skill library: 'sim-experts' (scripted experts of the simulated tasks + classical skills) or a "
+        "directory of trained skills",
+    )
+    p.add_argument(
+        "--no-scene-check", action="store_true", help="offline: do not refuse tasks whose objects are unseen"
+    )
+    p.add_argument("--out", default=None, help="also write the tree JSON to this file (for robomatch run-tree)")
+    p.add_argument("--json", action="store_true", help='print {"reasoning": ..., "tree": ...} as JSON')
+    p.set_defaults(func=_run)
+
+
+def _library(spec: str) -> Any:
+    from skills.library import SkillLibrary
+
+    if spec == "sim-experts":
+        return SkillLibrary.sim_experts()
+    path = Path(spec)
+    if not path.is_dir():
+        raise ValueError(f"--skills must be 'sim-experts' or a directory of trained skills; {spec!r} is neither")
+    return SkillLibrary.from_directory(path)
+
+
+def _image(args: argparse.Namespace) -> Any:
+    if args.image:
+        import cv2
+
+        bgr = cv2.imread(args.image, cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise ValueError(f"cannot read the image {args.image!r} (expected a PNG or JPEG file)")
+        return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    if args.task:
+        from hardware.sim.robot import SimRobot
+
+        robot = SimRobot(args.task, seed=args.seed, cameras=("cam_high",))
+        try:
+            return robot.observe().images["cam_high"]
+        finally:
+            robot.disconnect()
+    return None
+
+
+def _run(args: argparse.Namespace) -> int:
+    from planners.base import PlanError
+    from planners.spec import tree_to_json
+
+    try:
+        library = _library(args.skills)
+        image = _image(args)
+        if args.planner == "vlm":
+            from planners.vlm import VLMPlanner
+
+            planner: Any = VLMPlanner(
+                base_url=args.vlm_url, model=args.vlm_model, timeout_s=args.vlm_timeout, max_retries=args.vlm_retries
+            )
+        else:
+            from planners.offline import OfflinePlanner
+
+            planner = OfflinePlanner(check_scene=not args.no_scene_check)
+        plan = planner.plan(args.instruction, image, library)
+    except PlanError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    except (ValueError, KeyError, FileNotFoundError, ImportError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if args.out:
+        Path(args.out).write_text(json.dumps({"version": 1, "tree": plan.to_dict()["tree"]}, indent=2) + "\n")
+    if args.json:
+        print(json.dumps(plan.to_dict(), indent=2))
+    else:
+        print("Reasoning:")
+        print(plan.reasoning or "(none given)")
+        print()
+        print("Tree:")
+        print(tree_to_json(plan.tree))
+    return 0
