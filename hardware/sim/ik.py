@@ -159,6 +159,9 @@ class ArmKinematics:
 
         ``frame="base"`` reads ``pos`` and ``quat`` in the base frame at ``base_pose``.
         Damped least squares on MuJoCo's site Jacobian, joint limits enforced at every step.
+        A large change of orientation is approached through intermediate orientations (steps
+        of at most 0.4 rad from the pose at ``q_init``), so the solution stays on the branch
+        nearest ``q_init`` instead of flipping the forearm roll and wrist rotate by pi.
         """
         if side not in rm.SIDES:
             raise ValueError(f"side must be 'left' or 'right', got {side!r}")
@@ -170,9 +173,57 @@ class ArmKinematics:
             target = rm.base_to_world(base_pose, target)
             if target_q is not None:
                 target_q = quat_mul(yaw_quat(float(base_pose[2])), target_q)
-        q = np.array(rm.START_ARM_JOINTS if q_init is None else q_init, dtype=np.float64)
+        q_start = np.clip(
+            np.array(rm.START_ARM_JOINTS if q_init is None else q_init, dtype=np.float64),
+            self._lo[side],
+            self._hi[side],
+        )
+        args = (base_pose, pos_tol, rot_tol, max_iter, damping)
+        # Candidate branches: straight from q_init; through intermediate orientations; and from a
+        # seed with the waist turned towards the target, the forearm roll / wrist rotate at zero and the
+        # wrist level, pitched down or pitched up.
+        seeds = [q_start]
+        if target_q is not None:
+            p0, quat0 = self.fk(side, q_start, base_pose)
+            n = int(math.ceil(quat_angle(quat0, target_q) / 0.4))
+            q = q_start.copy()
+            for k in range(1, n):
+                f = k / n
+                q = self._dls(
+                    side, p0 + f * (target - p0), slerp(quat0, target_q, f), q, base_pose, 1e-2, 5e-2, 50, damping
+                )[0]
+            seeds.append(q)
+        mount = rm.base_to_world(base_pose, rm.arm_mount(side))
+        seed = q_start.copy()
+        seed[0] = math.atan2(target[1] - mount[1], target[0] - mount[0]) - float(base_pose[2])
+        seed[3] = seed[5] = 0.0
+        for wrist in (seed[4], 1.2, -1.2):
+            seed[4] = wrist
+            seeds.append(np.clip(seed, self._lo[side], self._hi[side]))
+        best: IKResult | None = None
+        for seed_q in seeds:
+            q, pos_err, rot_err, it = self._dls(side, target, target_q, seed_q, *args)
+            res = IKResult(
+                q=q, ok=pos_err < pos_tol * 5 and rot_err < rot_tol * 5, pos_err=pos_err, rot_err=rot_err, iterations=it
+            )
+            if best is None or _better(res, best, q_start):
+                best = res
+        assert best is not None
+        return best
+
+    def _dls(
+        self,
+        side: str,
+        target: FloatArray,
+        target_q: FloatArray | None,
+        q: FloatArray,
+        base_pose: Vec,
+        pos_tol: float,
+        rot_tol: float,
+        max_iter: int,
+        damping: float,
+    ) -> tuple[FloatArray, float, float, int]:
         lo, hi = self._lo[side], self._hi[side]
-        q = np.clip(q, lo, hi)
         dofs = self._dadr[side]
         sid = self._site[side]
         d = self.data
@@ -181,6 +232,7 @@ class ArmKinematics:
         cur = np.zeros(4)
         dq_quat = np.zeros(4)
         pos_err = rot_err = float("inf")
+        q = q.copy()
         it = 0
         while it < max_iter:
             it += 1
@@ -209,8 +261,30 @@ class ArmKinematics:
             if step > 0.3:
                 dq *= 0.3 / step
             q = np.clip(q + dq, lo, hi)
-        ok = pos_err < pos_tol * 5 and rot_err < rot_tol * 5
-        return IKResult(q=q, ok=ok, pos_err=pos_err, rot_err=rot_err, iterations=it)
+        return q, pos_err, rot_err, it
+
+
+def _better(a: IKResult, b: IKResult, q_ref: FloatArray) -> bool:
+    """Prefer a solution that meets the tolerances, then the one nearest ``q_ref``, then the smaller error."""
+    if a.ok != b.ok:
+        return a.ok
+    if a.ok:
+        return float(np.abs(a.q - q_ref).sum()) < float(np.abs(b.q - q_ref).sum())
+    return a.pos_err + 0.1 * a.rot_err < b.pos_err + 0.1 * b.rot_err
+
+
+def slerp(a: Vec, b: Vec, s: float) -> FloatArray:
+    """Spherical interpolation between unit quaternions (shortest way), s in [0, 1]."""
+    qa = np.asarray(a, dtype=np.float64)
+    qb = np.asarray(b, dtype=np.float64)
+    dot = float(qa @ qb)
+    if dot < 0:
+        qb, dot = -qb, -dot
+    if dot > 0.9995:
+        out = qa + s * (qb - qa)
+        return out / np.linalg.norm(out)
+    theta = math.acos(dot)
+    return (math.sin((1 - s) * theta) * qa + math.sin(s * theta) * qb) / math.sin(theta)
 
 
 def min_jerk(q0: Vec, q1: Vec, n: int) -> FloatArray:

@@ -43,6 +43,11 @@ class JointPlayer:
     def idle(self) -> bool:
         return not self._queue
 
+    @property
+    def pending(self) -> int:
+        """Steps left in the queue."""
+        return len(self._queue)
+
     def next(self) -> FloatArray:
         """The next target (the held one once the queue is empty)."""
         if self._queue:
@@ -52,6 +57,8 @@ class JointPlayer:
 
 class BaseGoTo:
     """Drives a differential base to a pose: turn towards the goal, drive, turn to the final heading.
+
+    With ``allow_reverse`` a goal behind the base is reached backing up (no turn round first).
 
     Commands are acceleration-limited so that what the grippers hold is not jolted.
     """
@@ -66,7 +73,9 @@ class BaseGoTo:
         pos_tol: float = 0.01,
         yaw_tol: float = 0.01,
         dt: float = 0.02,
+        allow_reverse: bool = False,
     ) -> None:
+        self.allow_reverse = allow_reverse
         self.goal = np.asarray(goal, dtype=np.float64)
         self.max_v, self.max_w = max_v, max_w
         self.dv, self.dw = accel_v * dt, accel_w * dt
@@ -86,11 +95,15 @@ class BaseGoTo:
         self._arrived = False
         bearing = math.atan2(dy, dx)
         e = wrap(bearing - th)
+        sign = 1.0
+        if self.allow_reverse and abs(e) > math.pi / 2:
+            # The goal is behind: back up to it instead of turning round twice.
+            sign, e = -1.0, wrap(e + math.pi)
         # Brake speed that stops within the remaining distance at the acceleration limit.
         v_stop = math.sqrt(2 * (self.dv / 0.02) * dist)
         if abs(e) > 0.15:
             return 0.0, float(np.clip(2.5 * e, -self.max_w, self.max_w))
-        v = min(self.max_v, v_stop, 2.0 * dist) * math.cos(e)
+        v = sign * min(self.max_v, v_stop, 2.0 * dist) * math.cos(e)
         return v, float(np.clip(3.0 * e, -self.max_w, self.max_w))
 
     def done(self, pose: Vec) -> bool:

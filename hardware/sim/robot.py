@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -39,6 +40,17 @@ if TYPE_CHECKING:
     from hardware.sim.rollout import ExpertResult, StepCallback
 
 log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class SimSnapshot:
+    """Everything needed to put a ``SimRobot`` back into one state (``snapshot`` / ``restore``)."""
+
+    physics: FloatArray
+    base_pose: FloatArray
+    base_cmd: FloatArray
+    step_count: int
+    seed: int
 
 
 def wrap_angle(a: float) -> float:
@@ -337,6 +349,28 @@ class SimRobot(RobotBase):
             flags[sub.name] = bool(sub.done(state))
         state.stages = flags
         return state
+
+    # -- snapshots -------------------------------------------------------------------------
+
+    def snapshot(self) -> SimSnapshot:
+        """The complete simulation state (physics, base odometry and command, step count)."""
+        spec = self._mj.mjtState.mjSTATE_INTEGRATION
+        state = np.empty(self._mj.mj_stateSize(self.model, spec))
+        self._mj.mj_getState(self.model, self.data, state, spec)
+        return SimSnapshot(state, self._base_pose.copy(), self._base_cmd.copy(), self.step_count, self.seed)
+
+    def restore(self, snap: SimSnapshot) -> Observation:
+        """Return to a state taken by ``snapshot`` (of a robot running the same task); returns the observation."""
+        spec = self._mj.mjtState.mjSTATE_INTEGRATION
+        if snap.physics.shape[0] != self._mj.mj_stateSize(self.model, spec):
+            raise ValueError("snapshot was taken on a different model (another task?)")
+        self._mj.mj_setState(self.model, self.data, snap.physics, spec)
+        self._mj.mj_forward(self.model, self.data)
+        self._base_pose = snap.base_pose.copy()
+        self._base_cmd = snap.base_cmd.copy()
+        self.step_count = snap.step_count
+        self.seed = snap.seed
+        return self.observe()
 
     # -- expert ------------------------------------------------------------------------------
 

@@ -161,7 +161,6 @@ class CleanTrash(Task):
         bearing = rng.uniform(math.radians(100), math.radians(160)) * rng.choice([-1.0, 1.0])
         mocap = int(model.body("bin").mocapid[0])
         data.mocap_pos[mocap] = (r * math.cos(bearing), r * math.sin(bearing), 0.0)
-        self._bin_pos = np.array(data.mocap_pos[mocap])
 
     def sim_extras(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, Any]:
         return {
@@ -216,7 +215,6 @@ class GraspTrash(SubtaskController):
         self._player: JointPlayer | None = None
         self._left = np.array(rm.START_ARM_JOINTS)
         self._grip_schedule: list[float] = []
-        self._grip = 1.0
 
     def _plan(self, obs: Observation) -> None:
         assert obs.sim is not None
@@ -233,22 +231,24 @@ class GraspTrash(SubtaskController):
         q_lift = self.kin.solve("right", p + np.array([0, 0, 0.15]), quat, q_init=q_grasp, base_pose=pose).q
         q_carry = carry_joints(self.kin, q_lift)
         player = JointPlayer(q0)
-        already = obs.sim.extras["gripper"]["right"] < 0.9
-        player.go(q_above, max_speed=1.2)
-        player.go(q_grasp, max_speed=0.5)
-        n_open = len(player._queue) if not already else 0
-        player.hold(20)
-        player.go(q_lift, max_speed=0.6)
-        player.go(q_carry, max_speed=0.8)
+        holding = all(obs.sim.touching(f, "trash") for f in FINGER_BODIES)
+        schedule: list[float] = []
+        if not holding:
+            if obs.sim.extras["gripper"]["right"] < 0.9:
+                player.hold(15)  # open before moving
+            player.go(q_above, max_speed=1.5)
+            player.go(q_grasp, max_speed=0.8)
+            schedule = [1.0] * player.pending
+            player.hold(15)
+        player.go(q_lift, max_speed=0.8)
+        player.go(q_carry, max_speed=1.0)
         self._player = player
-        # Gripper: open while approaching (and first, if it was closed), close at the bottom, keep closed.
-        self._grip_schedule = [1.0] * n_open + [0.0] * 10_000
-        if already:
-            self._grip_schedule = [1.0] * 15 + self._grip_schedule
-            player._queue = [q0.copy() for _ in range(15)] + player._queue
+        # Gripper: open until at the bottom, then closed for good.
+        self._grip_schedule = schedule
 
     def act(self, obs: Observation) -> Action:
-        if self._player is None:
+        if self._player is None or self._player.idle:
+            # First call, or the plan ran out without the subtask being done: (re)plan from here.
             self._plan(obs)
         assert self._player is not None
         q = self._player.next()
@@ -288,12 +288,14 @@ class MoveToBin(SubtaskController):
             q0 = _arm(obs, "right")
             q_carry = carry_joints(self.kin, q0)
             self._player = JointPlayer(q0)
-            self._player.go(q_carry, max_speed=0.8)
+            self._player.go(q_carry, max_speed=1.0)
             grip_base, _ = self.kin.fk("right", q_carry)
             self._drive = BaseGoTo(bin_goal(obs, grip_base), pos_tol=0.01, yaw_tol=0.02)
         assert self._player is not None
         q = self._player.next()
-        base = self._drive.step(obs.base_pose) if self._player.idle else np.zeros(2)
+        # Drive once the trash is well clear of the table (the arm finishes rising on the way).
+        clear = obs.sim.object_poses["trash"][2] > rm.TABLE_HEIGHT + 0.15
+        base = self._drive.step(obs.base_pose) if clear or self._player.idle else np.zeros(2)
         return _action(self._left, 1.0, q, 0.0, base)
 
 
@@ -318,17 +320,17 @@ class ThrowTrash(SubtaskController):
             b = np.asarray(obs.sim.extras["bin_pos"])
             grip = np.asarray(obs.sim.extras["grip_pos"]["right"])
             drop = (
-                np.array([b[0], b[1], BIN_HEIGHT + 0.15])
+                np.array([b[0], b[1], BIN_HEIGHT + 0.3])
                 if abs(grip[0] - b[0]) < 0.3 and abs(grip[1] - b[1]) < 0.3
                 else grip
             )
             quat = top_down_quat(float(obs.base_pose[2]))
             q_drop = self.kin.solve("right", drop, quat, q_init=q0, base_pose=obs.base_pose).q
             player = JointPlayer(q0)
-            player.go(q_drop, max_speed=0.6)
-            n = len(player._queue)
-            player.hold(40)
-            player.go(q0, max_speed=0.8)
+            player.go(q_drop, max_speed=1.0)
+            n = player.pending
+            player.hold(30)
+            player.go(q0, max_speed=1.0)
             self._player = player
             self._grip = [0.0] * n + [1.0] * 10_000
             self._brake = obs.base_vel.copy()
@@ -354,14 +356,14 @@ class ReturnToStart(SubtaskController):
         assert obs.sim is not None
         if self._drive is None:
             start = np.asarray(obs.sim.extras["start_pose"], dtype=np.float64)
-            self._drive = BaseGoTo(start, pos_tol=0.02, yaw_tol=0.03)
+            self._drive = BaseGoTo(start, pos_tol=0.02, yaw_tol=0.03, allow_reverse=True)
             self._left = JointPlayer(_arm(obs, "left"))
             self._right = JointPlayer(_arm(obs, "right"))
             # Lift clear of the bin first (carry pose), then the start pose.
             q_carry = carry_joints(self.kin, _arm(obs, "right"))
-            self._right.go(q_carry, max_speed=0.8)
-            self._right.go(rm.START_ARM_JOINTS, max_speed=0.8)
-            self._left.go(rm.START_ARM_JOINTS, max_speed=0.8)
+            self._right.go(q_carry, max_speed=1.0)
+            self._right.go(rm.START_ARM_JOINTS, max_speed=1.0)
+            self._left.go(rm.START_ARM_JOINTS, max_speed=1.0)
         assert self._left is not None and self._right is not None
         ql, qr = self._left.next(), self._right.next()
         base = self._drive.step(obs.base_pose)
