@@ -43,6 +43,18 @@ def slerp(q0: FloatArray, q1: FloatArray, u: float) -> FloatArray:
     return (math.sin((1.0 - u) * theta) * a + math.sin(u * theta) * b) / s
 
 
+def quat_to_mat(quat: FloatArray) -> FloatArray:
+    """3x3 rotation matrix of a w-first quaternion."""
+    w, x, y, z = (float(v) for v in np.asarray(quat, dtype=np.float64) / np.linalg.norm(quat))
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
 def smooth(u: float) -> float:
     """Minimum-jerk blend on [0, 1] (zero velocity and acceleration at both ends)."""
     u = min(max(u, 0.0), 1.0)
@@ -233,7 +245,14 @@ class Line(Phase):
         u = smooth(self.k / self.n)
         for side, p0, r0, p1, r1 in self.lines:
             res = ctx.kin.solve(
-                side, p0 + u * (p1 - p0), slerp(r0, r1, u), q_init=ctx.arm(side), base_pose=ctx.base_pose, max_iter=30
+                side,
+                p0 + u * (p1 - p0),
+                slerp(r0, r1, u),
+                q_init=ctx.arm(side),
+                base_pose=ctx.base_pose,
+                max_iter=30,
+                pos_tol=1e-4,
+                rot_tol=1e-3,
             )
             ctx.set_arm(side, res.q)
         return self.k >= self.n
@@ -299,7 +318,14 @@ class Servo(Phase):
             delta *= cap / float(np.linalg.norm(delta))
         p, _ = ctx.commanded_pose(self.side)
         res = ctx.kin.solve(
-            self.side, p + delta, self.quat, q_init=ctx.arm(self.side), base_pose=ctx.base_pose, max_iter=30
+            self.side,
+            p + delta,
+            self.quat,
+            q_init=ctx.arm(self.side),
+            base_pose=ctx.base_pose,
+            max_iter=30,
+            pos_tol=1e-4,
+            rot_tol=1e-3,
         )
         ctx.set_arm(self.side, res.q)
         return self.k >= self.max_steps

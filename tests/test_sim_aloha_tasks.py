@@ -1,0 +1,140 @@
+"""The two ALOHA tasks on the simulated RoboMatch: layouts, stage predicates, scripted experts.
+
+Everything runs on the real MuJoCo model with rendering off (a rollout takes about a second).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco")
+
+from hardware.interface import START_ARM_QPOS, Observation
+from hardware.sim import model as rm
+from hardware.sim.robot import SimRobot
+from hardware.sim.tasks import get_task
+from hardware.sim.tasks.aloha_expert import PhaseController
+from hardware.sim.tasks.insertion import PEG, SOCKET, Insertion
+from hardware.sim.tasks.transfer_cube import CUBE, TransferCube
+
+TASKS = ("transfer_cube", "insertion")
+OBJECTS = {"transfer_cube": (CUBE,), "insertion": (PEG, SOCKET)}
+
+
+def _run_controller(
+    robot: SimRobot, controller: PhaseController, done_name: str, limit: int
+) -> tuple[bool, int, Observation]:
+    """Step one controller alone until its subtask's flag holds; (done, steps, last observation)."""
+    controller.reset()
+    obs = robot.observe()
+    for step in range(limit):
+        assert obs.sim is not None
+        if obs.sim.stages[done_name]:
+            return True, step, obs
+        robot.act(controller.act(obs))
+        obs = robot.observe()
+    assert obs.sim is not None
+    return bool(obs.sim.stages[done_name]), limit, obs
+
+
+@pytest.mark.parametrize("task", TASKS)
+@pytest.mark.parametrize("seed", [0, 7])
+def test_expert_succeeds_with_stages_in_order(task: str, seed: int) -> None:
+    robot = SimRobot(task, seed=seed, render=False)
+    result = robot.rollout_expert()
+    assert result.success, result.to_dict()
+    assert result.steps <= robot.task.max_steps
+    steps = [s.step for s in result.stages]
+    assert all(s is not None for s in steps), result.to_dict()
+    assert steps == sorted(steps), f"stages out of order: {result.to_dict()}"
+    names = [s.name for s in result.subtasks]
+    assert names == [s.name for s in robot.task.subtasks()]
+    assert all(s.done for s in result.subtasks)
+    # The expert switched controllers exactly when the first subtask's predicate first held.
+    assert result.subtasks[0].end == result.stages[1].step
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_stage_predicates_false_at_reset(task: str) -> None:
+    for seed in (0, 1, 2):
+        obs = SimRobot(task, seed=seed, render=False).observe()
+        assert obs.sim is not None
+        assert not any(obs.sim.stages.values()), obs.sim.stages
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_reset_is_deterministic_per_seed(task: str) -> None:
+    a = SimRobot(task, seed=3, render=False)
+    b = SimRobot(task, seed=3, render=False)
+    c = SimRobot(task, seed=4, render=False)
+    for name in OBJECTS[task]:
+        pa, pb, pc = (r.observe().sim.object_poses[name] for r in (a, b, c))  # type: ignore[union-attr]
+        np.testing.assert_array_equal(pa, pb)
+        assert np.linalg.norm(pa[:2] - pc[:2]) > 1e-4
+    # A robot reset to a seed it has seen before is back to that layout (and stays deterministic).
+    first = a.rollout_expert(max_steps=60)
+    a.reset(3)
+    again = a.rollout_expert(max_steps=60)
+    assert first.to_dict() == again.to_dict()
+
+
+def test_spawn_ranges_follow_the_aloha_layout() -> None:
+    """ALOHA's spawn boxes mapped by aloha_to_base: cube and peg on the right, socket on the left."""
+    low_x, high_x = rm.aloha_to_base(0, 0.4)[0], rm.aloha_to_base(0, 0.6)[0]
+    for seed in range(12):
+        cube = SimRobot("transfer_cube", seed=seed, render=False).observe().sim.object_poses[CUBE]  # type: ignore[union-attr]
+        assert low_x <= cube[0] <= high_x and -0.2 <= cube[1] <= 0.0
+        assert cube[2] == pytest.approx(rm.TABLE_HEIGHT + 0.02)
+    for seed in range(6):
+        poses = SimRobot("insertion", seed=seed, render=False).observe().sim.object_poses  # type: ignore[union-attr]
+        assert low_x <= poses[PEG][0] <= high_x and -0.2 <= poses[PEG][1] <= -0.1
+        assert low_x <= poses[SOCKET][0] <= high_x and 0.1 <= poses[SOCKET][1] <= 0.2
+
+
+def test_registry_gives_the_aloha_tasks() -> None:
+    assert isinstance(get_task("transfer_cube"), TransferCube)
+    assert isinstance(get_task("insertion"), Insertion)
+
+
+@pytest.mark.parametrize(
+    ("task", "first", "second"),
+    [("transfer_cube", "grasp_cube", "handover_cube"), ("insertion", "grasp_peg_and_socket", "insert_peg")],
+)
+def test_controllers_run_alone_as_skills(task: str, first: str, second: str) -> None:
+    """The first controller alone reaches its done; then a fresh second controller alone finishes the task."""
+    robot = SimRobot(task, seed=5, render=False)
+    controllers = robot.task.controllers()
+    c1, c2 = controllers[first], controllers[second]
+    assert isinstance(c1, PhaseController) and isinstance(c2, PhaseController)
+    done, steps1, _ = _run_controller(robot, c1, first, limit=250)
+    assert done, f"{first} alone did not reach its done in 250 steps"
+    fresh = robot.task.controllers()[second]
+    assert isinstance(fresh, PhaseController)
+    done, steps2, obs = _run_controller(robot, fresh, second, limit=300)
+    assert done, f"{second} alone did not reach its done in 300 steps"
+    assert obs.sim is not None and robot.task.success(obs.sim)
+
+
+def test_grasp_controller_replans_from_the_state_it_finds() -> None:
+    """Interrupted halfway and reset, the grasp controller plans afresh from where the arm now is."""
+    robot = SimRobot("transfer_cube", seed=11, render=False)
+    grasp = robot.task.controllers()["grasp_cube"]
+    obs = robot.observe()
+    for _ in range(50):
+        robot.act(grasp.act(obs))
+        obs = robot.observe()
+    # Halfway to the cube: the right arm has left its start pose and has not touched anything yet.
+    assert np.abs(obs.qpos[7:13] - START_ARM_QPOS[:6]).max() > 0.2
+    assert obs.sim is not None and not obs.sim.stages["right_touch"]
+    assert isinstance(grasp, PhaseController)
+    done, _, _ = _run_controller(robot, grasp, "grasp_cube", limit=250)
+    assert done
+
+
+def test_controllers_refuse_observations_without_sim_state() -> None:
+    robot = SimRobot("transfer_cube", seed=0, render=False)
+    obs = robot.observe()
+    obs.sim = None
+    with pytest.raises(ValueError, match="privileged"):
+        robot.task.controllers()["grasp_cube"].act(obs)
