@@ -106,3 +106,22 @@ def test_the_vlm_planner_with_the_real_catalogue_and_image(
     assert skill_names(plan.tree) == want
     system = server.requests[0]["body"]["messages"][0]["content"]
     assert all(n in system for n in want) and f"{task}_success" in system
+
+
+@pytest.mark.parametrize("task", [t for t in ("transfer_cube", "sort_workpiece") if t in TASKS])
+def test_an_offline_plan_from_the_scene_runs_to_success(task: str, library: SkillLibrary, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from robomatch_bt.executive import Executive
+
+    seen = SimRobot(task, seed=0, cameras=("cam_high",))
+    try:
+        image = seen.observe().images["cam_high"]
+    finally:
+        seen.disconnect()
+    instruction = get_task(task).instruction
+    plan = OfflinePlanner().plan(instruction, image, library)
+    robot = SimRobot(task, seed=0, render=False)
+    with robot:
+        ex = Executive(robot, library, dt=robot.spec.dt, lockstep=True, log_dir=tmp_path)
+        result = ex.run(plan.tree, instruction=instruction, max_seconds=1.5 * robot.task.max_steps * robot.spec.dt)
+    assert result.status == "SUCCESS", result.reason
+    assert robot.task.success(robot.observe().sim)  # type: ignore[arg-type]
