@@ -52,7 +52,8 @@ def expected(task: str, library: SkillLibrary) -> list[str]:
 @pytest.mark.parametrize("task", TASKS)
 def test_the_scene_parser_finds_each_tasks_objects(task: str, renders: dict[str, np.ndarray]) -> None:
     scene = parse_scene(renders[task])
-    assert scene.table is not None
+    if OBJECTS.get(task):  # deliver_tool starts away from its tables: nothing to look for
+        assert scene.table is not None
     for name in OBJECTS.get(task, []):
         assert scene.has(name), f"{task}: no {name} in {scene.describe()}"
 
