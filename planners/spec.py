@@ -131,6 +131,12 @@ def tree_json_schema() -> dict[str, Any]:
     """The JSON Schema of a tree (for constrained decoding and documentation)."""
     schema: dict[str, Any] = _ADAPTER.json_schema()
     schema.setdefault("title", "TreeSpec")
+    # ``type`` has a default in the models but is the discriminator, so parsing needs it: say so.
+    for definition in schema.get("$defs", {}).values():
+        if "type" in definition.get("properties", {}):
+            required = definition.setdefault("required", [])
+            if "type" not in required:
+                required.insert(0, "type")
     return schema
 
 
