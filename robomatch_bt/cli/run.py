@@ -13,8 +13,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from hardware.interface import RobotBase
-
 EPILOG = """examples:
   robomatch run "please clean up the trash" --task clean_trash --seed 3 --rerun run.rrd
   robomatch run "hand the cube over" --task transfer_cube --json
@@ -96,49 +94,12 @@ def _make_robot(args: argparse.Namespace, render_every_tick: bool) -> tuple[Any,
     return robot, task
 
 
-class _RenderOnDemand(RobotBase):
-    """Renders simulated images only on the ticks someone looks at them (planning, Rerun frames).
-
-    The scripted experts act on privileged state and need no pixels; rendering every tick would
-    make the run several times slower than real time for nothing.
-    """
-
-    def __init__(self, robot: Any, every: int) -> None:
-        self.robot = robot
-        self.every = every
-        self.ticks = 0
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self.robot, name)
-
-    @property
-    def spec(self) -> Any:
-        return self.robot.spec
-
-    def connect(self) -> None:
-        self.robot.connect()
-
-    def observe(self) -> Any:
-        # Tick 0 is the planner's look at the scene; after that every ``every``-th tick.
-        self.robot.render_images = self.ticks == 0 or (self.every > 0 and self.ticks % self.every == 0)
-        return self.robot.observe()
-
-    def act(self, action: Any) -> None:
-        self.robot.act(action)
-        self.ticks += 1
-
-    def stop(self) -> None:
-        self.robot.stop()
-
-    def disconnect(self) -> None:
-        self.robot.disconnect()
-
-
 def run_cli(args: argparse.Namespace) -> int:
     from hardware.interface import Robot
     from planners.base import PlanError
     from planners.spec import TreeSpecError
     from robomatch_bt.command import load_library, make_planner, run_command
+    from robomatch_bt.rendering import RenderEvery
 
     try:
         planner = make_planner(args.planner, args.vlm_url, args.vlm_model)
@@ -160,7 +121,7 @@ def run_cli(args: argparse.Namespace) -> int:
     driven: Robot = robot
     if task is not None and not learned:
         every = 2 if sink is not None else (5 if args.strip else 0)
-        driven = _RenderOnDemand(robot, every=every)  # type: ignore[assignment]
+        driven = RenderEvery(robot, every=every)  # type: ignore[assignment]
     strip = None
     if args.strip:
         from robomatch_bt.filmstrip import FilmStrip
