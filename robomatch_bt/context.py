@@ -77,6 +77,8 @@ class TickContext:
         self.paths: dict[int, str] = {}
         self.last_failure: dict[str, Any] | None = None
         """Path, skill and reason of the most recent skill/condition FAILURE (for replanning)."""
+        self.roster_changed = True
+        """Set when a skill starts or stops, so the executive re-checks which skills share joints."""
         self.stale_reason: str | None = None
         """Set by a skill node whose policy output went stale; the executive's watchdog then trips."""
         self._wall0 = time.monotonic()

@@ -12,8 +12,9 @@ from __future__ import annotations
 import logging
 import time
 import uuid
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from collections import deque
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
@@ -110,13 +111,16 @@ class RunResult(BaseModel):
         return self.model_dump(mode="json")
 
 
-@dataclass
 class _Watch:
-    """Composite / raw behaviours the executive reports transitions for (ours report themselves)."""
+    """Composite / raw behaviours the executive reports transitions for (our leaves report themselves).
 
-    last: dict[int, Status] = field(default_factory=dict)
-    since: dict[int, float] = field(default_factory=dict)
-    running: dict[int, py_trees.behaviour.Behaviour] = field(default_factory=dict)
+    Compared once per tick, after it: a node's final status in a tick is what is logged.
+    """
+
+    def __init__(self) -> None:
+        self.nodes: list[py_trees.behaviour.Behaviour] = []
+        self.last: list[Status] = []
+        self.since: dict[int, float] = {}
 
 
 class Executive:
@@ -239,9 +243,9 @@ class Executive:
 
     def _bind(self, root: py_trees.behaviour.Behaviour, ctx: TickContext, watch: _Watch) -> None:
         ctx.paths = assign_paths(root)
+        watch.nodes.clear()
         watch.last.clear()
         watch.since.clear()
-        watch.running.clear()
         for node in root.iterate():
             bind = getattr(node, "bind", None)
             if callable(bind):
@@ -249,7 +253,8 @@ class Executive:
             if isinstance(node, SkillNode):
                 node.watchdog_s = self.watchdog_s
             if not getattr(node, "self_reporting", False):
-                watch.last[id(node)] = node.status
+                watch.nodes.append(node)
+                watch.last.append(node.status)
 
     def _loop(
         self,
@@ -271,6 +276,7 @@ class Executive:
         dt = self.dt
         perf = time.perf_counter
         target: FloatArray | None = None
+        cmd = np.empty(16)
         last_t = -np.inf
         last_t_change = 0.0
         next_deadline = perf() + dt
@@ -338,8 +344,8 @@ class Executive:
                 tree_start_tick = ctx.tick
                 self._bind(root, ctx, watch)
                 continue
-            q_cmd, base_cmd = self._merge(ctx, target)
-            action = safety.filter_arrays(q_cmd, base_cmd)
+            self._merge(ctx, target, cmd)
+            action = safety.filter_vector(cmd)
             robot.act(action)
             target = action.qpos
             ctx.tick += 1
@@ -356,44 +362,32 @@ class Executive:
                     next_deadline += dt
 
     def _tick(self, root: py_trees.behaviour.Behaviour, ctx: TickContext, watch: _Watch) -> None:
+        _drain(root.tick())
         last = watch.last
-        running = watch.running
-        for node in root.tick():
-            i = id(node)
-            prev = last.get(i)
-            if prev is None:
-                continue  # self-reporting node
+        for k, node in enumerate(watch.nodes):
             cur = node.status
+            prev = last[k]
             if cur is not prev:
+                last[k] = cur
                 self._report(node, prev, cur, ctx, watch)
-        if running:
-            for node in list(running.values()):
-                cur = node.status
-                if cur is not Status.RUNNING:
-                    self._report(node, Status.RUNNING, cur, ctx, watch)
 
     def _report(
         self, node: py_trees.behaviour.Behaviour, prev: Status, cur: Status, ctx: TickContext, watch: _Watch
     ) -> None:
         i = id(node)
-        watch.last[i] = cur
         now = ctx.now()
         duration = None
         if cur is Status.RUNNING:
-            watch.running[i] = node
             watch.since[i] = now
         else:
-            watch.running.pop(i, None)
             start = watch.since.pop(i, None)
             duration = now - start if start is not None else None
-        if prev is Status.INVALID and cur is Status.INVALID:
-            return
         if cur is Status.INVALID and prev is not Status.RUNNING:
-            return  # reset of a finished node
+            return  # reset of a finished node: nothing to report
         ctx.transition(node, prev, cur, reason=node.feedback_message, duration_s=duration)
 
-    def _merge(self, ctx: TickContext, target: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """One command for the robot from the actions the running skills posted this tick.
+    def _merge(self, ctx: TickContext, target: FloatArray, cmd: FloatArray) -> None:
+        """Write into ``cmd`` (16,) one command from the actions the running skills posted this tick.
 
         A skill acting alone commands the whole robot (its action is complete: experts and
         learned policies predict all 16 values). Skills acting together each command only the
@@ -403,18 +397,20 @@ class Executive:
         commands = ctx.commands
         if len(commands) == 1:
             only = commands[0].action
-            return only.qpos.astype(np.float64, copy=True), only.base_vel.astype(np.float64, copy=True)
-        qpos = target.copy()
-        base = np.zeros(2)
-        if len(commands) > 1:
+            cmd[:14] = only.qpos
+            cmd[14:] = only.base_vel
+            return
+        cmd[:14] = target
+        cmd[14:] = 0.0
+        if ctx.roster_changed:
+            ctx.roster_changed = False
             self._warn_overlaps(ctx)
-        for cmd in commands:
-            if cmd.arms == "base":
-                base[:] = cmd.action.base_vel
+        for c in commands:
+            if c.arms == "base":
+                cmd[14:] = c.action.base_vel
             else:
-                sl = ARM_SLICES[cmd.arms]
-                qpos[sl] = cmd.action.qpos[sl]
-        return qpos, base
+                sl = ARM_SLICES[c.arms]
+                cmd[sl] = c.action.qpos[sl]
 
     def _warn_overlaps(self, ctx: TickContext) -> None:
         seen: dict[int, str] = {}
@@ -423,11 +419,16 @@ class Executive:
             for j in idx:
                 other = seen.get(j)
                 if other is not None and other != cmd.node_path:
-                    key = (other, cmd.node_path)
-                    if key not in self._warned_overlap:
-                        self._warned_overlap.add(key)
-                        log.warning("skills at %s and %s command the same joints; the later one wins", *key)
+                    pair = (other, cmd.node_path)
+                    if pair not in self._warned_overlap:
+                        self._warned_overlap.add(pair)
+                        log.warning("skills at %s and %s command the same joints; the later one wins", *pair)
                 seen[j] = cmd.node_path
+
+
+def _drain(ticking: Iterator[py_trees.behaviour.Behaviour]) -> None:
+    """Run a tick generator to its end at C speed."""
+    deque(ticking, maxlen=0)
 
 
 def _percentiles(samples: list[float]) -> dict[str, float]:

@@ -74,6 +74,7 @@ class SkillNode(py_trees.behaviour.Behaviour):
         self.timeout_s = float(timeout_s if timeout_s is not None else skill.spec.timeout_s)
         self.arms = _arms_for(skill, self.args)
         self.ctx: TickContext | None = None
+        self._path = ""
         self._start = 0.0
         self._start_tick = 0
         self._init_error: str | None = None
@@ -86,6 +87,7 @@ class SkillNode(py_trees.behaviour.Behaviour):
 
     def bind(self, ctx: TickContext) -> None:
         self.ctx = ctx
+        self._path = ctx.paths.get(id(self), "")
 
     def _context(self) -> TickContext:
         if self.ctx is None:
@@ -97,6 +99,7 @@ class SkillNode(py_trees.behaviour.Behaviour):
     # -- lifecycle --------------------------------------------------------------------------
     def initialise(self) -> None:
         ctx = self._context()
+        ctx.roster_changed = True
         self._start = ctx.now()
         self._start_tick = ctx.tick
         self._last_output = self._start
@@ -165,7 +168,7 @@ class SkillNode(py_trees.behaviour.Behaviour):
             return self._fail(f"non-finite or malformed action from {self.skill.name!r} blocked: {exc}", check)
         self._last_action = action
         self._last_output = now
-        ctx.post(self.arms, action, ctx.path_of(self))
+        ctx.post(self.arms, action, self._path or ctx.path_of(self))
         return Status.RUNNING
 
     def terminate(self, new_status: Status) -> None:
@@ -175,6 +178,7 @@ class SkillNode(py_trees.behaviour.Behaviour):
         old = self.status
         if new_status is Status.INVALID and old is not Status.RUNNING:
             return  # a finished node reset by its parent: nothing ran
+        ctx.roster_changed = True
         if new_status is Status.INVALID:
             reason, label = "preempted", "INTERRUPTED"
         else:
@@ -208,7 +212,10 @@ class SkillNode(py_trees.behaviour.Behaviour):
 
 
 class ConditionNode(py_trees.behaviour.Behaviour):
-    """SUCCESS when its checker says done, else FAILURE: one verdict per tick, no action."""
+    """SUCCESS when its checker says done, else FAILURE: one verdict per tick, no action.
+
+    A transition is logged when the verdict changes (not on every re-check of a memoryless parent).
+    """
 
     self_reporting = True
 
@@ -226,6 +233,8 @@ class ConditionNode(py_trees.behaviour.Behaviour):
         self.args_dict: dict[str, Any] = self.args.model_dump(mode="json")
         self.ctx: TickContext | None = None
         self._reset_error: str | None = None
+        self._verdict = Status.INVALID
+        """The last verdict reported: re-checks with the same verdict log nothing."""
 
     def bind(self, ctx: TickContext) -> None:
         self.ctx = ctx
@@ -254,8 +263,9 @@ class ConditionNode(py_trees.behaviour.Behaviour):
             except Exception as exc:
                 status, reason = Status.FAILURE, f"checker {self.checker_name!r} raised {type(exc).__name__}: {exc}"
         self.feedback_message = reason
-        if status is not self.status:
+        if status is not self._verdict:
+            previous, self._verdict = self._verdict, status
             if status is Status.FAILURE:
                 ctx.last_failure = {"node_path": ctx.path_of(self), "skill": None, "reason": reason}
-            ctx.transition(self, self.status, status, args=self.args_dict, reason=reason, check=check)
+            ctx.transition(self, previous, status, args=self.args_dict, reason=reason, check=check)
         return status

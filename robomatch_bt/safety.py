@@ -23,7 +23,11 @@ DEFAULT_MAX_GRIPPER_STEP = 0.25
 
 
 class SafetyFilter:
-    """Clamp an action to what the robot may safely do next; count what was changed."""
+    """Clamp an action to what the robot may safely do next; count what was changed.
+
+    Works on one 16-vector (14 joint targets, then base v and omega): per-step limits around the
+    last target sent, intersected with the joint limits and the base speed limits.
+    """
 
     def __init__(
         self,
@@ -35,63 +39,72 @@ class SafetyFilter:
     ) -> None:
         spec = spec or RobotSpec()
         n = spec.n_joints
+        if n != 14:
+            raise ValueError(f"SafetyFilter expects the 14 arm joints of RobotSpec, got {n}")
         if spec.joint_lower and spec.joint_upper:
-            self.lower: FloatArray = spec.lower().copy()
-            self.upper: FloatArray = spec.upper().copy()
+            lower, upper = spec.lower().copy(), spec.upper().copy()
         else:
-            self.lower = np.full(n, -np.inf)
-            self.upper = np.full(n, np.inf)
-        grippers = [i for i in GRIPPER_INDICES if i < n]
-        self.lower[grippers] = np.maximum(self.lower[grippers], 0.0)
-        self.upper[grippers] = np.minimum(self.upper[grippers], 1.0)
-        self.max_step = np.full(n, float(max_joint_step))
-        self.max_step[grippers] = float(max_gripper_step)
+            lower, upper = np.full(n, -np.inf), np.full(n, np.inf)
+        grippers = list(GRIPPER_INDICES)
+        lower[grippers] = np.maximum(lower[grippers], 0.0)
+        upper[grippers] = np.minimum(upper[grippers], 1.0)
         self.max_v = float(max_base_linear if max_base_linear is not None else spec.max_base_linear)
         self.max_w = float(max_base_angular if max_base_angular is not None else spec.max_base_angular)
+        self.lower: FloatArray = np.concatenate([lower, [-self.max_v, -self.max_w]])
+        self.upper: FloatArray = np.concatenate([upper, [self.max_v, self.max_w]])
+        self.max_step: FloatArray = np.full(16, float(max_joint_step))
+        self.max_step[grippers] = float(max_gripper_step)
+        self.max_step[14:] = np.inf  # the base has speed limits, not step limits
         self.clamped_steps = 0
         """Ticks on which at least one value was changed by the filter."""
         self._last: FloatArray | None = None
-        self._lo = np.empty(n)
-        self._hi = np.empty(n)
+        self._lo = np.empty(16)
+        self._hi = np.empty(16)
+        self._d = np.empty(16)
 
     def reset(self, qpos: FloatArray) -> None:
         """Start from the robot's measured joint positions (the first step is limited from here)."""
-        self._last = np.clip(np.asarray(qpos, dtype=np.float64), self.lower, self.upper)
+        q = np.clip(np.asarray(qpos, dtype=np.float64), self.lower[:14], self.upper[:14])
+        self._last = np.concatenate([q, [0.0, 0.0]])
 
     @property
     def last_target(self) -> FloatArray | None:
-        return self._last
+        """The last joint targets sent (14,), or None before the first."""
+        return None if self._last is None else self._last[:14]
 
-    def filter_arrays(self, qpos: FloatArray, base_vel: FloatArray) -> Action:
-        """Filter raw target arrays (modified in place) into a safe ``Action``."""
-        if not (np.isfinite(qpos).all() and np.isfinite(base_vel).all()):
-            raise ActionError("refusing a non-finite command (NaN or inf) at the safety filter")
-        changed = False
+    def filter_vector(self, cmd: FloatArray) -> Action:
+        """Filter a (16,) command (14 joint targets, v, omega) into a new safe ``Action``."""
+        lo, hi = self._lo, self._hi
         last = self._last
+        # (positional ``out`` arguments: keyword parsing costs more than the arithmetic here)
         if last is not None:
-            lo, hi = self._lo, self._hi
-            np.subtract(last, self.max_step, out=lo)
-            np.add(last, self.max_step, out=hi)
-            np.maximum(lo, self.lower, out=lo)
-            np.minimum(hi, self.upper, out=hi)
+            np.subtract(last, self.max_step, lo)
+            np.maximum(lo, self.lower, lo)
+            np.add(last, self.max_step, hi)
+            np.minimum(hi, self.upper, hi)
         else:
             lo, hi = self.lower, self.upper
-        if (qpos < lo).any() or (qpos > hi).any():
-            np.clip(qpos, lo, hi, out=qpos)
-            changed = True
-        v, w = float(base_vel[0]), float(base_vel[1])
-        if abs(v) > self.max_v or abs(w) > self.max_w:
-            base_vel[0] = max(-self.max_v, min(self.max_v, v))
-            base_vel[1] = max(-self.max_w, min(self.max_w, w))
-            changed = True
-        if changed:
+        out = np.minimum(cmd, hi)
+        np.maximum(out, lo, out)
+        # One dot product says both whether anything was clamped and whether cmd was finite:
+        # NaN propagates through minimum/maximum, and an inf leaves an infinite difference.
+        d = self._d
+        np.subtract(out, cmd, d)
+        moved = float(d.dot(d))
+        if not math.isfinite(moved):
+            raise ActionError("refusing a non-finite command (NaN or inf) at the safety filter")
+        if moved > 0.0:
             self.clamped_steps += 1
-        self._last = qpos.copy()
-        return _trusted_action(qpos, base_vel)
+        self._last = out
+        return _trusted_action(out[:14], out[14:])
+
+    def filter_arrays(self, qpos: FloatArray, base_vel: FloatArray) -> Action:
+        """Filter joint targets (14,) and base velocity (2,) into a safe ``Action``."""
+        return self.filter_vector(np.concatenate([qpos, base_vel]))
 
     def __call__(self, action: Action) -> Action:
-        """Filter one ``Action`` (the inputs are not modified)."""
-        return self.filter_arrays(action.qpos.astype(np.float64, copy=True), action.base_vel.astype(np.float64))
+        """Filter one ``Action`` (the input is not modified)."""
+        return self.filter_vector(action.vector())
 
 
 def _trusted_action(qpos: FloatArray, base_vel: FloatArray) -> Action:
