@@ -38,6 +38,12 @@ if TYPE_CHECKING:
 TABLE = "wipe_table"
 SPONGE = "sponge"
 PATCH = "dirty_patch"
+SPOT = "sponge_spot"
+"""A grey disc marking where the sponge lies at the start and must be put back."""
+MEMORY = "wipe_memory"
+"""A geometry-free mocap body whose position stores the task's memory (cleaned cells as bits, picked
+flag), so that the simulator state alone (``mj_resetData``, ``SimRobot.snapshot`` / ``restore``)
+carries it."""
 SPONGE_RADIUS = 0.03
 SPONGE_HALF_HEIGHT = 0.025
 """The sponge is a round pad (a cylinder): its footprint and grasp do not depend on its heading."""
@@ -98,6 +104,35 @@ def wiped_and_back(state: SimState) -> bool:
     return patch_clean(state) and sponge_home(state)
 
 
+def cell_centers(center: np.ndarray) -> np.ndarray:
+    """World (x, y) of every patch cell for a patch centred at ``center``, shape (nx, ny, 2)."""
+    nx, ny = PATCH_CELLS
+    i, j = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
+    return np.stack([center[0] + (i - (nx - 1) / 2) * CELL, center[1] + (j - (ny - 1) / 2) * CELL], axis=-1)
+
+
+def _patch_center(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+    return np.array(data.mocap_pos[int(model.body(PATCH).mocapid[0])][:2], dtype=np.float64)
+
+
+def _read_memory(model: mujoco.MjModel, data: mujoco.MjData) -> tuple[np.ndarray, bool]:
+    """The cleaned cells and the picked-up flag, kept in the memory mocap body's position."""
+    pos = data.mocap_pos[int(model.body(MEMORY).mocapid[0])]
+    n = PATCH_CELLS[0] * PATCH_CELLS[1]
+    half = (n + 1) // 2
+    words = (int(round(float(pos[0]))), int(round(float(pos[1]))))
+    bits = [(words[0] >> k) & 1 for k in range(half)] + [(words[1] >> k) & 1 for k in range(n - half)]
+    return np.array(bits, dtype=bool).reshape(PATCH_CELLS), bool(round(float(pos[2])))
+
+
+def _write_memory(model: mujoco.MjModel, data: mujoco.MjData, cleaned: np.ndarray, picked: bool) -> None:
+    flat = [bool(b) for b in np.asarray(cleaned).ravel()]
+    half = (len(flat) + 1) // 2
+    lo = sum(1 << k for k, b in enumerate(flat[:half]) if b)
+    hi = sum(1 << k for k, b in enumerate(flat[half:]) if b)
+    data.mocap_pos[int(model.body(MEMORY).mocapid[0])] = (float(lo), float(hi), 1.0 if picked else 0.0)
+
+
 class WipeTable(Task):
     """Grasp the sponge, wipe the dirty patch to 90% clean, put the sponge back (right arm)."""
 
@@ -107,10 +142,6 @@ class WipeTable(Task):
     max_steps = 1500
 
     def __init__(self) -> None:
-        self.cleaned = np.zeros(PATCH_CELLS, dtype=bool)
-        self.patch_center = np.array([0.59, -0.08])
-        self.home = np.array([0.54, -0.38])
-        self.picked = False
         self._painted: np.ndarray | None = None
 
     def stages(self) -> list[Stage]:
@@ -142,7 +173,7 @@ class WipeTable(Task):
     def add_to_scene(self, spec: Any) -> None:
         spec.add_table(TABLE, TABLE_CENTER, TABLE_HALF)
         spec.add(
-            f'<body name="{SPONGE}" pos="{self.home[0]:.4g} {self.home[1]:.4g} {REST_Z:.4g}">'
+            f'<body name="{SPONGE}" pos="0.54 -0.38 {REST_Z:.4g}">'
             f'<freejoint name="{SPONGE}_joint"/>'
             f'<geom name="{SPONGE}" type="cylinder" size="{SPONGE_RADIUS} {SPONGE_HALF_HEIGHT}" mass="0.05" '
             f'rgba="0.95 0.85 0.15 1" friction="2 0.03 0.0001" condim="4" contype="{rm.OBJECT}" '
@@ -160,67 +191,61 @@ class WipeTable(Task):
             for i in range(nx)
             for j in range(ny)
         )
+        spec.add(f'<body name="{PATCH}" mocap="true" pos="0.59 -0.08 {rm.TABLE_HEIGHT:.4g}">{cells}</body>')
         spec.add(
-            f'<body name="{PATCH}" mocap="true" pos="{self.patch_center[0]:.4g} {self.patch_center[1]:.4g} '
-            f'{rm.TABLE_HEIGHT:.4g}">{cells}</body>'
+            f'<body name="{SPOT}" mocap="true" pos="0.54 -0.38 {rm.TABLE_HEIGHT:.4g}">'
+            f'<geom type="cylinder" size="{SPONGE_RADIUS + 0.01:.4g} 0.0004" pos="0 0 0.0004" rgba="0.4 0.4 0.45 1" '
+            'contype="0" conaffinity="0"/></body>'
         )
+        spec.add(f'<body name="{MEMORY}" mocap="true" pos="0 0 0"/>')
 
     def reset(self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator) -> None:
         sx, sy = rng.uniform(0.50, 0.58), rng.uniform(-0.42, -0.34)
         px, py = rng.uniform(0.56, 0.62), rng.uniform(-0.12, -0.04)
-        adr = int(model.joint(f"{SPONGE}_joint").qposadr[0])
+        jnt = model.joint(f"{SPONGE}_joint")
+        adr, dadr = int(jnt.qposadr[0]), int(jnt.dofadr[0])
         data.qpos[adr : adr + 7] = [sx, sy, REST_Z, 1.0, 0.0, 0.0, 0.0]
-        data.qvel[int(model.joint(f"{SPONGE}_joint").dofadr[0]) : int(model.joint(f"{SPONGE}_joint").dofadr[0]) + 6] = (
-            0.0
-        )
+        data.qvel[dadr : dadr + 6] = 0.0
         data.mocap_pos[int(model.body(PATCH).mocapid[0])] = [px, py, rm.TABLE_HEIGHT]
-        self.home = np.array([sx, sy])
-        self.patch_center = np.array([px, py])
-        self.cleaned[:] = False
-        self.picked = False
+        data.mocap_pos[int(model.body(SPOT).mocapid[0])] = [sx, sy, rm.TABLE_HEIGHT]
+        _write_memory(model, data, np.zeros(PATCH_CELLS, dtype=bool), False)
         self._painted = None
 
-    def cell_centers(self) -> np.ndarray:
-        """World (x, y) of every patch cell, shape (nx, ny, 2)."""
-        nx, ny = PATCH_CELLS
-        i, j = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
-        return np.stack(
-            [self.patch_center[0] + (i - (nx - 1) / 2) * CELL, self.patch_center[1] + (j - (ny - 1) / 2) * CELL],
-            axis=-1,
-        )
-
-    def _update_cleaning(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+    def _update_cleaning(self, model: mujoco.MjModel, data: mujoco.MjData) -> tuple[np.ndarray, bool]:
+        """Mark the cells under the sponge if it touches the table now; repaint; return (cleaned, picked)."""
+        cleaned, picked = _read_memory(model, data)
         sponge_body = int(model.body(SPONGE).id)
         table_body = int(model.body(TABLE).id)
         touching = False
         for k in range(data.ncon):
             c = data.contact[k]
-            pair = {int(model.geom_bodyid[c.geom1]), int(model.geom_bodyid[c.geom2])}
-            if pair == {sponge_body, table_body}:
+            if {int(model.geom_bodyid[c.geom1]), int(model.geom_bodyid[c.geom2])} == {sponge_body, table_body}:
                 touching = True
                 break
-        if not self.picked and float(data.xpos[sponge_body][2]) > REST_Z + 0.03:
-            self.picked = True
+        picked = picked or float(data.xpos[sponge_body][2]) > REST_Z + 0.03
         if touching:
-            rel = self.cell_centers() - data.xpos[sponge_body][:2]
-            self.cleaned |= np.hypot(rel[..., 0], rel[..., 1]) <= SPONGE_RADIUS
-        if self._painted is None or not np.array_equal(self._painted, self.cleaned):
+            rel = cell_centers(_patch_center(model, data)) - data.xpos[sponge_body][:2]
+            cleaned = cleaned | (np.hypot(rel[..., 0], rel[..., 1]) <= SPONGE_RADIUS)
+        _write_memory(model, data, cleaned, picked)
+        if self._painted is None or not np.array_equal(self._painted, cleaned):
             nx, ny = PATCH_CELLS
             for i in range(nx):
                 for j in range(ny):
-                    model.geom(f"{PATCH}_{i}_{j}").rgba = CLEAN_RGBA if self.cleaned[i, j] else DIRTY_RGBA
-            self._painted = self.cleaned.copy()
+                    model.geom(f"{PATCH}_{i}_{j}").rgba = CLEAN_RGBA if cleaned[i, j] else DIRTY_RGBA
+            self._painted = cleaned.copy()
+        return cleaned, picked
 
     def sim_extras(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, Any]:
         """Cleaning progress (updated here, at every observation) and the layout the expert reads."""
-        self._update_cleaning(model, data)
+        cleaned, picked = self._update_cleaning(model, data)
+        spot = data.mocap_pos[int(model.body(SPOT).mocapid[0])]
         return {
-            "cleaned_fraction": float(self.cleaned.mean()),
-            "cleaned_cells": self.cleaned.copy(),
-            "patch_center": self.patch_center.copy(),
+            "cleaned_fraction": float(cleaned.mean()),
+            "cleaned_cells": cleaned,
+            "patch_center": _patch_center(model, data),
             "patch_size": np.array(PATCH_CELLS, dtype=np.float64) * CELL,
-            "sponge_home": self.home.copy(),
-            "sponge_picked": self.picked,
+            "sponge_home": np.array(spot[:2], dtype=np.float64),
+            "sponge_picked": picked,
             "table_z": rm.TABLE_HEIGHT,
         }
 
