@@ -1,0 +1,134 @@
+"""``robomatch collect``: record scripted-expert demonstrations in simulation as episode files.
+
+Every attempt is a fresh seeded layout; the expert's subtask boundaries become the episodes'
+subtask marks; only successful rollouts are kept, and the summary says how many failed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+EPILOG = """examples:
+  robomatch collect --task clean_trash --episodes 5 --out data/clean_trash
+  robomatch collect --task transfer_cube --episodes 50 --out data/cube --cameras cam_high --image-size 240x320
+  robomatch collect --task clean_trash --episodes 20 --out data/ct --compress jpeg --lerobot data/ct_lerobot
+"""
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    try:
+        h, w = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"image size must look like HxW (e.g. 480x640), got {text!r}") from None
+    if not (0 < h <= 480 and 0 < w <= 640):
+        raise argparse.ArgumentTypeError(f"image size must be at most 480x640, got {text!r}")
+    return h, w
+
+
+def parse_cameras(text: str) -> tuple[str, ...]:
+    from hardware.interface import CAMERA_NAMES
+
+    if text.strip().lower() in ("", "none"):
+        return ()
+    cams = tuple(c.strip() for c in text.split(",") if c.strip())
+    bad = [c for c in cams if c not in CAMERA_NAMES]
+    if bad:
+        raise argparse.ArgumentTypeError(f"unknown camera(s) {bad}; choose from {', '.join(CAMERA_NAMES)} or 'none'")
+    return cams
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "collect",
+        help="record scripted-expert demonstrations in simulation",
+        description=__doc__,
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--task", required=True, help="simulated task name (e.g. clean_trash, transfer_cube)")
+    p.add_argument("--episodes", type=int, required=True, help="number of successful episodes to keep")
+    p.add_argument("--out", required=True, help="directory for episode_XXXXXX.hdf5 files")
+    p.add_argument("--seed", type=int, default=0, help="first layout seed (default 0); attempts use seed, seed+1, ...")
+    p.add_argument(
+        "--cameras",
+        type=parse_cameras,
+        default=None,
+        help="comma-separated cameras to record (default all three; 'none' for no images)",
+    )
+    p.add_argument("--image-size", type=parse_size, default=(480, 640), help="HxW of the images (default 480x640)")
+    p.add_argument("--compress", choices=("none", "jpeg"), default="none", help="image storage (default none)")
+    p.add_argument("--max-attempts", type=int, default=None, help="give up after this many seeds (default 2N+5)")
+    p.add_argument("--max-steps", type=int, default=None, help="step limit per rollout (default: the task's)")
+    p.add_argument("--lerobot", default=None, metavar="DIR", help="also export the episodes as a LeRobot v3.0 dataset")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from hardware.interface import CAMERA_NAMES
+    from hardware.sim.tasks import UnknownTaskError, available_task_names
+    from hardware.teleop.collect import collect
+
+    if args.episodes <= 0:
+        print(f"--episodes must be positive, got {args.episodes}", file=sys.stderr)
+        return 2
+    if args.task not in available_task_names():
+        print(f"unknown task {args.task!r}; available: {', '.join(available_task_names())}", file=sys.stderr)
+        return 2
+    cameras = CAMERA_NAMES if args.cameras is None else args.cameras
+    bar = tqdm(total=args.episodes, desc=f"collect {args.task}", unit="ep", file=sys.stderr)
+    tries = {"failed": 0}
+
+    def on_episode(seed: int, success: bool, steps: int) -> None:
+        if success:
+            bar.update(1)
+        else:
+            tries["failed"] += 1
+        bar.set_postfix(failed=tries["failed"], last_steps=steps)
+
+    try:
+        summary = collect(
+            args.task,
+            args.episodes,
+            args.out,
+            seed=args.seed,
+            cameras=cameras,
+            image_size=args.image_size,
+            compress=args.compress,
+            max_attempts=args.max_attempts,
+            max_steps=args.max_steps,
+            on_episode=on_episode,
+        )
+    except UnknownTaskError as exc:
+        print(str(exc), file=sys.stderr)
+        return 2
+    finally:
+        bar.close()
+    exported = None
+    if args.lerobot and summary.kept:
+        from hardware.lerobot import export_lerobot
+
+        exported = str(export_lerobot(args.out, args.lerobot))
+    result = {
+        "task": args.task,
+        "kept": len(summary.kept),
+        "failed": summary.failed,
+        "failed_seeds": summary.failed_seeds,
+        "out": str(args.out),
+        "episodes": [p.name for p in summary.kept],
+        "lerobot": exported,
+    }
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(f"kept {len(summary.kept)} of {args.episodes} episodes in {args.out}; {summary.failed} rollouts failed")
+        if summary.failed_seeds:
+            print(f"failed seeds: {summary.failed_seeds}")
+        if exported:
+            print(f"LeRobot dataset: {exported}")
+    return 0 if len(summary.kept) == args.episodes else 1
