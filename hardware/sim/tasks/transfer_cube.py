@@ -53,6 +53,11 @@ LIFT_CLEARANCE = 0.005
 MEET = np.array([0.57, 0.0, rm.TABLE_HEIGHT + 0.16])
 """Where the cube is handed over, base frame (m): above the table's centre line."""
 
+LEFT_APERTURE = 0.75
+"""How far the left gripper opens for the take-over: its upper finger then passes between the
+cube's top and the right gripper's body (the two arms do not collide in the model, so the
+expert keeps them apart itself)."""
+
 RIGHT_FINGERS = ("right_left_finger_link", "right_right_finger_link")
 LEFT_FINGERS = ("left_left_finger_link", "left_right_finger_link")
 
@@ -157,7 +162,7 @@ class HandoverCube(PhaseController):
             return p + np.array([0.0, 0.04, 0.0]), q
 
         return [
-            Move({"right": meet_right, "left": left_ready}, grips={"left": OPEN}, speed=0.25),
+            Move({"right": meet_right, "left": left_ready}, grips={"left": LEFT_APERTURE}, speed=0.25),
             Wait(10),
             Line({"left": left_take}, speed=0.06),
             Grip({"left": CLOSED}, ramp=12, hold=10),
