@@ -76,16 +76,15 @@ class SafetyFilter:
         """Filter a (16,) command (14 joint targets, v, omega) into a new safe ``Action``."""
         lo, hi = self._lo, self._hi
         last = self._last
-        # (positional ``out`` arguments: keyword parsing costs more than the arithmetic here)
         if last is not None:
             np.subtract(last, self.max_step, lo)
-            np.maximum(lo, self.lower, lo)
+            np.maximum(lo, self.lower, out=lo)
             np.add(last, self.max_step, hi)
-            np.minimum(hi, self.upper, hi)
+            np.minimum(hi, self.upper, out=hi)
         else:
             lo, hi = self.lower, self.upper
         out = np.minimum(cmd, hi)
-        np.maximum(out, lo, out)
+        np.maximum(out, lo, out=out)
         # One dot product says both whether anything was clamped and whether cmd was finite:
         # NaN propagates through minimum/maximum, and an inf leaves an infinite difference.
         d = self._d
