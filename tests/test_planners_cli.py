@@ -86,3 +86,28 @@ def test_vlm_failure_exits_non_zero(
     code = main(["plan", "clean up", "--planner", "vlm", "--vlm-url", server.url, "--vlm-model", "m"])
     err = capsys.readouterr().err
     assert code == 1 and "HTTP 401" in err and "cli-secret-key-42" not in err
+
+
+def test_a_plan_for_a_task_scene_fits_the_library_run_tree_uses(tmp_path: Path) -> None:
+    from hardware.sim.tasks import available_task_names
+    from planners.spec import problems
+    from skills.library import SkillLibrary
+
+    task = "deliver_tool" if "deliver_tool" in available_task_names() else "clean_trash"
+    out = tmp_path / "tree.json"
+    assert (
+        main(
+            [
+                "plan",
+                "bring the tools to the workbench" if task == "deliver_tool" else "clean up",
+                "--task",
+                task,
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    tree = tree_from_json(out.read_text())
+    assert problems(tree, SkillLibrary.sim_experts([task])) == []
+    assert skill_names(tree)[-1] == "return_to_start"

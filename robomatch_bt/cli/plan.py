@@ -32,8 +32,8 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--skills",
         default="sim-experts",
-        help="skill library: 'sim-experts' (scripted experts of the simulated tasks + classical skills) or a "
-        "directory of trained skills",
+        help="skill library: 'sim-experts' (scripted experts of the simulated tasks + classical skills; with --task "
+        "only that task's, as run-tree uses) or a directory of trained skills",
     )
     p.add_argument(
         "--no-scene-check", action="store_true", help="offline: do not refuse tasks whose objects are unseen"
@@ -43,11 +43,12 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=_run)
 
 
-def _library(spec: str) -> Any:
+def _library(spec: str, task: str | None) -> Any:
+    """The skill library; with ``--task``, only that task's experts (the library ``run-tree`` uses)."""
     from skills.library import SkillLibrary
 
     if spec == "sim-experts":
-        return SkillLibrary.sim_experts()
+        return SkillLibrary.sim_experts([task] if task else None)
     path = Path(spec)
     if not path.is_dir():
         raise ValueError(f"--skills must be 'sim-experts' or a directory of trained skills; {spec!r} is neither")
@@ -78,7 +79,7 @@ def _run(args: argparse.Namespace) -> int:
     from planners.spec import tree_to_json
 
     try:
-        library = _library(args.skills)
+        library = _library(args.skills, args.task)
         image = _image(args)
         if args.planner == "vlm":
             from planners.vlm import VLMPlanner
