@@ -431,7 +431,7 @@ def build_mjcf(scene: Scene | None = None, name: str = "robomatch") -> str:
         '<material name="grid" texture="grid" texrepeat="8 8"/>'
         f"{''.join(scene.assets)}</asset>"
         "<worldbody>"
-        f'<geom name="floor" type="plane" size="20 20 0.1" material="grid" contype="{STATIC}" '
+        f'<geom name="floor" type="plane" size="10 10 1" material="grid" contype="{STATIC}" '
         f'conaffinity="{OBJECT | LINK | PAD}"/>'
         '<light pos="0 0 4" dir="0 0 -1" directional="true" castshadow="false"/>'
         f"{_base_xml()}{''.join(scene.worldbody)}"

@@ -1,9 +1,10 @@
 """Offscreen rendering of the model's cameras, one ``mujoco.Renderer`` per image size.
 
 Creating a renderer costs 0.1-0.3 s, so it is made once per size and reused. Shadows and
-multisampling dominate the software-rendering cost on CPU (FACTS.md: ~15 FPS with them, ~97
+multisampling dominate the cost of software rendering (FACTS.md: ~15 FPS with them, ~97
 without at 480x640), so both are off: the model sets ``offsamples=0`` and ``shadowsize=0``,
-and the scene flag for shadows is cleared here.
+and the scene flags for shadows, reflections, the skybox and haze are cleared here (skybox and
+haze cost another ~30% on llvmpipe and add nothing a policy needs).
 """
 
 from __future__ import annotations
@@ -36,8 +37,12 @@ class CameraRenderer:
         self.height = int(height)
         self.width = int(width)
         self.renderer = mujoco.Renderer(model, height=self.height, width=self.width)
-        self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
-        self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+        self._off = [
+            mujoco.mjtRndFlag.mjRND_SHADOW,
+            mujoco.mjtRndFlag.mjRND_REFLECTION,
+            mujoco.mjtRndFlag.mjRND_SKYBOX,
+            mujoco.mjtRndFlag.mjRND_HAZE,
+        ]
         self.renders = 0
 
     def render(self, data: object, cameras: Iterable[str]) -> dict[str, NDArray[np.uint8]]:
@@ -45,7 +50,8 @@ class CameraRenderer:
         out: dict[str, NDArray[np.uint8]] = {}
         for name in cameras:
             self.renderer.update_scene(data, camera=name)
-            self.renderer.scene.flags[self._mujoco.mjtRndFlag.mjRND_SHADOW] = False
+            for flag in self._off:
+                self.renderer.scene.flags[flag] = False
             out[name] = self.renderer.render().copy()
             self.renders += 1
         return out

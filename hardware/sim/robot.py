@@ -141,6 +141,17 @@ class SimRobot(RobotBase):
             )
         self._base_qadr = [int(m.joint(n).qposadr[0]) for n in ("base_x", "base_y", "base_yaw")]
         self._base_dadr = [int(m.joint(n).dofadr[0]) for n in ("base_x", "base_y", "base_yaw")]
+        self._q14_arm = np.array([7 * side + k for side in range(2) for k in range(6)])
+        self._q14_grip = np.array([6, 13])
+        self._arm_act_idx = np.array(self._arm_act)
+        self._lfinger_act_idx = np.array([a for a, _ in self._finger_act])
+        self._rfinger_act_idx = np.array([b for _, b in self._finger_act])
+        self._lfinger_qadr = np.array([a for a, _ in self._finger_qadr])
+        self._base_q0, self._base_v0 = self._base_qadr[0], self._base_dadr[0]
+        if self._base_qadr != [self._base_q0 + k for k in range(3)] or self._base_dadr != [
+            self._base_v0 + k for k in range(3)
+        ]:
+            raise RuntimeError("the base joints base_x, base_y, base_yaw must be consecutive in the model")
         self._arm_lo = np.array([m.jnt_range[m.joint(f"{s}_{j}").id][0] for s in rm.SIDES for j in rm.ARM_JOINT_NAMES])
         self._arm_hi = np.array([m.jnt_range[m.joint(f"{s}_{j}").id][1] for s in rm.SIDES for j in rm.ARM_JOINT_NAMES])
         self._sensor = {
@@ -227,18 +238,12 @@ class SimRobot(RobotBase):
         """Apply one control step: arm targets (clipped to the joint ranges), base (v, omega) clamped."""
         if not isinstance(action, Action):
             raise ActionError(f"SimRobot.act needs a hardware.interface.Action, got {type(action).__name__}")
-        d = self.data
         q = action.qpos
-        for side in range(2):
-            arm = np.clip(
-                q[7 * side : 7 * side + 6], self._arm_lo[6 * side : 6 * side + 6], self._arm_hi[6 * side : 6 * side + 6]
-            )
-            for k in range(6):
-                d.ctrl[self._arm_act[6 * side + k]] = arm[k]
-            finger = float(rm.gripper_to_finger(q[7 * side + 6]))
-            la, ra = self._finger_act[side]
-            d.ctrl[la] = finger
-            d.ctrl[ra] = -finger
+        ctrl = self.data.ctrl
+        ctrl[self._arm_act_idx] = np.clip(q[self._q14_arm], self._arm_lo, self._arm_hi)
+        finger = rm.gripper_to_finger(q[self._q14_grip])
+        ctrl[self._lfinger_act_idx] = finger
+        ctrl[self._rfinger_act_idx] = -finger
         v = float(np.clip(action.base_vel[0], -rm.MAX_BASE_LINEAR, rm.MAX_BASE_LINEAR))
         w = float(np.clip(action.base_vel[1], -rm.MAX_BASE_ANGULAR, rm.MAX_BASE_ANGULAR))
         self._base_cmd = np.array([v, w])
@@ -246,21 +251,24 @@ class SimRobot(RobotBase):
         self.step_count += 1
 
     def _physics(self, n: int) -> None:
+        """``n`` physics steps with the base on its exact unicycle path.
+
+        The base's planar joints move along the chord of the exact arc at constant velocity for
+        the ``n`` steps (within 3e-5 m of the arc at 0.5 m/s, 1 rad/s), and end exactly on the
+        closed-form pose; the arms feel the base's motion through the joint velocities.
+        """
         m, d = self.model, self.data
-        v, w = self._base_cmd
-        bq, bd = self._base_qadr, self._base_dadr
-        for _ in range(n):
-            th = self._base_pose[2]
-            d.qvel[bd[0]] = v * math.cos(th)
-            d.qvel[bd[1]] = v * math.sin(th)
-            d.qvel[bd[2]] = w
-            self._mj.mj_step(m, d)
-            self._base_pose = unicycle_step(self._base_pose, v, w, m.opt.timestep)
-            th = self._base_pose[2]
-            d.qpos[bq[0]], d.qpos[bq[1]], d.qpos[bq[2]] = self._base_pose
-            d.qvel[bd[0]] = v * math.cos(th)
-            d.qvel[bd[1]] = v * math.sin(th)
-            d.qvel[bd[2]] = w
+        v, w = float(self._base_cmd[0]), float(self._base_cmd[1])
+        q0, v0 = self._base_q0, self._base_v0
+        span = n * m.opt.timestep
+        end = unicycle_step(self._base_pose, v, w, span)
+        chord = (end - self._base_pose) / span
+        d.qpos[q0 : q0 + 3] = self._base_pose
+        d.qvel[v0 : v0 + 3] = chord
+        self._mj.mj_step(m, d, n)
+        self._base_pose = end
+        d.qpos[q0 : q0 + 3] = end
+        d.qvel[v0 : v0 + 3] = chord
         self._mj.mj_forward(m, d)
 
     def stop(self) -> None:
@@ -286,7 +294,7 @@ class SimRobot(RobotBase):
 
     def gripper_state(self) -> FloatArray:
         """Normalised gripper openings (left, right) from the left finger slides."""
-        return np.array([float(rm.finger_to_gripper(self.data.qpos[lq])) for lq, _ in self._finger_qadr])
+        return rm.finger_to_gripper(self.data.qpos[self._lfinger_qadr])
 
     def observe(self) -> Observation:
         """The observation now: proprioception, IMUs, odometry, requested images, privileged state."""
@@ -294,15 +302,12 @@ class SimRobot(RobotBase):
         qpos = np.empty(14)
         qvel = np.empty(14)
         effort = np.empty(14)
-        grip = self.gripper_state()
-        for side in range(2):
-            for k in range(6):
-                qpos[7 * side + k] = d.qpos[self._arm_qadr[6 * side + k]]
-                qvel[7 * side + k] = d.qvel[self._arm_dadr[6 * side + k]]
-                effort[7 * side + k] = d.actuator_force[self._arm_act[6 * side + k]]
-            qpos[7 * side + 6] = grip[side]
-            qvel[7 * side + 6] = float(rm.finger_speed_to_gripper(d.qvel[self._finger_dadr[side]]))
-            effort[7 * side + 6] = d.actuator_force[self._finger_act[side][0]]
+        qpos[self._q14_arm] = d.qpos[self._arm_qadr]
+        qvel[self._q14_arm] = d.qvel[self._arm_dadr]
+        effort[self._q14_arm] = d.actuator_force[self._arm_act_idx]
+        qpos[self._q14_grip] = rm.finger_to_gripper(d.qpos[self._lfinger_qadr])
+        qvel[self._q14_grip] = rm.finger_speed_to_gripper(d.qvel[self._finger_dadr])
+        effort[self._q14_grip] = d.actuator_force[self._lfinger_act_idx]
         ee_quat = np.stack([canonical_quat(self._sensor_data(s, "quat")) for s in rm.SIDES])
         ee_gyro = np.stack([self._sensor_data(s, "gyro") for s in rm.SIDES])
         base_pose = np.array([self._base_pose[0], self._base_pose[1], wrap_angle(self._base_pose[2])])

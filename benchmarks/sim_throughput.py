@@ -1,0 +1,97 @@
+"""Simulated RoboMatch throughput: control steps per second, as a real-time factor (1.0 = 50 steps/s).
+
+    MUJOCO_GL=egl python benchmarks/sim_throughput.py [--task clean_trash] [--steps 500]
+
+Rows: a bare ``mj_step`` loop on the same model (10 physics steps per control step, the
+baseline, run in this process), then ``SimRobot.act`` + ``observe`` with no camera, and with 1
+and 3 cameras at 240x320 and 480x640. Each row prints steps/s, the real-time factor and the
+ratio to the bare baseline, in wall-clock time and in this process's CPU time (on a shared
+machine the CPU-time figure is the steadier one; the renderer's threads count in it). Goals: physics alone >= 50x real time; 3 cameras at 240x320 >= 1x.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+Rate = tuple[float, float]
+"""(control steps per wall-clock second, control steps per second of this process's CPU time)."""
+
+
+def _rates(steps: int, wall0: float, cpu0: float) -> Rate:
+    return steps / (time.perf_counter() - wall0), steps / max(time.process_time() - cpu0, 1e-9)
+
+
+def bare_steps_per_s(model: object, steps: int) -> Rate:
+    import mujoco
+
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    for _ in range(steps):
+        mujoco.mj_step(model, data, 10)
+    return _rates(steps, wall0, cpu0)
+
+
+def robot_steps_per_s(task: str, cameras: tuple[str, ...], size: tuple[int, int], steps: int) -> Rate:
+    import numpy as np
+
+    from hardware.interface import Action
+    from hardware.sim.robot import SimRobot
+
+    robot = SimRobot(task, seed=0, cameras=cameras, image_size=size, render=bool(cameras))
+    robot.connect()
+    obs = robot.observe()
+    target = obs.qpos.copy()
+    # A gentle waving motion so the physics does real work.
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    for k in range(steps):
+        target[0] = 0.3 * np.sin(k / 20)
+        robot.act(Action(qpos=target, base_vel=np.array([0.1, 0.2])))
+        obs = robot.observe()
+    rate = _rates(steps, wall0, cpu0)
+    assert set(obs.images) == set(cameras)
+    robot.disconnect()
+    return rate
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--task", default="clean_trash")
+    parser.add_argument("--steps", type=int, default=500, help="control steps per physics-only row (default 500)")
+    parser.add_argument("--render-steps", type=int, default=60, help="control steps per camera row (default 60)")
+    args = parser.parse_args(argv)
+
+    from hardware.sim.robot import SimRobot
+
+    model = SimRobot(args.task, seed=0, render=False).model
+    bare_steps_per_s(model, 50)  # warm up
+    base = bare_steps_per_s(model, args.steps)
+    three = ("cam_high", "cam_left_wrist", "cam_right_wrist")
+    rows: list[tuple[str, Rate]] = [("bare mj_step x10 (baseline)", base)]
+    rows.append(("SimRobot, physics only", robot_steps_per_s(args.task, (), (240, 320), args.steps)))
+    for size in ((240, 320), (480, 640)):
+        for cams in (("cam_high",), three):
+            label = f"SimRobot, {len(cams)} camera{'s' if len(cams) > 1 else ''} {size[0]}x{size[1]}"
+            rows.append((label, robot_steps_per_s(args.task, cams, size, args.render_steps)))
+    print(
+        f"task {args.task}, MUJOCO_GL={os.environ.get('MUJOCO_GL')}, {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}"
+    )
+    print("wall: control steps per wall-clock second; cpu: per second of this process's CPU time (all its threads)")
+    print(f"{'configuration':<34} {'wall /s':>8} {'x real':>7} {'vs bare':>8} {'cpu /s':>8} {'x real':>7}")
+    for label, (wall, cpu) in rows:
+        print(f"{label:<34} {wall:>8.1f} {wall / 50:>6.1f}x {wall / base[0]:>8.2f} {cpu:>8.1f} {cpu / 50:>6.1f}x")
+    physics = rows[1][1][0] / 50
+    cams3 = rows[3][1][0] / 50
+    print(f"goals (wall): physics >= 50x: {'met' if physics >= 50 else 'NOT met'} ({physics:.1f}x); ", end="")
+    print(f"3 cameras 240x320 >= 1x: {'met' if cams3 >= 1 else 'NOT met'} ({cams3:.2f}x)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
