@@ -138,3 +138,43 @@ def test_controllers_refuse_observations_without_sim_state() -> None:
     obs.sim = None
     with pytest.raises(ValueError, match="privileged"):
         robot.task.controllers()["grasp_cube"].act(obs)
+
+
+def test_grasp_controller_retries_after_losing_the_cube() -> None:
+    """The cube is snatched from between the closed fingers: the controller plans again and grasps it where it lies."""
+    import mujoco
+
+    robot = SimRobot("transfer_cube", seed=2, render=False)
+    grasp = robot.task.controllers()["grasp_cube"]
+    assert isinstance(grasp, PhaseController)
+    done, _, obs = _run_controller(robot, grasp, "right_touch", limit=200)
+    assert done
+    adr = int(robot.model.joint("cube_joint").qposadr[0])
+    dadr = int(robot.model.joint("cube_joint").dofadr[0])
+    moved = obs.sim.object_poses[CUBE][:3] + np.array([-0.08, 0.06, 0.0])  # type: ignore[union-attr]
+    robot.data.qpos[adr : adr + 7] = (*moved, 1.0, 0.0, 0.0, 0.0)
+    robot.data.qvel[dadr : dadr + 6] = 0.0
+    mujoco.mj_forward(robot.model, robot.data)
+    obs = robot.observe()
+    for _ in range(400):
+        assert obs.sim is not None
+        if obs.sim.stages["grasp_cube"]:
+            break
+        robot.act(grasp.act(obs))
+        obs = robot.observe()
+    assert obs.sim is not None and obs.sim.stages["grasp_cube"]
+    assert grasp.plans >= 2
+    assert np.linalg.norm(obs.sim.object_poses[CUBE][:2] - moved[:2]) < 0.03
+
+
+def test_handover_controller_holds_still_without_a_held_cube() -> None:
+    robot = SimRobot("transfer_cube", seed=0, render=False)
+    handover = robot.task.controllers()["handover_cube"]
+    start = robot.observe().qpos.copy()
+    obs = robot.observe()
+    for _ in range(30):
+        action = handover.act(obs)
+        np.testing.assert_allclose(action.qpos[:6], start[:6])
+        np.testing.assert_allclose(action.qpos[7:13], start[7:13])
+        robot.act(action)
+        obs = robot.observe()

@@ -346,7 +346,14 @@ class Wait(Phase):
 
 
 class PhaseController(SubtaskController):
-    """A controller that plans phases from its first observation, plays them, then holds the last command."""
+    """A controller that plans phases from its first observation and plays them.
+
+    Called again after its last phase (its subtask is evidently not done yet: a grasp missed,
+    a peg stuck at the mouth), it plans afresh from the state it now finds, keeping its
+    command, up to ``attempts`` plans in all; after that it holds the last command.
+    """
+
+    attempts: int = 3
 
     def __init__(self) -> None:
         self._kin: ArmKinematics | None = None
@@ -357,6 +364,7 @@ class PhaseController(SubtaskController):
         self._phases: list[Phase] = []
         self._i = 0
         self._begun = False
+        self.plans = 0
 
     @abc.abstractmethod
     def plan(self, ctx: Ctx) -> list[Phase]:
@@ -364,8 +372,14 @@ class PhaseController(SubtaskController):
 
     @property
     def finished(self) -> bool:
-        """True once every phase has run."""
-        return self._ctx is not None and self._i >= len(self._phases)
+        """True once every phase of the last allowed plan has run."""
+        return self._ctx is not None and self._i >= len(self._phases) and self.plans >= self.attempts
+
+    def _replan(self, ctx: Ctx) -> None:
+        self._phases = self.plan(ctx)
+        self._i = 0
+        self._begun = False
+        self.plans += 1
 
     def act(self, obs: Observation) -> Action:
         if obs.sim is None:
@@ -374,9 +388,11 @@ class PhaseController(SubtaskController):
             self._kin = ArmKinematics()
         if self._ctx is None:
             self._ctx = Ctx(self._kin, obs)
-            self._phases = self.plan(self._ctx)
+            self._replan(self._ctx)
         ctx = self._ctx
         ctx.obs = obs
+        if self._i >= len(self._phases) and self.plans < self.attempts:
+            self._replan(ctx)
         if self._i < len(self._phases):
             phase = self._phases[self._i]
             if not self._begun:

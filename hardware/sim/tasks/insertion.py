@@ -231,6 +231,10 @@ class InsertPeg(PhaseController):
     """Both arms: socket mouth to the meeting point, peg tip lined up in front of it, then pushed in."""
 
     def plan(self, ctx: Ctx) -> list[Phase]:
+        assert ctx.obs.sim is not None
+        if not touch_both(ctx.obs.sim):
+            return [Wait(25)]  # Nothing to insert: the grippers do not hold both objects.
+
         def socket_goal(c: Ctx) -> tuple[FloatArray, FloatArray]:
             grip, q = c.commanded_pose("left")
             mouth, _ = socket_mouth(c)

@@ -141,6 +141,10 @@ class HandoverCube(PhaseController):
     """Both arms: the right brings the cube to the meeting point, the left takes it, the right lets go."""
 
     def plan(self, ctx: Ctx) -> list[Phase]:
+        assert ctx.obs.sim is not None
+        if not right_touch(ctx.obs.sim):
+            return [Wait(25)]  # Nothing to hand over: the right gripper does not hold the cube.
+
         def meet_right(c: Ctx) -> tuple[FloatArray, FloatArray]:
             # Keep the cube's offset in the grip: put the cube (not the pinch point) at MEET.
             grip, q = c.commanded_pose("right")
