@@ -216,6 +216,16 @@ class Parsed:
     unmatched: list[str]
     clauses: list[str]
 
+    def hints(self) -> dict[str, list[str]]:
+        """For each unmatched part, the tasks its words point to without naming one clearly."""
+        out: dict[str, list[str]] = {}
+        for part in self.unmatched:
+            words = canonical_words(part)
+            near = [r.name for r in RECIPES if score(words, r) > 0]
+            if near:
+                out[part] = near
+        return out
+
 
 def split_clauses(text: str) -> list[str]:
     """Sentences and ordering words -> clauses in execution order."""

@@ -116,8 +116,10 @@ class OfflinePlanner:
             return self._replan(context.original, context, library, "")
         parsed = parse_instruction(text)
         if parsed.unmatched:
+            vague = [f"{part!r} could be {' or '.join(near)}: name the object" for part, near in parsed.hints().items()]
             raise PlanError(
-                f"I cannot map {', '.join(repr(u) for u in parsed.unmatched)} (in {text!r}) onto any skill I have",
+                f"I cannot map {', '.join(repr(u) for u in parsed.unmatched)} (in {text!r}) onto any skill I have"
+                + (f" ({'; '.join(vague)})" if vague else ""),
                 abilities=self.abilities(library),
             )
         if not parsed.intents:

@@ -121,6 +121,7 @@ class VLMPlanner:
         self.image_max_bytes = image_max_bytes
         self._transport = transport
         self._sleep = sleep
+        self._last_finish = ""
 
     def __repr__(self) -> str:
         key = REDACTED if self._api_key else None
@@ -247,6 +248,10 @@ class VLMPlanner:
         if isinstance(message, dict):
             extra = message.get("reasoning_content") or message.get("reasoning")
             thinking = extra if isinstance(extra, str) else ""
+        try:
+            self._last_finish = str(payload["choices"][0].get("finish_reason") or "")
+        except (AttributeError, TypeError):
+            self._last_finish = ""
         return (content if isinstance(content, str) else ""), thinking
 
     def _resolve_model(self, client: httpx.Client) -> str:
@@ -300,7 +305,11 @@ class VLMPlanner:
                         )
                     tree = self._redact_tree(check_tree(got.tree, library))
                 except (ExtractionError, TreeSpecError) as exc:
-                    last = exc.problems
+                    last = list(exc.problems)
+                    if self._last_finish == "length":
+                        last.append(
+                            f"the reply was cut off at max_tokens ({self.max_tokens}); keep the reasoning short"
+                        )
                     log.warning("reply %d unusable: %s", turn + 1, "; ".join(last)[:500])
                     answer = split_thinking(raw)[1][:8000]
                     messages.append({"role": "assistant", "content": answer})

@@ -105,9 +105,10 @@ class Reply:
     chunked: bool = False
     """Send without Content-Length (the body ends when the connection closes)."""
     reasoning_content: str | None = None
+    finish_reason: str = "stop"
 
 
-def completion(content: str, reasoning_content: str | None = None) -> bytes:
+def completion(content: str, reasoning_content: str | None = None, finish_reason: str = "stop") -> bytes:
     message: dict[str, Any] = {"role": "assistant", "content": content}
     if reasoning_content is not None:
         message["reasoning_content"] = reasoning_content
@@ -116,7 +117,7 @@ def completion(content: str, reasoning_content: str | None = None) -> bytes:
             "id": "chatcmpl-test",
             "object": "chat.completion",
             "model": "test-vlm",
-            "choices": [{"index": 0, "message": message, "finish_reason": "stop"}],
+            "choices": [{"index": 0, "message": message, "finish_reason": finish_reason}],
         }
     ).encode()
 
@@ -168,7 +169,9 @@ class ChatServer:
                 if reply.delay_s:
                     time.sleep(reply.delay_s)
                 data = (
-                    reply.body if reply.body is not None else completion(reply.content or "", reply.reasoning_content)
+                    reply.body
+                    if reply.body is not None
+                    else completion(reply.content or "", reply.reasoning_content, reply.finish_reason)
                 )
                 self._send(reply.status, data, reply.headers, reply.chunked)
 

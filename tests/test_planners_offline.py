@@ -254,3 +254,8 @@ def test_scene_disambiguates_a_close_call() -> None:
     img[110:118, 150:158] = (40, 160, 40)
     plan = PLANNER.plan("clean up the mess on the table", img, LIB)
     assert skill_names(plan.tree) == TASK_SKILLS["clean_trash"]
+
+
+def test_a_vague_instruction_says_what_it_could_mean() -> None:
+    with pytest.raises(PlanError, match="'clean up' could be clean_trash or wipe_table: name the object"):
+        PLANNER.plan("clean up", None, LIB)

@@ -375,3 +375,10 @@ def test_url_and_retry_after_helpers() -> None:
     assert parse_retry_after(None) is None
     assert parse_retry_after("soon") is None
     assert parse_retry_after("Wed, 21 Oct 2015 07:28:00 GMT") == 0.0
+
+
+def test_a_reply_cut_off_at_max_tokens_is_told_so(server: ChatServer, lib) -> None:  # type: ignore[no-untyped-def]
+    server.push(Reply('{"reasoning": "first I will', finish_reason="length"), Reply(tree_reply(CLEAN)))
+    planner(server, max_tokens=64).plan("clean the trash", None, lib)
+    assert "cut off at max_tokens (64)" in server.requests[1]["body"]["messages"][-1]["content"]
+    assert server.requests[0]["body"]["max_tokens"] == 64
