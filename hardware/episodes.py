@@ -140,7 +140,7 @@ class _ImageStream:
         if compress == "jpeg":
             width = max(4096, int(np.prod(shape) // 4))
             self.ds = group.create_dataset(
-                name, shape=(_GROW, width), maxshape=(None, None), dtype=np.uint8, chunks=(1, 8192)
+                name, shape=(_GROW, width), maxshape=(None, None), dtype=np.uint8, chunks=(1, 4096)
             )
         else:
             self.ds = group.create_dataset(
@@ -154,9 +154,8 @@ class _ImageStream:
             data = encode_jpeg(image, self.quality)
             if data.size > self.ds.shape[1]:
                 self.ds.resize(int(data.size * 1.25), axis=1)
-            row = np.zeros(self.ds.shape[1], dtype=np.uint8)
-            row[: data.size] = data
-            self.ds[self.n] = row
+            # only the bytes are written: the zero padding after them is never allocated on disk
+            self.ds[self.n, : data.size] = data
             self.lengths.append(int(data.size))
         else:
             self.ds[self.n] = image

@@ -89,6 +89,20 @@ def test_jpeg_episode_decodes_close_to_the_original(tmp_path: Path) -> None:
         assert f["observations/images/cam_high"].ndim == 2
 
 
+def test_jpeg_episode_is_much_smaller_than_raw(tmp_path: Path) -> None:
+    rng = np.random.default_rng(0)
+    cams = ("cam_high",)
+    sizes = {}
+    for compress in ("none", "jpeg"):
+        with EpisodeWriter(tmp_path / compress, task="t", cameras=cams, compress=compress) as w:  # type: ignore[arg-type]
+            for i in range(30):
+                w.add(make_obs(i, rng, cams, shape=(96, 128)), make_action(rng))
+        sizes[compress] = w.path.stat().st_size
+    raw_images = 30 * 96 * 128 * 3
+    assert sizes["none"] > raw_images
+    assert sizes["jpeg"] < 0.3 * raw_images  # the zero padding of the JPEG rows takes no disk space
+
+
 def test_indices_follow_on_and_low_rate_is_flagged(tmp_path: Path) -> None:
     record(tmp_path, 3)
     path, _, _ = record(tmp_path, 5, dt=1 / 30)
