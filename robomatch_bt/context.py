@@ -77,6 +77,10 @@ class TickContext:
         self.paths: dict[int, str] = {}
         self.last_failure: dict[str, Any] | None = None
         """Path, skill and reason of the most recent skill/condition FAILURE (for replanning)."""
+        self.root: py_trees.behaviour.Behaviour | None = None
+        """The tree being ticked (it changes on a replan)."""
+        self.stop_reason: str | None = None
+        """Why the executive is stopping the whole tree (what preempted skills record)."""
         self.roster_changed = True
         """Set when a skill starts or stops, so the executive re-checks which skills share joints."""
         self.stale_reason: str | None = None

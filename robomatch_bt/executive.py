@@ -185,6 +185,7 @@ class Executive:
         result.transitions_file = str(tlog.path) if tlog.path is not None else None
         tick_s: list[float] = []
         root: py_trees.behaviour.Behaviour | None = None
+        status, reason = "FAILURE", ""
         try:
             root = build(tree, self.library)
             status, reason, root = self._loop(root, spec, ctx, instruction, max_seconds, tick_s, result)
@@ -204,9 +205,11 @@ class Executive:
             status, reason = "FAILURE", f"{type(exc).__name__}: {exc}"
             log.exception("run %s failed with an exception; robot stopped", run_id)
         finally:
-            if root is not None and root.status is Status.RUNNING:
+            running = ctx.root if ctx.root is not None else root
+            if running is not None and running.status is Status.RUNNING:
+                ctx.stop_reason = f"run ended: {reason or 'interrupted'}"
                 try:
-                    root.stop(Status.INVALID)
+                    running.stop(Status.INVALID)
                 except Exception:
                     log.exception("stopping the tree raised")
             self._safe_stop()
@@ -242,6 +245,7 @@ class Executive:
             log.exception("closing the transition log raised")
 
     def _bind(self, root: py_trees.behaviour.Behaviour, ctx: TickContext, watch: _Watch) -> None:
+        ctx.root = root
         ctx.paths = assign_paths(root)
         watch.nodes.clear()
         watch.last.clear()

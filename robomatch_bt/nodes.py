@@ -180,7 +180,7 @@ class SkillNode(py_trees.behaviour.Behaviour):
             return  # a finished node reset by its parent: nothing ran
         ctx.roster_changed = True
         if new_status is Status.INVALID:
-            reason, label = "preempted", "INTERRUPTED"
+            reason, label = ctx.stop_reason or "preempted", "INTERRUPTED"
         else:
             reason, label = self._outcome_reason, new_status.name
         duration = ctx.now() - self._start

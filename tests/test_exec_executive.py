@@ -39,6 +39,15 @@ def test_observe_raising_mid_run_stops_the_robot_and_reports() -> None:
     assert robot.stop_calls == 1
     assert res.ticks == 8
     assert [(s.skill, s.status) for s in res.subtasks] == [("a", "SUCCESS"), ("b", "INTERRUPTED")]
+    assert res.subtasks[1].reason.startswith("run ended: ConnectionError")
+
+
+def test_a_crash_after_a_replan_stops_the_new_tree() -> None:
+    lib = SkillLibrary([make_skill("fails", timeout_s=0.1), make_skill("long")])
+    robot = FakeRobot(fail_observe_at=20)
+    res = Executive(robot, lib, replan=lambda fc: skill("long")).run(skill("fails"))
+    assert res.status == "FAILURE" and res.replans == 1 and robot.stop_calls == 1
+    assert [(s.skill, s.status) for s in res.subtasks] == [("fails", "FAILURE"), ("long", "INTERRUPTED")]
 
 
 def test_keyboard_interrupt_is_interrupted_and_stops() -> None:

@@ -4,7 +4,10 @@ simulated-expert skills, the CLI, and skills that run on any robot."""
 from __future__ import annotations
 
 import json
+import sys
+import types
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -98,3 +101,38 @@ def test_cli_tree_show_and_skills_list(capsys: pytest.CaptureFixture[str]) -> No
     names = [e["name"] for e in json.loads(capsys.readouterr().out)]
     assert names[:4] == CLEAN_TRASH and "move_base" in names
     assert main(["tree", "validate", str(TREE), "--task", "clean_trash"]) == 0
+
+
+def test_run_tree_cli_records_a_video(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    cv2 = pytest.importorskip("cv2")
+    video = tmp_path / "run.mp4"
+    args = ["run-tree", str(TREE), "--task", "clean_trash", "--log-dir", str(tmp_path), "--max-seconds", "0.5"]
+    code = main([*args, "--video", str(video), "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 1 and out["status"] == "FAILURE" and "time limit" in out["reason"]
+    cap = cv2.VideoCapture(str(video))
+    frames = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+    cap.release()
+    assert frames == out["ticks"] == 25
+
+
+def test_skills_cost_prints_the_pvedp_cost_table(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    fake = types.ModuleType("skills.pvedp.cost")
+
+    def cost_table(preset: str) -> list[dict[str, Any]]:
+        if preset != "small":
+            raise KeyError(f"unknown preset {preset!r}; presets: small")
+        return [
+            {"variant": "pvedp", "params": 1234567, "gflops": 2.5},
+            {"variant": "dp", "params": 1000, "gflops": 1.0},
+        ]
+
+    fake.cost_table = cost_table  # type: ignore[attr-defined]
+    monkeypatch.setitem(sys.modules, "skills.pvedp.cost", fake)
+    assert main(["skills", "cost", "--config", "small"]) == 0
+    out = capsys.readouterr().out
+    assert "pvedp" in out and "1,234,567" in out and "2.500" in out
+    assert main(["skills", "cost", "--config", "huge"]) == 1
+    assert "unknown preset" in capsys.readouterr().err
