@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from planners.base import Image, PlanContext, PlanError
-from planners.spec import AnyNode, tree_json_schema, tree_to_json
+from planners.spec import tree_json_schema, tree_to_json
 from skills.library import SkillLibrary
 
 PLAN_SCHEMA_NAME = "robomatch_plan"
@@ -204,8 +204,3 @@ def feedback_message(problems: list[str], library: SkillLibrary) -> dict[str, An
             "Reply again with one corrected JSON object that follows the schema."
         ),
     }
-
-
-def remaining_summary(tree: AnyNode) -> str:
-    """A compact one-line rendering of a tree, for reasoning texts and logs."""
-    return tree_to_json(tree, indent=None)
