@@ -95,10 +95,10 @@ class ScriptedPedals:
 
 def test_teleop_session_in_simulation_records_an_episode_with_marks(tmp_path: Path) -> None:
     from hardware.sim.robot import SimRobot
-    from hardware.teleop.devices import SimCockpit
+    from hardware.teleop.devices import SimLeader
 
     with SimRobot("transfer_cube", seed=0, cameras=("cam_high",), image_size=(48, 64)) as robot:
-        cockpit = SimCockpit(robot.task)
+        cockpit = SimLeader(robot.task)
         session = TeleopSession(
             robot,
             cockpit,

@@ -2,8 +2,9 @@
 
 ``LeaderDevice`` gives both leader arms' joint angles (the gripper as its joint angle, as the
 leader servos report it); ``PedalDevice`` gives both pedal pitches with their ages and the mark
-button. ``SimCockpit`` is both at once, driven by a task's scripted expert: every step it turns
-the expert's action into the leader readings and pedal pitches that would have produced it
+button. ``SimLeader`` is the simulated cockpit (a ``LeaderDevice``, with ``pedal_device()`` for
+the pedals), driven by a task's scripted expert: every step it turns the expert's action into
+the leader readings and pedal pitches that would have produced it
 (through the inverse mappings), so the whole ``TeleopSession`` runs, and is tested, in simulation.
 """
 
@@ -65,8 +66,8 @@ class ObservationDriven(Protocol):
     def feed(self, obs: Observation) -> None: ...
 
 
-class SimCockpit:
-    """Leader arms + pedals played by a scripted expert (``LeaderDevice`` and ``PedalDevice``).
+class SimLeader:
+    """Leader arms (a ``LeaderDevice``) and pedals (``pedal_device()``) played by a scripted expert.
 
     Before the first ``feed`` it performs the ALOHA start-up gesture: it holds the start pose with
     the grippers open for ``gesture_reads`` reads, then closes both grippers. After that every
@@ -116,7 +117,7 @@ class SimCockpit:
     def feed(self, obs: Observation) -> None:
         state = obs.sim
         if state is None:
-            raise ValueError("SimCockpit needs simulated observations (obs.sim is None)")
+            raise ValueError("SimLeader needs simulated observations (obs.sim is None)")
         if not self._started:
             self._started = True
             self._controllers[self._subtasks[0].name].reset()
@@ -158,9 +159,9 @@ class SimCockpit:
 
 
 class SimPedals:
-    """The pedal half of a ``SimCockpit`` as a ``PedalDevice``."""
+    """The pedal half of a ``SimLeader`` as a ``PedalDevice``."""
 
-    def __init__(self, cockpit: SimCockpit) -> None:
+    def __init__(self, cockpit: SimLeader) -> None:
         self.cockpit = cockpit
 
     def connect(self) -> None:

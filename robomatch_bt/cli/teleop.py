@@ -114,7 +114,7 @@ def _run_sim(args: argparse.Namespace) -> int:
     from hardware.interface import CAMERA_NAMES
     from hardware.sim.robot import SimRobot
     from hardware.sim.tasks import available_task_names
-    from hardware.teleop.devices import SimCockpit
+    from hardware.teleop.devices import SimLeader
     from hardware.teleop.session import TeleopSession
 
     if args.task not in available_task_names():
@@ -127,7 +127,7 @@ def _run_sim(args: argparse.Namespace) -> int:
     ) as robot:
         for k in range(args.episodes):
             robot.reset(args.seed + k)
-            cockpit = SimCockpit(robot.task)
+            cockpit = SimLeader(robot.task)
             session = TeleopSession(
                 robot,
                 cockpit,
