@@ -24,7 +24,7 @@ from py_trees.common import Status
 from pydantic import BaseModel, Field
 
 from hardware.interface import DT, FloatArray, Observation, Robot
-from planners.spec import AnyNode
+from planners.spec import AnyNode, TreeSpecError
 from robomatch_bt.compose import build
 from robomatch_bt.context import SubtaskRecord, TickContext, assign_paths
 from robomatch_bt.nodes import SkillNode
@@ -196,11 +196,7 @@ class Executive:
             status, reason = "FAILURE", f"watchdog: {exc}"
             log.error("run %s: %s; robot stopped", run_id, reason)
         except Exception as exc:
-            from planners.spec import TreeSpecError
-
             if isinstance(exc, TreeSpecError) and root is None:
-                self._safe_stop()
-                self._finish_log(tlog, own_log)
                 raise
             status, reason = "FAILURE", f"{type(exc).__name__}: {exc}"
             log.exception("run %s failed with an exception; robot stopped", run_id)
@@ -213,6 +209,8 @@ class Executive:
                 except Exception:
                     log.exception("stopping the tree raised")
             self._safe_stop()
+            for listener in self.listeners:
+                tlog.remove_listener(listener)
             self._finish_log(tlog, own_log)
         result.status = status  # type: ignore[assignment]
         result.reason = reason

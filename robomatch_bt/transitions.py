@@ -110,6 +110,11 @@ class TransitionLog:
     def add_listener(self, listener: Listener) -> None:
         self._listeners.append(listener)
 
+    def remove_listener(self, listener: Listener) -> None:
+        """Remove one registration of ``listener`` (no error when it is not registered)."""
+        if listener in self._listeners:
+            self._listeners.remove(listener)
+
     def emit(self, event: TransitionEvent) -> None:
         """Record one event: memory, file (written and flushed now), then listeners."""
         if self._keep:

@@ -209,6 +209,16 @@ def test_a_broken_listener_does_not_stop_the_run() -> None:
     assert res.status == "SUCCESS"
 
 
+def test_listeners_on_a_shared_log_are_not_registered_twice() -> None:
+    got: list[TransitionEvent] = []
+    tlog = TransitionLog(None)
+    ex = Executive(FakeRobot(), lib_ab(), log=tlog, listeners=[got.append])
+    ex.run(skill("a"))
+    first = len(got)
+    ex.run(skill("a"))
+    assert first > 0 and len(got) == 2 * first == len(tlog.events)
+
+
 def test_log_dir_gives_one_file_per_run(tmp_path: Path) -> None:
     ex = Executive(FakeRobot(), lib_ab(), log_dir=tmp_path)
     r1, r2 = ex.run(skill("a")), ex.run(skill("a"))
