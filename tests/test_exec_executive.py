@@ -214,9 +214,9 @@ def test_listeners_on_a_shared_log_are_not_registered_twice() -> None:
     tlog = TransitionLog(None)
     ex = Executive(FakeRobot(), lib_ab(), log=tlog, listeners=[got.append])
     ex.run(skill("a"))
-    first = len(got)
     ex.run(skill("a"))
-    assert first > 0 and len(got) == 2 * first == len(tlog.events)
+    ex.run(skill("a"))
+    assert len(tlog.events) >= 3 and [e.seq for e in got] == [e.seq for e in tlog.events]  # each event once
 
 
 def test_log_dir_gives_one_file_per_run(tmp_path: Path) -> None:
