@@ -215,6 +215,8 @@ class Parsed:
     intents: list[Intent]
     unmatched: list[str]
     clauses: list[str]
+    negated: list[str] = field(default_factory=list)
+    """Clauses that say what not to do; the grammar plans only what to do, so these are refused."""
 
     def hints(self) -> dict[str, list[str]]:
         """For each unmatched part, the tasks its words point to without naming one clearly."""
@@ -409,11 +411,18 @@ def parse_instruction(text: str) -> Parsed:
     clauses = split_clauses(norm)
     intents: list[Intent] = []
     unmatched: list[str] = []
+    negated: list[str] = []
     for clause in clauses:
+        if _NEGATION.search(clause):
+            negated.append(clause)
+            continue
         got, missed = parse_clause(clause)
         intents.extend(got)
         unmatched.extend(missed)
-    return Parsed(intents=merge(intents), unmatched=unmatched, clauses=clauses)
+    return Parsed(intents=merge(intents), unmatched=unmatched, clauses=clauses, negated=negated)
+
+
+_NEGATION = re.compile(r"\b(?:not|never|don't|dont|do not|no need to|avoid|stop|skip)\b|n't\b")
 
 
 STEP_KINDS = ("move_base", "home_arms", "open_gripper", "return_to_start")

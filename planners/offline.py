@@ -115,6 +115,12 @@ class OfflinePlanner:
         if context is not None and context.original is not None:
             return self._replan(context.original, context, library, "")
         parsed = parse_instruction(text)
+        if parsed.negated:
+            raise PlanError(
+                f"I plan only what to do, not what to avoid: {', '.join(repr(c) for c in parsed.negated)} "
+                "says what not to do; leave it out and name the tasks to do",
+                abilities=self.abilities(library),
+            )
         if parsed.unmatched:
             vague = [f"{part!r} could be {' or '.join(near)}: name the object" for part, near in parsed.hints().items()]
             raise PlanError(

@@ -259,3 +259,11 @@ def test_scene_disambiguates_a_close_call() -> None:
 def test_a_vague_instruction_says_what_it_could_mean() -> None:
     with pytest.raises(PlanError, match="'clean up' could be clean_trash or wipe_table: name the object"):
         PLANNER.plan("clean up", None, LIB)
+
+
+@pytest.mark.parametrize(
+    "instruction", ["don't clean the trash", "hand the cube over but do not wipe the table", "never sort the pieces"]
+)
+def test_negations_are_refused_not_ignored(instruction: str) -> None:
+    with pytest.raises(PlanError, match="not what to avoid"):
+        PLANNER.plan(instruction, None, LIB)
