@@ -178,3 +178,30 @@ def test_handover_controller_holds_still_without_a_held_cube() -> None:
         np.testing.assert_allclose(action.qpos[7:13], start[7:13])
         robot.act(action)
         obs = robot.observe()
+
+
+def test_stage_predicates_on_hand_made_states() -> None:
+    """The documented meaning of the stages, on states built by hand (no simulation)."""
+    from hardware.interface import SimState
+    from hardware.sim.tasks import insertion, transfer_cube
+
+    air = np.array([0.6, 0.0, rm.TABLE_HEIGHT + 0.15, 1.0, 0.0, 0.0, 0.0])
+    on_table = np.array([0.6, 0.0, rm.TABLE_HEIGHT + 0.02, 1.0, 0.0, 0.0, 0.0])
+    both = {("cube", "left_left_finger_link"), ("cube", "right_right_finger_link")}
+    assert not transfer_cube.handover(SimState(object_poses={CUBE: air}, contacts=both))  # the right still holds it
+    left_only = {("cube", "left_left_finger_link")}
+    assert transfer_cube.handover(SimState(object_poses={CUBE: air}, contacts=left_only))
+    # Resting on the table (contact) or on the floor (low) is never "off the table".
+    assert not transfer_cube.handover(SimState(object_poses={CUBE: on_table}, contacts=left_only | {("cube", "table")}))
+    floor = np.array([0.6, 0.0, 0.02, 1.0, 0.0, 0.0, 0.0])
+    assert not transfer_cube.handover(SimState(object_poses={CUBE: floor}, contacts=left_only))
+
+    socket = np.array([0.56, 0.04, 0.9, 1.0, 0.0, 0.0, 0.0])
+    inside = np.array([0.56, 0.04 - 0.06 - 0.06 + 0.01, 0.9, 1.0, 0.0, 0.0, 0.0])  # tip 1 cm past the mouth
+    outside = inside - np.array([0.0, 0.02, 0.0, 0.0, 0.0, 0.0, 0.0])
+    beside = inside + np.array([0.03, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    for peg, expected in ((inside, True), (outside, False), (beside, False)):
+        state = SimState(object_poses={PEG: peg, SOCKET: socket})
+        assert insertion.peg_in_socket(state) is expected
+    assert insertion.pin_touched(SimState(extras={insertion.PIN_DISTANCE: -0.001}))
+    assert not insertion.pin_touched(SimState(extras={insertion.PIN_DISTANCE: 0.01}))
