@@ -201,6 +201,8 @@ class Intent:
     colours: list[str] = field(default_factory=list)
     rivals: list[str] = field(default_factory=list)
     """Other recipes that scored close to this one (for scene-based disambiguation)."""
+    tied: list[str] = field(default_factory=list)
+    """Rivals that scored exactly as high: without the scene to decide, the piece is ambiguous."""
     scores: dict[str, float] = field(default_factory=dict)
 
     @property
@@ -328,8 +330,9 @@ def _task_intent(piece: str, words: list[str]) -> Intent | None:
     if scores[best] < MIN_SCORE:
         return None
     rivals = [k for k, v in scores.items() if k != best and v >= MIN_SCORE and scores[best] - v < 1.0]
+    tied = [k for k in rivals if scores[k] == scores[best]]
     colours = [w for w in words if w in COLOURS]
-    return Intent(kind=best, text=piece, colours=colours, rivals=rivals, scores=scores)
+    return Intent(kind=best, text=piece, colours=colours, rivals=rivals, tied=tied, scores=scores)
 
 
 def _content(words: list[str]) -> list[str]:

@@ -140,6 +140,10 @@ class OfflinePlanner:
         prev_task: Recipe | None = None
         for intent in parsed.intents:
             kind = self._disambiguate(intent, scene, notes)
+            if kind == intent.kind and intent.tied:
+                options = " or ".join([intent.kind, *intent.tied])
+                trouble.append(f"'{intent.text}' could be {options}; name the task's objects (or give a scene image)")
+                continue
             recipe = self.recipes.get(kind)
             if recipe is None:
                 if (

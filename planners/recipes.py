@@ -165,7 +165,7 @@ SYNONYMS: dict[str, tuple[str, ...]] = {
         "according to colour",
         "according to color",
     ),
-    "deliver": ("bring", "fetch", "carry", "transport", "take", "hand me", "get"),
+    "deliver": ("bring", "fetch", "carry", "transport", "take", "hand me", "pass me", "give me", "get"),
     "tool": ("toolkit", "tool kit", "equipment", "instrument"),
     "screw": ("bolt", "screwdriver"),
     "pouch": ("bag", "sack", "pack"),

@@ -86,7 +86,7 @@ class VLMPlanner:
         backoff_max_s: float = 16.0,
         retry_after_max_s: float = 30.0,
         max_reply_bytes: int = 1_000_000,
-        max_tokens: int = 4096,
+        max_tokens: int = 8192,
         temperature: float = 0.0,
         use_response_format: bool = True,
         image_max_side: int = 768,

@@ -62,6 +62,7 @@ PHRASINGS: list[tuple[str, str]] = [
     ("deliver_tool", "get me the screws and the bag, then come back"),
     ("deliver_tool", "go to the tool table, grab the screw and the pouch, take them to the work bench and come back"),
     ("deliver_tool", "carry the tool kit over to the bench"),
+    ("deliver_tool", "pass me the tools"),
 ]
 
 
@@ -267,3 +268,8 @@ def test_a_vague_instruction_says_what_it_could_mean() -> None:
 def test_negations_are_refused_not_ignored(instruction: str) -> None:
     with pytest.raises(PlanError, match="not what to avoid"):
         PLANNER.plan(instruction, None, LIB)
+
+
+def test_an_exact_tie_between_tasks_is_ambiguous_without_a_scene() -> None:
+    with pytest.raises(PlanError, match="could be clean_trash or transfer_cube"):
+        PLANNER.plan("throw the cube away", None, LIB)
