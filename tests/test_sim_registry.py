@@ -46,3 +46,17 @@ def test_listing_names_does_not_import_mujoco() -> None:
     code = "import sys; from hardware.sim import tasks; tasks.task_names(); print('mujoco' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
     assert out.stdout.strip() == "False"
+
+
+def test_package_exports_load_on_first_use() -> None:
+    code = (
+        "import sys, hardware.sim as s; light = 'mujoco' not in sys.modules; "
+        "from hardware.sim import SimRobot, rollout_expert, ArmKinematics, Scene; "
+        "print(light, SimRobot.__name__, callable(rollout_expert), Scene.__name__)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
+    assert out.stdout.split() == ["True", "SimRobot", "True", "Scene"]
+    import hardware.sim
+
+    with pytest.raises(AttributeError, match="no attribute 'Nope'"):
+        hardware.sim.Nope  # noqa: B018

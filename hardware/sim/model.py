@@ -335,7 +335,7 @@ def _arm_xml(side: str) -> str:
             f'<body name="{p}{finger.body}" pos="{_f(finger.pos)}">'
             f'<inertial pos="{PAD_X} 0 0" mass="{finger.mass}" diaginertia="1e-5 1e-5 1e-5"/>'
             f"{joint(finger, slide=True)}"
-            f'<geom type="box" size="0.025 0.004 0.014" pos="{PAD_X - 0.005} {-inward * 0.0:.4g} 0" rgba="0.3 0.3 0.3 1" {vis}/>'
+            f'<geom type="box" size="0.025 0.004 0.014" pos="{PAD_X - 0.005} 0 0" rgba="0.3 0.3 0.3 1" {vis}/>'
             f'<geom name="{p}{finger.body}_pad" type="box" size="{_f(PAD_HALF)}" '
             f'pos="{PAD_X} {inward * PAD_INSET:.6g} 0" rgba="0.9 0.9 0.9 1" contype="{PAD}" '
             f'conaffinity="{STATIC | OBJECT}" condim="4" friction="1 0.005 0.0001" solimp="2 1 0.01" solref="0.01 1"/>'
