@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+import time
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +23,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 class CountingRobot(RobotBase):
     """A minimal in-memory robot that records what it was told (for exit-path checks)."""
 
-    def __init__(self) -> None:
+    def __init__(self, observe_s: float = 0.0, wall_clock: bool = False) -> None:
+        self.observe_s = observe_s
+        self.wall_clock = wall_clock
         self.rng = np.random.default_rng(0)
         self.steps = 0
         self.actions: list[Action] = []
@@ -37,7 +40,12 @@ class CountingRobot(RobotBase):
 
     def observe(self) -> Observation:
         self.steps += 1
-        return make_obs(self.steps, self.rng)
+        if self.observe_s:
+            time.sleep(self.observe_s)
+        obs = make_obs(self.steps, self.rng)
+        if self.wall_clock:
+            obs.t = time.monotonic()
+        return obs
 
     def act(self, action: Action) -> None:
         self.actions.append(action)
@@ -191,3 +199,24 @@ def test_every_exit_path_stops_the_robot_and_keeps_a_partial(tmp_path: Path) -> 
     assert robot.stops >= 1 and not leader.connected
     assert list_episodes(tmp_path) == []
     assert [p.name for p in tmp_path.iterdir()] == ["episode_000000.hdf5.partial"]
+
+
+@pytest.mark.parametrize(("observe_s", "low"), [(0.0, False), (0.035, True)])
+def test_realtime_session_keeps_50_hz_or_flags_the_episode(tmp_path: Path, observe_s: float, low: bool) -> None:
+    robot = CountingRobot(observe_s=observe_s, wall_clock=True)
+    session = TeleopSession(
+        robot,
+        ScriptedLeader(close_after=0),
+        None,
+        tmp_path,
+        task="t",
+        realtime=True,
+        should_stop=lambda: len(robot.actions) >= 25,
+    )
+    result = session.record_episode(startup=False)
+    with EpisodeReader(result.path) as r:  # type: ignore[arg-type]
+        assert r.meta["low_rate"] is low
+        if low:
+            assert r.meta["mean_rate_hz"] < 42.0 and result.overruns > 10
+        else:
+            assert r.meta["mean_rate_hz"] == pytest.approx(50.0, rel=0.1)

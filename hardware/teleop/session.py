@@ -93,14 +93,16 @@ class TeleopSession:
 
     # start-up ------------------------------------------------------------------------------
 
-    def _tick(self, next_t: float) -> float:
-        """Wait for the next period in real time; returns the following deadline."""
+    def _tick(self, deadline: float) -> float:
+        """In real time, sleep until ``deadline``; returns the deadline the next period counts from
+        (now, if the loop fell more than a period behind: no burst of catch-up steps)."""
         if not self.realtime:
-            return next_t
-        delay = next_t - time.monotonic()
-        if delay > 0:
-            time.sleep(delay)
-        return max(next_t + self.period, time.monotonic() - self.period)
+            return deadline
+        now = time.monotonic()
+        if deadline > now:
+            time.sleep(deadline - now)
+            return deadline
+        return now if now - deadline > self.period else deadline
 
     def move_to_start(self) -> None:
         """Glide the followers from where they are to the start pose over ``start_steps`` steps."""
