@@ -29,7 +29,7 @@ Subtasks: ``grasp_peg_and_socket`` (both arms grasp and lift; done = stage 2) an
 ``insert_peg`` (done = stage 4). The expert grasps both objects top-down near their outer ends,
 brings the socket's mouth to a point above the table's centre line, lines the peg's tip up
 with the mouth from the privileged poses, and pushes it in along the socket's axis. An
-episode takes about 300 control steps (ALOHA: 400).
+episode takes about 265 control steps (ALOHA: 400).
 """
 
 from __future__ import annotations

@@ -22,7 +22,7 @@ Subtasks: ``grasp_cube`` (right arm grasps and lifts; done = stage 2) and ``hand
 right fingers closing along the robot's forward axis, carries the cube to a meeting point above
 the table's centre line, and the left gripper comes in sideways with its fingers closing
 vertically (on the cube's top and bottom faces), so neither gripper is in the other's way.
-An episode takes about 300 control steps (ALOHA: 400).
+An episode takes about 290 control steps (ALOHA: 400).
 """
 
 from __future__ import annotations
@@ -152,7 +152,7 @@ class HandoverCube(PhaseController):
             return _base_point(c, MEET) + offset, q
 
         def left_ready(c: Ctx) -> tuple[FloatArray, FloatArray]:
-            return _base_point(c, MEET) + np.array([0.0, 0.12, 0.0]), LEFT_SIDEWAYS
+            return _base_point(c, MEET) + np.array([0.0, 0.07, 0.0]), LEFT_SIDEWAYS
 
         def left_take(c: Ctx) -> tuple[FloatArray, FloatArray]:
             return _cube_pos(c) + np.array([0.0, 0.004, 0.0]), LEFT_SIDEWAYS
@@ -168,7 +168,7 @@ class HandoverCube(PhaseController):
         return [
             Move({"right": meet_right, "left": left_ready}, grips={"left": LEFT_APERTURE}, speed=0.25),
             Wait(10),
-            Line({"left": left_take}, speed=0.06),
+            Line({"left": left_take}, speed=0.05),
             Grip({"left": CLOSED}, ramp=12, hold=10),
             Grip({"right": OPEN}, ramp=10, hold=10),
             Line({"right": right_away, "left": left_back}, speed=0.08),
