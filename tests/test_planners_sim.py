@@ -126,3 +126,44 @@ def test_an_offline_plan_from_the_scene_runs_to_success(task: str, library: Skil
         result = ex.run(plan.tree, instruction=instruction, max_seconds=1.5 * robot.task.max_steps * robot.spec.dt)
     assert result.status == "SUCCESS", result.reason
     assert robot.task.success(robot.observe().sim)  # type: ignore[arg-type]
+
+
+class _StallsFirst:
+    """A policy wrapper that holds still on its first episode (so the skill times out), then works."""
+
+    def __init__(self, inner) -> None:  # type: ignore[no-untyped-def]
+        self.inner = inner
+        self.episodes = 0
+
+    def reset(self, args) -> None:  # type: ignore[no-untyped-def]
+        self.episodes += 1
+        self.inner.reset(args)
+
+    def act(self, obs):  # type: ignore[no-untyped-def]
+        from hardware.interface import Action
+
+        return Action(qpos=obs.qpos.copy()) if self.episodes == 1 else self.inner.act(obs)
+
+    def close(self) -> None:
+        self.inner.close()
+
+
+@pytest.mark.skipif("transfer_cube" not in TASKS, reason="needs the transfer_cube task")
+def test_a_failed_skill_is_replanned_and_the_run_recovers(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    import dataclasses
+
+    from robomatch_bt.command import run_command
+
+    library = SkillLibrary.sim_experts(["transfer_cube"])
+    grasp = library.get("grasp_cube")
+    grasp.spec = dataclasses.replace(grasp.spec, timeout_s=3.0)
+    grasp.policy = _StallsFirst(grasp.policy)  # type: ignore[assignment]
+    robot = SimRobot("transfer_cube", seed=0, render=False)  # no image: this test is about the replan
+    with robot:
+        out = run_command("hand the cube over", robot, library, OfflinePlanner(), log_dir=tmp_path, max_seconds=30.0)
+    assert out.run.status == "SUCCESS", out.run.reason
+    assert len(out.replans) == 1 and "timed out" in out.replans[0]["after"]
+    replanned = out.replans[0]["tree"]
+    assert replanned["children"][0]["type"] == "retry"
+    grasps = [s.status for s in out.run.subtasks if s.skill == "grasp_cube"]
+    assert grasps[0] == "FAILURE" and grasps[-1] == "SUCCESS" and len(grasps) <= 3
