@@ -11,8 +11,8 @@ background thread), and tick timing.
 
 Two bare baselines on the same nodes, with the observation set by hand:
 ``py_trees.trees.BehaviourTree(root).tick()`` (what a py_trees user calls) and draining the
-``root.tick()`` generator at C speed (the least any tick can cost; the goal is measured
-against this one). Timing on a shared machine is noisy: CPU time of this process (``time.process_time``, which
+``root.tick()`` generator at C speed (the least any tick can cost). The goal (<= 1.05x and
+< 1 % of the 20 ms period) is reported against both. Timing on a shared machine is noisy: CPU time of this process (``time.process_time``, which
 also counts the log's fsync thread) is measured, and the minimum over repeats is reported. Run: ``python benchmarks/tick_overhead.py [--ticks N] [--repeats R]``.
 """
 
@@ -195,8 +195,10 @@ def main() -> int:
     else:
         for k, v in out.items():
             print(f"{k:>28}: {v}")
-        goal = out["ratio_vs_root_generator"] <= 1.05 and out["overhead_pct_of_20ms"] < 1.0
-        print(f"{'goal (<=1.05x, <1% of 20ms)':>28}: {'met' if goal else 'NOT met'}")
+        pct_ok = out["overhead_pct_of_20ms"] < 1.0
+        for base in ("BehaviourTree_tick", "root_generator"):
+            met = out[f"ratio_vs_{base}"] <= 1.05 and pct_ok
+            print(f"{'goal vs ' + base:>28}: {'met' if met else 'NOT met'} (<= 1.05x and < 1% of 20 ms)")
     return 0
 
 
