@@ -208,3 +208,26 @@ def test_deliver_tool_layout_needs_driving(robots: dict[str, SimRobot]) -> None:
         tool, bench = state.extras["tool_park"], state.extras["bench_park"]
         assert math.hypot(tool[0], tool[1]) > 1.2 and math.hypot(bench[0], bench[1]) > 1.2
         assert tool[1] > 0 > bench[1]  # tool table ahead left, workbench ahead right
+
+
+@pytest.mark.parametrize(
+    ("task", "skill", "seed"), [("wipe_table", "wipe_patch", 4), ("sort_workpiece", "sort_piece_2", 3)]
+)
+def test_a_later_skill_runs_alone_from_the_reset_state(
+    robots: dict[str, SimRobot], task: str, skill: str, seed: int
+) -> None:
+    """Skills plan from what they find: wipe_patch picks the sponge up first, sort_piece_2 skips piece 1."""
+    robot = robots[task]
+    obs = robot.reset(seed)
+    sub = next(s for s in robot.task.subtasks() if s.name == skill)
+    controller = get_task(task).controllers()[skill]
+    for _ in range(int(sub.timeout_s / DT)):
+        robot.act(controller.act(obs))
+        obs = robot.observe()
+        assert obs.sim is not None
+        if sub.done(obs.sim):
+            break
+    assert sub.done(obs.sim), f"{skill} did not finish alone from the reset state"
+    if task == "sort_workpiece":
+        first = robot.task.subtasks()[0]
+        assert not first.done(obs.sim)  # piece 1 was left where it was

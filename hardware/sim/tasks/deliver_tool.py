@@ -72,6 +72,7 @@ START_POSE = (0.0, 0.0, 0.0)
 CARRY = {"left": (0.42, 0.22, 1.02), "right": (0.42, -0.22, 1.02)}
 """Where each grip site carries its tool while the base drives, base frame (m)."""
 TOOL_ARM = {SCREW: "right", POUCH: "left"}
+TOOLS = {arm: tool for tool, arm in TOOL_ARM.items()}
 
 
 def _fingers(side: str) -> tuple[str, str]:
@@ -375,11 +376,16 @@ class GraspTool(ScriptedController):
         top = self.half[2]
         # Pinch the upper part, but keep the pads (+-2 cm about the pinch point) off the table.
         grasp_dz = max(top - 0.014, 0.024 - top)
+        pick: list[Phase] = []
+        if holding(ctx.obs, side) != obj:
+            pick = [
+                Grip(side, 1.0, 5),
+                ArmTo(side, over(top + 0.10), speed=0.35),
+                ArmLine(side, over(grasp_dz), speed=0.12),
+                Grip(side, 0.0, 20),
+            ]
         return [
-            Grip(side, 1.0, 5),
-            ArmTo(side, over(top + 0.10), speed=0.35),
-            ArmLine(side, over(grasp_dz), speed=0.12),
-            Grip(side, 0.0, 20),
+            *pick,
             ArmLine(side, over(top + 0.10), speed=0.15),
             ArmTo(side, _carry_target(side), speed=0.3),
         ]
@@ -399,11 +405,13 @@ class PutTools(ScriptedController):
             point = np.array([tray[0] - s * v, tray[1] + c * v, table_z + height])
             return lambda ctx_: (point, down_grasp(float(tray[2])))
 
+        # Only an arm holding its tool puts it down; an empty one keeps out of the way.
+        sides = [side for side in rm.SIDES if holding(ctx.obs, side) == TOOLS[side]]
         return [
-            Together(*(ArmTo(side, spot(side, 0.16), speed=0.3) for side in rm.SIDES)),
-            Together(*(ArmLine(side, spot(side, 0.085), speed=0.12) for side in rm.SIDES)),
-            Together(*(Grip(side, 1.0, 15) for side in rm.SIDES)),
-            Together(*(ArmLine(side, spot(side, 0.18), speed=0.2) for side in rm.SIDES)),
+            Together(*(ArmTo(side, spot(side, 0.16), speed=0.3) for side in sides)),
+            Together(*(ArmLine(side, spot(side, 0.085), speed=0.12) for side in sides)),
+            Together(*(Grip(side, 1.0, 15) for side in sides)),
+            Together(*(ArmLine(side, spot(side, 0.18), speed=0.2) for side in sides)),
             Together(*(ArmJoints(side) for side in rm.SIDES)),
             Wait(5),
         ]

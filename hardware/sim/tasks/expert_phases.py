@@ -376,14 +376,19 @@ class Together(Phase):
 class ScriptedController(SubtaskController):
     """A controller that plans a list of phases from its first observation, then plays them.
 
-    When the script is over it keeps holding the last command with the base stopped.
+    A script that runs out is planned afresh from the state then (``retry``): the controller is
+    only still being asked for actions when its subtask is not done yet.
     """
 
     def __init__(self) -> None:
         self._kin: Kinematics | None = None
         self.reset()
 
+    retry = True
+    """Plan again from the current state when the script has run out (the subtask is still not done)."""
+
     def reset(self) -> None:
+        self.replans = 0
         self._ctx: Ctx | None = None
         self._phases: list[Phase] = []
         self._i = 0
@@ -403,6 +408,11 @@ class ScriptedController(SubtaskController):
             raise ValueError(f"{type(self).__name__} is a simulated expert: it needs obs.sim (privileged state)")
         if self._kin is None:
             self._kin = Kinematics()
+        if self._ctx is not None and self._i >= len(self._phases) and self.retry:
+            # The script ran out and whoever runs it has not switched away, so its subtask is not
+            # done (a slipped grasp, a piece that bounced out): plan again from this state.
+            self.replans += 1
+            self._ctx, self._i, self._begun = None, 0, False
         if self._ctx is None:
             self._ctx = Ctx(self._kin, obs)
             self._phases = self.plan(self._ctx)

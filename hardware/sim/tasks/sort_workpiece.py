@@ -34,6 +34,7 @@ from hardware.sim.tasks.expert_phases import (
     Together,
     Wait,
     down_grasp,
+    holding,
     quat_yaw,
     wrap_angle,
 )
@@ -248,6 +249,11 @@ def reaching_arm(y: float) -> str:
     return "left" if y > 0.0 else "right"
 
 
+def holding_side(ctx: Ctx, obj: str) -> str | None:
+    """The arm holding ``obj`` now, if one is."""
+    return next((side for side in rm.SIDES if holding(ctx.obs, side) == obj), None)
+
+
 class SortPiece(ScriptedController):
     """Pick piece ``index`` from the top with the arm on its side, drop it into its colour's bin, retreat."""
 
@@ -279,7 +285,7 @@ class SortPiece(ScriptedController):
         table_z = float(ctx.obs.sim.extras["table_z"])
         bx, by = layout["bins"][layout["pieces"][self.index]]
         start = ctx.obs.sim.object_poses[name]
-        side = reaching_arm(float(start[1]))
+        side = holding_side(ctx, name) or reaching_arm(float(start[1]))
         other = "right" if side == "left" else "left"
 
         def over_piece(dz: float) -> Any:
@@ -297,11 +303,17 @@ class SortPiece(ScriptedController):
         def over_bin(height: float) -> Any:
             return lambda c: (np.array([spot[0], spot[1], table_z + height]), down_grasp(0.0))
 
+        if holding(ctx.obs, side) == name:
+            pick: list[Phase] = [ArmJoints(other)]  # already in hand (a skill may start anywhere)
+        else:
+            pick = [
+                Together(ArmJoints(other), Grip(side, 1.0, 5)),
+                ArmTo(side, over_piece(0.10), speed=0.35),
+                ArmLine(side, over_piece(0.006), speed=0.12),
+                Grip(side, 0.0, 20),
+            ]
         return [
-            Together(ArmJoints(other), Grip(side, 1.0, 5)),
-            ArmTo(side, over_piece(0.10), speed=0.35),
-            ArmLine(side, over_piece(0.006), speed=0.12),
-            Grip(side, 0.0, 20),
+            *pick,
             ArmLine(side, over_piece(0.12), speed=0.2),
             ArmTo(side, over_bin(0.12), speed=0.35),
             ArmLine(side, over_bin(0.075), speed=0.12),

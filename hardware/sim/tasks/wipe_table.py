@@ -30,6 +30,7 @@ from hardware.sim.tasks.expert_phases import (
     ScriptedController,
     Wait,
     down_grasp,
+    holding,
 )
 
 if TYPE_CHECKING:
@@ -57,7 +58,8 @@ HOME_TOL = 0.04
 ARM = "right"
 FINGERS = tuple(f"{ARM}_{f}" for f in ("left_finger_link", "right_finger_link"))
 DIRTY_RGBA = (0.33, 0.22, 0.1, 1.0)
-CLEAN_RGBA = (0.62, 0.5, 0.36, 1.0)
+CLEAN_RGBA = (0.55, 0.42, 0.3, 1.0)
+"""The table's own colour: a cleaned cell disappears."""
 TABLE_CENTER = (rm.TABLE_EDGE_X + 0.3, 0.0)
 TABLE_HALF = (0.3, 0.5)
 REST_Z = rm.TABLE_HEIGHT + SPONGE_HALF_HEIGHT
@@ -298,29 +300,52 @@ class PressLine(ArmLine):
         return np.array([0.0, 0.0, -sink])
 
 
+def _pick_up(ctx: Ctx) -> list[Phase]:
+    """Phases that take the sponge into the right hand and lift it, or nothing if it is held already."""
+    if holding(ctx.obs, ARM) == SPONGE:
+        return []
+
+    def over(dz: float) -> Any:
+        def target(c: Ctx) -> tuple[np.ndarray, np.ndarray]:
+            pose = _sponge_pose(c)
+            top = float(pose[2]) + SPONGE_HALF_HEIGHT
+            return np.array([pose[0], pose[1], top + dz]), down_grasp(0.0)
+
+        return target
+
+    return [
+        Grip(ARM, 1.0, 5),
+        ArmTo(ARM, over(0.10), speed=0.3),
+        ArmLine(ARM, over(-0.014), speed=0.12),
+        Grip(ARM, 0.0, 25),
+        ArmLine(ARM, over(0.08), speed=0.15),
+    ]
+
+
+def _measure_grip(memo: dict[str, np.ndarray]) -> Phase:
+    """A phase recording how the sponge sits in the hand, for the targets planned after it."""
+
+    def measure(c: Ctx) -> None:
+        memo["offset"] = _held_offset(c)
+
+    return Call(measure)
+
+
 class GraspSponge(ScriptedController):
-    """Open, come down over the sponge aligned with it, pinch its upper part, lift."""
+    """Open, come down over the sponge, pinch its upper part, lift (just lift if it is already held)."""
 
     def plan(self, ctx: Ctx) -> list[Phase]:
-        def over(dz: float) -> Any:
-            def target(c: Ctx) -> tuple[np.ndarray, np.ndarray]:
-                pose = _sponge_pose(c)
-                top = float(pose[2]) + SPONGE_HALF_HEIGHT
-                return np.array([pose[0], pose[1], top + dz]), down_grasp(0.0)
-
-            return target
-
-        return [
-            Grip(ARM, 1.0, 5),
-            ArmTo(ARM, over(0.10), speed=0.3),
-            ArmLine(ARM, over(-0.014), speed=0.12),
-            Grip(ARM, 0.0, 25),
-            ArmLine(ARM, over(0.08), speed=0.15),
-        ]
+        phases = _pick_up(ctx)
+        if not phases:
+            phases = [ArmLine(ARM, lambda c: (c.commanded_site(ARM)[0] + np.array([0.0, 0.0, 0.06]), None), speed=0.1)]
+        return phases
 
 
 class WipePatch(ScriptedController):
-    """Press the held sponge on the table and sweep it over the patch in overlapping rows."""
+    """Press the held sponge on the table and sweep it over the patch in overlapping rows.
+
+    Started without the sponge in hand, it picks the sponge up first.
+    """
 
     press = 0.004
     """How far below the table surface the sponge's bottom is commanded while wiping (m)."""
@@ -333,7 +358,7 @@ class WipePatch(ScriptedController):
         center = np.asarray(ex["patch_center"], dtype=np.float64)
         size = np.asarray(ex["patch_size"], dtype=np.float64)
         table_z = float(ex["table_z"])
-        offset = _held_offset(ctx)
+        memo: dict[str, np.ndarray] = {}
         swath = 2 * SPONGE_RADIUS - 0.015
         rows = max(1, int(np.ceil(size[0] / swath)))
         if rows == 1:
@@ -348,10 +373,12 @@ class WipePatch(ScriptedController):
         low = table_z - self.press
 
         def at(x: float, y: float, z: float) -> Any:
-            return lambda c: _site_for_sponge(offset, (x, y), z)
+            return lambda c: _site_for_sponge(memo["offset"], (x, y), z)
 
         shared: dict[str, float] = {}
         phases: list[Phase] = [
+            *_pick_up(ctx),
+            _measure_grip(memo),
             ArmTo(ARM, at(xs[0], ys[0], table_z + 0.05), speed=0.3),
             ArmLine(ARM, at(xs[0], ys[0], low), speed=0.08),
         ]
@@ -370,20 +397,24 @@ class WipePatch(ScriptedController):
 
 
 class PlaceSponge(ScriptedController):
-    """Lift, carry the sponge over its pick-up spot, set it down flat, let go, retreat to the start pose."""
+    """Lift, carry the sponge over its spot, set it down, let go, retreat (picking it up first if needed)."""
 
     def plan(self, ctx: Ctx) -> list[Phase]:
         assert ctx.obs.sim is not None
         ex = ctx.obs.sim.extras
         home = np.asarray(ex["sponge_home"], dtype=np.float64)
         table_z = float(ex["table_z"])
-        offset = _held_offset(ctx)
+        memo: dict[str, np.ndarray] = {}
 
         def at(z: float) -> Any:
-            return lambda c: _site_for_sponge(offset, (home[0], home[1]), z)
+            return lambda c: _site_for_sponge(memo["offset"], (home[0], home[1]), z)
 
+        pick = _pick_up(ctx)
+        if not pick:
+            pick = [ArmLine(ARM, lambda c: (c.commanded_site(ARM)[0] + np.array([0.0, 0.0, 0.04]), None), speed=0.1)]
         return [
-            ArmLine(ARM, lambda c: (c.commanded_site(ARM)[0] + np.array([0.0, 0.0, 0.04]), None), speed=0.1),
+            *pick,
+            _measure_grip(memo),
             ArmTo(ARM, at(table_z + 0.06), speed=0.3),
             ArmLine(ARM, at(table_z + 0.003), speed=0.1),
             Grip(ARM, 1.0, 15),
