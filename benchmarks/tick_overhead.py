@@ -87,22 +87,28 @@ def make_tree() -> py_trees.behaviour.Behaviour:
     """The 50-node benchmark tree (fresh nodes each call)."""
     hold = Action(qpos=np.tile([0.0, -0.96, 1.16, 0.0, -0.3, 0.0, 1.0], 2))
     true_check = Check(True, 1.0, "ok")
+
+    def always(obs: Observation) -> Check:
+        return true_check
+
+    def act(obs: Observation) -> Action:
+        return hold
+
     branches = []
-    arms_of = ["left", "right", "base", "left", "right", "both", "left"]
+    arms_of: list[Any] = ["left", "right", "base"]
     for b in range(7):
         kids: list[py_trees.behaviour.Behaviour] = [
-            ConditionNode(FunctionChecker(lambda obs, c=true_check: c), name=f"cond{b}_{i}") for i in range(5)
+            ConditionNode(FunctionChecker(always), name=f"cond{b}_{i}") for i in range(5)
         ]
-        period = (97, 101, 103)[b] if b < 3 else None
-
-        def done(obs: Observation, p: int | None = period) -> bool:
-            return p is not None and int(round(obs.t / DT)) % p == p - 1
-
         if b < 3:
-            sk = make_skill(f"skill{b}", act=lambda obs, a=hold: a, done=done, arms=arms_of[b], timeout_s=1e9)  # type: ignore[arg-type]
-            kids.append(SkillNode(sk))
+            period = (97, 101, 103)[b]
+
+            def done(obs: Observation, p: int = period) -> bool:
+                return int(round(obs.t / DT)) % p == p - 1
+
+            kids.append(SkillNode(make_skill(f"skill{b}", act=act, done=done, arms=arms_of[b], timeout_s=1e9)))
         else:  # condition-only branches: they succeed and restart every tick
-            kids.append(ConditionNode(FunctionChecker(lambda obs, c=true_check: c), name=f"cond{b}_5"))
+            kids.append(ConditionNode(FunctionChecker(always), name=f"cond{b}_5"))
         branches.append(py_trees.composites.Sequence(f"branch{b}", memory=False, children=kids))
     policy = py_trees.common.ParallelPolicy.SuccessOnAll(synchronise=False)
     root = py_trees.composites.Parallel("root", policy=policy, children=branches)
