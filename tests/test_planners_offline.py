@@ -273,3 +273,10 @@ def test_negations_are_refused_not_ignored(instruction: str) -> None:
 def test_an_exact_tie_between_tasks_is_ambiguous_without_a_scene() -> None:
     with pytest.raises(PlanError, match="could be clean_trash or transfer_cube"):
         PLANNER.plan("throw the cube away", None, LIB)
+
+
+def test_both_planners_satisfy_the_planner_protocol() -> None:
+    from planners import Planner, VLMPlanner
+
+    assert isinstance(OfflinePlanner(), Planner)
+    assert isinstance(VLMPlanner(base_url="http://127.0.0.1:9/v1", model="m"), Planner)
