@@ -194,10 +194,12 @@ class EpisodeWriter:
             raise ValueError(f"fps must be positive, got {fps}")
         self.directory = Path(directory)
         self.directory.mkdir(parents=True, exist_ok=True)
-        self.index = next_index(self.directory) if index is None else int(index)
+        claimed, handle = self._claim(index)
+        self.index = claimed
         self.path = episode_path(self.directory, self.index)
-        if self.path.exists():
-            raise FileExistsError(f"episode {self.path} already exists; pass another index or index=None")
+        self.tmp_path = self.directory / f".{self.path.name}.tmp"
+        handle.attrs["complete"] = False
+        self._file: h5py.File | None = handle
         self.task = task
         self.instruction = instruction
         self.fps = float(fps)
@@ -207,9 +209,6 @@ class EpisodeWriter:
         self.sim = sim
         self.durable = durable
         self._cameras = cameras
-        self.tmp_path = self.directory / f".{self.path.name}.tmp"
-        self._file: h5py.File | None = h5py.File(self.tmp_path, "w")
-        self._file.attrs["complete"] = False
         self._streams: dict[str, _ImageStream] = {}
         self._low: dict[str, list[FloatArray]] = {
             k: []
@@ -228,6 +227,24 @@ class EpisodeWriter:
         self._t: list[float] = []
         self._marks: list[tuple[str, int]] = []
         self._closed = False
+
+    def _claim(self, index: int | None) -> tuple[int, h5py.File]:
+        """Create this episode's temporary file exclusively, so two recorders never share an index."""
+        auto = index is None
+        i = next_index(self.directory) if index is None else int(index)
+        for _ in range(1000):
+            final = episode_path(self.directory, i)
+            if final.exists() or final.with_name(final.name + ".partial").exists():
+                if not auto:
+                    raise FileExistsError(f"episode {final} already exists; pass another index or index=None")
+            else:
+                try:
+                    return i, h5py.File(self.directory / f".{final.name}.tmp", "x")
+                except (FileExistsError, OSError) as exc:
+                    if not auto:
+                        raise FileExistsError(f"episode {i} is being recorded by another writer ({exc})") from exc
+            i += 1
+        raise FileExistsError(f"no free episode index found in {self.directory}")
 
     def __len__(self) -> int:
         return len(self._t)

@@ -112,6 +112,20 @@ def test_indices_follow_on_and_low_rate_is_flagged(tmp_path: Path) -> None:
         assert r.meta["low_rate"] is True
 
 
+def test_two_recorders_in_one_directory_never_share_an_index(tmp_path: Path) -> None:
+    rng = np.random.default_rng(0)
+    a, b = EpisodeWriter(tmp_path, task="t"), EpisodeWriter(tmp_path, task="t")
+    assert (a.index, b.index) == (0, 1)
+    with pytest.raises(FileExistsError, match="another writer"):
+        EpisodeWriter(tmp_path, task="t", index=1)
+    for w in (b, a):
+        w.add(make_obs(0, rng), make_action(rng))
+        w.close()
+    with pytest.raises(FileExistsError, match="already exists"):
+        EpisodeWriter(tmp_path, task="t", index=0)
+    assert [p.name for p in list_episodes(tmp_path)] == ["episode_000000.hdf5", "episode_000001.hdf5"]
+
+
 def test_marks_that_would_make_an_empty_subtask_are_refused(tmp_path: Path) -> None:
     rng = np.random.default_rng(0)
     w = EpisodeWriter(tmp_path, task="t")
