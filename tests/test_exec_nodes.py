@@ -93,13 +93,13 @@ def test_fallback_moves_on_after_a_failed_skill() -> None:
 
 
 def test_retry_reruns_a_skill_whose_checker_keeps_failing() -> None:
-    s = make_skill("stubborn", timeout_s=0.1)
+    s = make_skill("slippery", timeout_s=0.1)
     pol = s.policy
     assert isinstance(pol, FunctionPolicy)
     # done on the third attempt, decided by the checker looking at how often the policy was reset
     s.checker._check = lambda obs: pol.resets >= 3  # type: ignore[attr-defined]
     lib = SkillLibrary([s])
-    res = Executive(FakeRobot(), lib).run(retry(skill("stubborn"), attempts=3))
+    res = Executive(FakeRobot(), lib).run(retry(skill("slippery"), attempts=3))
     assert res.status == "SUCCESS"
     assert [r.status for r in res.subtasks] == ["FAILURE", "FAILURE", "SUCCESS"]
     res2 = Executive(FakeRobot(), SkillLibrary([make_skill("never", timeout_s=0.06)])).run(
