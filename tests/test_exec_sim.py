@@ -41,6 +41,15 @@ def test_clean_trash_json_tree_succeeds_with_its_four_subtasks_in_order(tmp_path
     assert result.ticks < 1.5 * 1500
 
 
+def test_a_tree_with_conditions_fallbacks_and_retries_runs_clean_trash() -> None:
+    result = run_tree_in_sim(ROOT / "examples" / "trees" / "clean_trash_robust.json", "clean_trash", seed=2)
+    assert result.status == "SUCCESS", result.reason
+    assert_subtask_order(result, CLEAN_TRASH)
+    verdicts = [(e.node_name, e.to_status) for e in result.transitions if e.node_type == "ConditionNode"]
+    assert verdicts[:2] == [("grasp_trash?", "FAILURE"), ("throw_trash?", "FAILURE")]
+    assert verdicts[-1] == ("clean_trash_success?", "SUCCESS")
+
+
 def test_run_tree_cli_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     code = main(["run-tree", str(TREE), "--task", "clean_trash", "--seed", "1", "--log-dir", str(tmp_path), "--json"])
     out = json.loads(capsys.readouterr().out)
