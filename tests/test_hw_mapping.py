@@ -92,3 +92,12 @@ def test_pitch_from_quaternion() -> None:
     a = 0.3
     q = np.array([math.cos(a / 2), 0.0, math.sin(a / 2), 0.0])  # rotation about y
     assert pitch_from_quat(q) == pytest.approx(a)
+
+
+def test_unfiltered_pedals_reproduce_the_asked_velocity_at_once() -> None:
+    m = PedalMapping.unfiltered()
+    m.calibrate(0.0, 0.0)
+    for vw in ([0.3, -0.4], [0.0, 0.7], [-0.5, 0.0]):
+        lp, rp = m.pitches_for(np.array(vw))
+        np.testing.assert_allclose(m.update(lp, rp, 0.0, 0.0, 0.02), vw, atol=1e-9)
+    assert PedalMapping.default().linear.config.tau_s > 0  # the real pedals stay filtered

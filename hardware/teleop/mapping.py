@@ -194,6 +194,16 @@ class PedalMapping:
     def default(cls) -> PedalMapping:
         return cls(PedalAxis(linear_pedal_config()), PedalAxis(turn_pedal_config()))
 
+    @classmethod
+    def unfiltered(cls) -> PedalMapping:
+        """Deadband and saturation only (no low-pass, no slew limit): for simulated pedals played by an
+        expert, whose base commands are already smooth and would be delayed by the filter."""
+        fast = {"tau_s": 0.0, "max_rate": 1e6}
+        return cls(
+            PedalAxis(linear_pedal_config().model_copy(update=fast)),
+            PedalAxis(turn_pedal_config().model_copy(update=fast)),
+        )
+
     def calibrate(self, left_pitch: float, right_pitch: float) -> None:
         self.linear.calibrate(left_pitch)
         self.angular.calibrate(right_pitch)

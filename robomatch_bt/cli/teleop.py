@@ -78,6 +78,13 @@ def register(subparsers: Any) -> None:
     p.add_argument("--compress", choices=("none", "jpeg"), default="none")
     p.add_argument("--max-steps", type=int, default=3000, help="step limit of an episode (default 3000)")
     p.add_argument("--realtime", action="store_true", help="pace the simulated session at 50 Hz wall clock")
+    p.add_argument(
+        "--pedal-filter",
+        choices=("auto", "filtered", "unfiltered"),
+        default="auto",
+        help="pedal low-pass + slew limit: 'auto' = filtered on the real robot, unfiltered in simulation "
+        "(the expert's base commands are already smooth; the filter's lag makes it overshoot)",
+    )
     p.add_argument("--json", action="store_true", help="print the results as JSON")
     p.set_defaults(func=run)
 
@@ -115,6 +122,7 @@ def _run_sim(args: argparse.Namespace) -> int:
     from hardware.sim.robot import SimRobot
     from hardware.sim.tasks import available_task_names
     from hardware.teleop.devices import SimLeader
+    from hardware.teleop.mapping import PedalMapping
     from hardware.teleop.session import TeleopSession
 
     if args.task not in available_task_names():
@@ -127,7 +135,9 @@ def _run_sim(args: argparse.Namespace) -> int:
     ) as robot:
         for k in range(args.episodes):
             robot.reset(args.seed + k)
-            cockpit = SimLeader(robot.task)
+            filtered = args.pedal_filter == "filtered"
+            pedal_map = PedalMapping.default() if filtered else PedalMapping.unfiltered()
+            cockpit = SimLeader(robot.task, pedals=pedal_map)
             session = TeleopSession(
                 robot,
                 cockpit,
@@ -136,6 +146,7 @@ def _run_sim(args: argparse.Namespace) -> int:
                 task=args.task,
                 instruction=args.instruction or robot.task.instruction,
                 marks=[cockpit.poll_mark],
+                pedal_mapping=PedalMapping.default() if filtered else PedalMapping.unfiltered(),
                 realtime=args.realtime,
                 compress=args.compress,
             )
@@ -150,6 +161,7 @@ def _run_real(args: argparse.Namespace) -> int:
     from hardware.real.dynamixel import DynamixelBus
     from hardware.real.robot import RealRobot, make_imu
     from hardware.teleop.devices import ImuPedals, RealLeaders
+    from hardware.teleop.mapping import PedalMapping
     from hardware.teleop.session import TeleopSession
 
     try:
@@ -182,6 +194,7 @@ def _run_real(args: argparse.Namespace) -> int:
             subtask_names=names,
             marks=[keys.mark],
             should_stop=keys.should_stop,
+            pedal_mapping=PedalMapping.unfiltered() if args.pedal_filter == "unfiltered" else PedalMapping.default(),
             realtime=True,
             compress=args.compress,
         )
