@@ -17,7 +17,7 @@ passes a behaviour through unchanged).
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import py_trees
 from py_trees.common import ParallelPolicy
@@ -73,9 +73,9 @@ def fallback(*children: Child, label: str | None = None) -> FallbackSpec:
     return FallbackSpec(children=[_spec(c) for c in children], label=label)
 
 
-def parallel(*children: Child, policy: str = "all", label: str | None = None) -> ParallelSpec:
+def parallel(*children: Child, policy: Literal["all", "one"] = "all", label: str | None = None) -> ParallelSpec:
     """Tick children together; SUCCESS when all (``policy="all"``) or one (``"one"``) succeed."""
-    return ParallelSpec(children=[_spec(c) for c in children], policy=policy, label=label)  # type: ignore[arg-type]
+    return ParallelSpec(children=[_spec(c) for c in children], policy=policy, label=label)
 
 
 def retry(child: Child, attempts: int = 2, label: str | None = None) -> RetrySpec:

@@ -52,8 +52,8 @@ class FakeRobot(RobotBase):
     def __init__(
         self,
         spec: RobotSpec = FAKE_SPEC,
-        qpos: Sequence[float] | None = None,
-        base_pose: Sequence[float] = (0.0, 0.0, 0.0),
+        qpos: Sequence[float] | FloatArray | None = None,
+        base_pose: Sequence[float] | FloatArray = (0.0, 0.0, 0.0),
         joint_speed: float = 3.0,
         fail_observe_at: int | None = None,
         freeze_clock_at: int | None = None,
