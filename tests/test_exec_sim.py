@@ -4,6 +4,7 @@ simulated-expert skills, the CLI, and skills that run on any robot."""
 from __future__ import annotations
 
 import json
+import os
 import sys
 import types
 from pathlib import Path
@@ -18,6 +19,8 @@ from robomatch_bt.executive import Executive
 from robomatch_bt.testing import FakeRobot, assert_subtask_order, run_tree_in_sim
 from robomatch_bt.transitions import read_transitions
 from skills.sim_experts import sim_expert_library
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: offscreen rendering for --video
 
 ROOT = Path(__file__).resolve().parents[1]
 TREE = ROOT / "examples" / "trees" / "clean_trash.json"

@@ -57,6 +57,10 @@ class _VideoRecorder:
 
 
 def _run(args: argparse.Namespace) -> int:
+    if args.video:
+        from hardware.sim.render import ensure_gl_backend
+
+        ensure_gl_backend()
     from hardware.sim.robot import SimRobot
     from hardware.sim.tasks import TaskUnavailableError, UnknownTaskError
     from planners.spec import TreeSpecError
