@@ -17,13 +17,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from hardware.interface import LEFT_GRIPPER, RIGHT_GRIPPER, START_ARM_QPOS, Action, Observation
+from hardware.interface import LEFT_GRIPPER, RIGHT_GRIPPER, START_ARM_QPOS, Action, FloatArray, Observation
 from hardware.sim.tasks.base import SubtaskController
 
 if TYPE_CHECKING:
     import mujoco
 
-FloatArray = np.ndarray
 SIDES = ("left", "right")
 DT = 0.02
 MAX_JOINT_STEP = 0.04
@@ -69,13 +68,6 @@ def quat_to_mat(quat: FloatArray) -> FloatArray:
 def wrap_angle(a: float) -> float:
     """An angle folded into [-pi, pi)."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
-def half_turn_yaw(yaw: float, prefer: float = 0.0) -> float:
-    """Of ``yaw`` and ``yaw + pi`` (the same two-finger grasp), the one closest to ``prefer``."""
-    a = prefer + wrap_angle(yaw - prefer)
-    b = prefer + wrap_angle(yaw + math.pi - prefer)
-    return a if abs(a - prefer) <= abs(b - prefer) else b
 
 
 @cache

@@ -9,8 +9,9 @@ both it and its bin, and that arm moves it.
 
 Subtasks (skills): ``sort_piece_1`` ... ``sort_piece_N``, one per piece in play and in order:
 ``sort_piece_k`` puts piece k into the bin of its colour. Before the first reset the task lists
-``MAX_PIECES`` subtasks (every skill it can ask for). Success: every piece in play lies in its
-bin, released.
+``MAX_PIECES`` subtasks (every skill it can ask for). Stages: ``sorted_k``, pieces 1 .. k all in
+their bins. Success: every piece in play lies in its bin, released. Episodes take about 600-1250
+control steps (three to five pieces).
 """
 
 from __future__ import annotations
@@ -60,9 +61,11 @@ DROP_OFFSET = 0.028
 """Pieces are dropped on a 2 x 2 grid of spots in a bin, this far from its centre (m)."""
 BIN_WALL = (0.005, 0.03)
 """Bin wall half thickness and height (m)."""
-PIECE_X = (0.44, 0.52)
-PIECE_ABS_Y = (0.15, 0.40)
-MIN_SEPARATION = 0.075
+PIECE_SLOTS_X = (0.43, 0.52)
+PIECE_SLOTS_ABS_Y = (0.15, 0.24, 0.33, 0.42)
+"""Pieces lie on jittered spots of this 2 x 4 grid on each side (world x and |y|, m): at least
+7.6 cm apart, so the open fingers reaching for one piece never land on another."""
+PIECE_JITTER = 0.006
 PARK = (-2.0, 2.0)
 """Where pieces not in play wait (world x, y of the first; the rest in a row)."""
 TABLE_CENTER = (rm.TABLE_EDGE_X + 0.3, 0.0)
@@ -209,7 +212,9 @@ class SortWorkpiece(Task):
             for k in range(4):
                 model.geom(f"{bin_name(slot)}_wall_{k}").rgba = light
 
-        placed: list[tuple[float, float]] = []
+        free = {side: [(x, side * y) for x in PIECE_SLOTS_X for y in PIECE_SLOTS_ABS_Y] for side in (-1.0, 1.0)}
+        for side in free:
+            free[side] = [free[side][k] for k in rng.permutation(len(free[side]))]
         for i in range(MAX_PIECES):
             jnt = model.joint(f"{piece_name(i)}_joint")
             adr, dadr = int(jnt.qposadr[0]), int(jnt.dofadr[0])
@@ -223,12 +228,9 @@ class SortWorkpiece(Task):
             geom.rgba = COLOURS[colour]
             bin_y = BIN_SLOTS_Y[self.bin_slots[colour]]
             side = 1.0 if bin_y > 0.01 else -1.0 if bin_y < -0.01 else float(rng.choice([-1.0, 1.0]))
-            for _ in range(200):
-                x = float(rng.uniform(*PIECE_X))
-                y = side * float(rng.uniform(*PIECE_ABS_Y))
-                if all(math.hypot(x - px, y - py) >= MIN_SEPARATION for px, py in placed):
-                    break
-            placed.append((x, y))
+            sx, sy = free[side].pop()
+            x = sx + float(rng.uniform(-PIECE_JITTER, PIECE_JITTER))
+            y = sy + float(rng.uniform(-PIECE_JITTER, PIECE_JITTER))
             yaw = float(rng.uniform(-math.pi / 4, math.pi / 4))
             data.qpos[adr : adr + 7] = [x, y, REST_Z, math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
 
