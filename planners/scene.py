@@ -44,6 +44,7 @@ class ObjectCue:
     min_area: float = MIN_BLOB_FRACTION
     max_area: float = 0.05
     max_aspect: float = 4.0
+    min_aspect: float = 1.0
     on_table: bool = False
 
 
@@ -51,8 +52,8 @@ SCENE_OBJECTS: dict[str, ObjectCue] = {
     "trash": ObjectCue(colours=("green",)),
     "sponge": ObjectCue(colours=("yellow",)),
     "stain": ObjectCue(colours=("brown",), on_table=True),
-    "cube": ObjectCue(colours=("red",)),
-    "peg": ObjectCue(colours=("red",), max_aspect=8.0),
+    "cube": ObjectCue(colours=("red",), max_aspect=2.5),
+    "peg": ObjectCue(colours=("red",), min_aspect=2.5, max_aspect=8.0),
     "socket": ObjectCue(colours=("blue",)),
     "piece": ObjectCue(colours=("red", "green", "blue", "yellow"), max_area=0.0015, max_aspect=2.5),
     "bin": ObjectCue(colours=("blue",), max_area=0.15),
@@ -113,7 +114,7 @@ class Scene:
             for b in self.blobs
             if b.colour in cue.colours
             and cue.min_area <= b.area <= cue.max_area
-            and b.aspect <= cue.max_aspect
+            and cue.min_aspect <= b.aspect <= cue.max_aspect
             and (b.on_table or not cue.on_table)
         ]
 

@@ -61,6 +61,9 @@ def test_the_scene_parser_finds_each_tasks_objects(task: str, renders: dict[str,
 def test_objects_of_other_tasks_are_not_seen(renders: dict[str, np.ndarray]) -> None:
     if "wipe_table" in renders:
         assert not parse_scene(renders["wipe_table"]).has("trash")
+    if "insertion" in renders:
+        s = parse_scene(renders["insertion"])
+        assert s.has("peg") and not s.has("cube")  # the long red peg is no cube
     if "clean_trash" in renders:
         s = parse_scene(renders["clean_trash"])
         assert not s.has("sponge") and not s.has("stain") and not s.has("cube")
