@@ -41,6 +41,8 @@ class Command:
     arms: str
     action: Action
     node_path: str
+    exclusive: bool = True
+    """The skill is not under a parallel node: acting alone, it may command the whole robot."""
 
 
 def state_record(obs: Observation) -> StateRecord:
@@ -104,8 +106,8 @@ class TickContext:
     def path_of(self, node: py_trees.behaviour.Behaviour) -> str:
         return self.paths.get(id(node), node.name)
 
-    def post(self, arms: str, action: Action, node_path: str) -> None:
-        self.commands.append(Command(arms, action, node_path))
+    def post(self, arms: str, action: Action, node_path: str, exclusive: bool = True) -> None:
+        self.commands.append(Command(arms, action, node_path, exclusive))
 
     def transition(
         self,

@@ -1,8 +1,8 @@
 """The executive: ticks a behaviour tree at the control rate and drives a robot with it.
 
 One control step: observe -> tick the tree (running skills post actions) -> merge the posted
-actions (a lone skill commands the whole robot; parallel skills each their declared ``arms``;
-joints nobody commands hold their last target, the base stops) -> safety filter -> act. In simulation (a robot with ``step_count``) it runs in lockstep: one
+actions (a skill outside any parallel commands the whole robot; under a parallel, each skill
+its declared ``arms``; joints nobody commands hold their last target, the base stops) -> safety filter -> act. In simulation (a robot with ``step_count``) it runs in lockstep: one
 tick is one control step and a run is deterministic for a seed. On real hardware it keeps a
 wall-clock rate and counts missed deadlines. ``robot.stop()`` runs on every way out of ``run``.
 """
@@ -391,13 +391,14 @@ class Executive:
     def _merge(self, ctx: TickContext, target: FloatArray, cmd: FloatArray) -> None:
         """Write into ``cmd`` (16,) one command from the actions the running skills posted this tick.
 
-        A skill acting alone commands the whole robot (its action is complete: experts and
-        learned policies predict all 16 values). Skills acting together each command only the
-        joints their ``arms`` declare; joints none of them declares hold their last target and
-        the base stops unless a ``base`` skill runs.
+        A skill outside any parallel node commands the whole robot (its action is complete:
+        experts and learned policies predict all 16 values). Skills under a parallel node each
+        command only the joints their ``arms`` declare, also once their siblings have finished;
+        joints none of them declares hold their last target and the base stops unless a
+        ``base`` skill runs.
         """
         commands = ctx.commands
-        if len(commands) == 1:
+        if len(commands) == 1 and commands[0].exclusive:
             only = commands[0].action
             cmd[:14] = only.qpos
             cmd[14:] = only.base_vel

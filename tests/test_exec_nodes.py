@@ -149,6 +149,34 @@ def test_nan_action_is_blocked_fails_and_stops(as_array: bool) -> None:
     assert all(np.isfinite(a.vector()).all() for a in robot.actions)
 
 
+def test_under_a_parallel_a_skill_keeps_to_its_arms_after_its_sibling_finished() -> None:
+    def right_and_meddle(obs: Observation) -> Action:
+        q = np.zeros(14)
+        q[7:14] = -0.2
+        return Action(qpos=q, base_vel=np.array([0.3, 0.0]))  # the left arm and base are not its business
+
+    def left(obs: Observation) -> Action:
+        q = np.zeros(14)
+        q[0:6] = 0.4
+        return Action(qpos=q)
+
+    lib = SkillLibrary(
+        [
+            make_skill("l", act=left, arms="left", done=after_steps(10)),
+            make_skill("r", act=right_and_meddle, arms="right", done=after_steps(30)),
+        ]
+    )
+    robot = FakeRobot(qpos=np.zeros(14))
+    res = Executive(robot, lib).run(parallel(skill("l"), skill("r")))
+    assert res.status == "SUCCESS"
+    assert [(s.skill, s.end_tick) for s in res.subtasks] == [("l", 10), ("r", 30)]
+    last = robot.actions[-1]  # ticks 10..29: only 'r' runs, still only on the right arm
+    np.testing.assert_allclose(last.qpos[0:6], robot.actions[9].qpos[0:6])
+    np.testing.assert_allclose(last.qpos[0:6], 0.4)
+    np.testing.assert_allclose(last.base_vel, 0.0)
+    np.testing.assert_allclose(last.qpos[7:13], -0.2)
+
+
 def test_a_lone_skill_commands_the_whole_robot() -> None:
     def everything(obs: Observation) -> Action:
         return Action(qpos=np.full(14, 0.5), base_vel=np.array([0.1, 0.2]))
