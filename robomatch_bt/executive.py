@@ -186,6 +186,7 @@ class Executive:
         tick_s: list[float] = []
         root: py_trees.behaviour.Behaviour | None = None
         status, reason = "FAILURE", ""
+        clamped_before = self.safety.clamped_steps
         try:
             root = build(tree, self.library)
             status, reason, root = self._loop(root, spec, ctx, instruction, max_seconds, tick_s, result)
@@ -218,7 +219,7 @@ class Executive:
         result.sim_time = round(ctx.sim_time, 6)
         result.wall_time = round(ctx.wall_time(), 6)
         result.subtasks = list(ctx.subtasks)
-        result.safety_clamped_steps = self.safety.clamped_steps
+        result.safety_clamped_steps = self.safety.clamped_steps - clamped_before
         if status == "FAILURE" and ctx.last_failure is not None and result.failed_node is None:
             result.failed_node = ctx.last_failure["node_path"]
         result.tick_ms = _percentiles(tick_s)

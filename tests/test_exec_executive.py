@@ -108,6 +108,15 @@ def test_real_time_mode_paces_and_counts_missed_deadlines() -> None:
     assert slow.tick_ms["p50"] >= 30.0
 
 
+def test_safety_clamps_are_counted_per_run() -> None:
+    def jump(obs: Observation) -> Action:
+        return Action(qpos=obs.qpos + 1.0)
+
+    ex = Executive(FakeRobot(), SkillLibrary([make_skill("jump", act=jump, done=after_steps(4))]))
+    assert ex.run(skill("jump")).safety_clamped_steps == 4
+    assert ex.run(skill("jump")).safety_clamped_steps == 0  # already done: no action, nothing clamped
+
+
 def test_lockstep_is_automatic_for_sim_like_robots_and_deterministic() -> None:
     robot = FakeRobot()
     ex = Executive(robot, lib_ab())
