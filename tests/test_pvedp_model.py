@@ -146,3 +146,15 @@ def test_config_rejects_inconsistent_sizes() -> None:
         PVEDPConfig(horizon=8, n_action_steps=8, n_obs_steps=2, unet={"down_dims": (32, 64)})
     with pytest.raises(ValueError, match="unknown PVE-DP preset"):
         preset("huge")
+
+
+def test_cost_table_rows_for_the_three_variants() -> None:
+    from skills.pvedp.cost import cost_table
+
+    rows = cost_table("tiny")
+    assert [r["variant"] for r in rows] == ["DP", "DP + FE-EMA", "DP + FE-EMA + quat"]
+    assert rows[0]["params"] < rows[1]["params"] < rows[2]["params"]
+    assert all(r["flops"] > 0 and r["gflops_chunk"] >= r["gflops"] for r in rows)
+    # FE-EMA costs FLOPs on the feature map; the quaternions only widen the FiLM inputs
+    assert rows[1]["flops"] > rows[0]["flops"]
+    assert 0 < rows[2]["flops"] - rows[1]["flops"] < 0.01 * rows[1]["flops"]

@@ -57,7 +57,7 @@ class FiLMResBlock(nn.Module):
     def forward(self, x: Tensor, cond: Tensor) -> Tensor:
         h = self.block1(x)
         scale, shift = self.film(cond).unsqueeze(-1).chunk(2, dim=1)
-        h = self.block2(h * scale + shift)
+        h = self.block2(h * (1.0 + scale) + shift)
         out: Tensor = h + self.skip(x)
         return out
 

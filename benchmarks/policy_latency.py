@@ -1,0 +1,133 @@
+"""PVE-DP latency per action chunk (observation encoding + DDIM loop) on this machine's CPU,
+for the ``paper`` and ``cpu-small`` presets, and the headroom against a 50 Hz control loop.
+
+A chunk of ``n_action_steps`` actions covers n_action_steps x 20 ms of robot time: that is the
+budget a chunk must fit for the policy to keep up at all. Synchronous replanning blocks one
+control step for the whole chunk; with the background thread the next chunk is computed while
+``prefetch_lead + 1`` steps still execute, so it must fit (prefetch_lead + 1) x 20 ms.
+
+Every chunk encodes fresh frames (as on a robot: each frame is encoded exactly once) for all
+cameras and observation steps. Weights are random: latency does not depend on their values.
+
+    .venv/bin/python benchmarks/policy_latency.py [--presets paper,cpu-small] [--threads 2] [--repeats 5] [--compile] [--json]
+
+LeRobot's diffusion policy is timed beside it only if a separate venv exists at
+/tmp/lerobot-venv (not a project dependency; see BENCHMARKS.md); otherwise the reference
+figures of BENCHMARKS.md are printed for comparison.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+
+import numpy as np
+import torch
+
+from hardware.interface import DT, Observation
+from skills.pvedp.config import preset
+from skills.pvedp.model import PVEDPModel, count_parameters
+from skills.pvedp.normalize import MinMaxNormalizer
+from skills.pvedp.policy import PVEDPPolicy
+
+LEROBOT_REFERENCE_MS = {"paper": 580.0}
+"""BENCHMARKS.md: LeRobot DP, 3 cameras 240x320, U-Net (256, 512, 1024), 2 threads: ~560-600 ms/chunk."""
+
+
+def _obs(cameras: tuple[str, ...], size: tuple[int, int], rng: np.random.Generator) -> Observation:
+    return Observation(
+        t=0.0,
+        qpos=rng.uniform(-1, 1, 14),
+        qvel=np.zeros(14),
+        effort=np.zeros(14),
+        ee_quat=np.tile([1.0, 0.0, 0.0, 0.0], (2, 1)),
+        ee_gyro=np.zeros((2, 3)),
+        base_vel=np.zeros(2),
+        base_pose=np.zeros(3),
+        images={c: rng.integers(0, 255, (*size, 3), dtype=np.uint8) for c in cameras},
+    )
+
+
+def bench(name: str, repeats: int, compile: bool) -> dict[str, float | int | str]:
+    cfg = preset(name)
+    torch.manual_seed(0)
+    model = PVEDPModel(cfg)
+    stats = {
+        "state": {"min": [-1.0] * cfg.state_dim, "max": [1.0] * cfg.state_dim},
+        "action": {"min": [-1.0] * cfg.action_dim, "max": [1.0] * cfg.action_dim},
+    }
+    policy = PVEDPPolicy(model, MinMaxNormalizer(stats), compile=compile)
+    rng = np.random.default_rng(0)
+
+    def fresh_history() -> list:
+        return [policy._frame(_obs(cfg.cameras, cfg.image_size, rng)) for _ in range(cfg.n_obs_steps)]
+
+    policy.predict_chunk(fresh_history())  # warm-up (and compilation)
+    enc_ms, total_ms = [], []
+    for _ in range(repeats):
+        frames = fresh_history()
+        t0 = time.perf_counter()
+        with torch.inference_mode():
+            policy._features(frames)
+        enc_ms.append((time.perf_counter() - t0) * 1e3)
+        for f in frames:
+            f.features = None
+        t0 = time.perf_counter()
+        policy.predict_chunk(frames)
+        total_ms.append((time.perf_counter() - t0) * 1e3)
+    total = statistics.median(total_ms)
+    enc = statistics.median(enc_ms)
+    budget = cfg.n_action_steps * DT * 1e3
+    lead = policy.prefetch_lead
+    return {
+        "preset": name,
+        "params": count_parameters(model),
+        "cameras": len(cfg.cameras),
+        "image": f"{cfg.image_size[0]}x{cfg.image_size[1]}",
+        "n_obs_steps": cfg.n_obs_steps,
+        "ddim_steps": cfg.diffusion.num_inference_steps,
+        "chunk_ms": round(total, 1),
+        "encode_ms": round(enc, 1),
+        "ddim_ms": round(total - enc, 1),
+        "chunk_budget_ms": budget,
+        "headroom": round(budget / total, 2),
+        "background_budget_ms": (lead + 1) * DT * 1e3,
+        "background_ok": bool(total <= (lead + 1) * DT * 1e3),
+        "actions_per_s": round(cfg.n_action_steps / (total / 1e3), 1),
+    }
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--presets", default="paper,cpu-small")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--compile", action="store_true", help="torch.compile the U-Net (needs a C compiler)")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    rows = [bench(p.strip(), args.repeats, args.compile) for p in args.presets.split(",") if p.strip()]
+    if args.json:
+        print(json.dumps(rows))
+        return 0
+    print(f"PVE-DP chunk latency, {args.threads} threads, median of {args.repeats} (torch {torch.__version__})")
+    for r in rows:
+        print(
+            f"  {r['preset']:<10} {int(r['params']) / 1e6:7.2f} M  {r['cameras']} cam {r['image']:>7} "
+            f"n_obs {r['n_obs_steps']}  chunk {r['chunk_ms']:7.1f} ms (encode {r['encode_ms']:.1f}, "
+            f"DDIM x{r['ddim_steps']} {r['ddim_ms']:.1f})  50 Hz budget {r['chunk_budget_ms']:.0f} ms -> "
+            f"headroom x{r['headroom']:.2f}; background fits {r['background_budget_ms']:.0f} ms: {r['background_ok']}"
+        )
+        ref = LEROBOT_REFERENCE_MS.get(str(r["preset"]))
+        if ref:
+            print(
+                f"             LeRobot DP at this size (BENCHMARKS.md reference, not re-measured): ~{ref:.0f} ms "
+                f"-> ratio {ref / float(r['chunk_ms']):.2f}x"
+            )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,186 @@
+"""``robomatch train``: train a PVE-DP skill (and optionally its learned success checker) from
+recorded episodes, per subtask (the paper's step-wise saving) or on whole episodes (baseline)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+EPILOG = """examples:
+  robomatch train --data data/cube --subtask grasp_cube --config cpu-small --out trained/grasp_cube
+  robomatch train --data data/cube --subtask grasp_cube --config cpu-small --out trained/grasp_cube --resume
+  robomatch train --data data/ct --whole-task --config cpu-small --out trained/clean_trash_e2e --steps 2000
+  robomatch train --data data/cube --subtask grasp_cube --config cpu-small --out trained/grasp_cube --checker-only
+  torchrun --nproc-per-node 4 -m robomatch_bt train --data data/cube --subtask grasp_cube --config paper --out runs/gc
+"""
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "train",
+        help="train a PVE-DP skill from demonstrations",
+        description=__doc__,
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--data", required=True, help="directory of episode_XXXXXX.hdf5 files")
+    which = p.add_mutually_exclusive_group(required=True)
+    which.add_argument("--subtask", help="train on this subtask's segments (a skill per subtask)")
+    which.add_argument("--whole-task", action="store_true", help="train one policy on whole episodes (baseline)")
+    p.add_argument("--config", default="cpu-small", help="PVE-DP preset: paper, cpu-small, tiny (default cpu-small)")
+    p.add_argument("--out", required=True, help="skill directory to write")
+    p.add_argument("--steps", type=int, default=None, help="training steps (default: the preset's)")
+    p.add_argument("--batch-size", type=int, default=None, help="override the preset's batch size")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    p.add_argument("--seed", type=int, default=0, help="random seed (same seed + data + steps = same weights)")
+    p.add_argument("--cameras", default=None, help="comma-separated cameras (default: the preset's)")
+    p.add_argument("--no-fe-ema", action="store_true", help="switch FE-EMA off (with --no-quat: plain DP)")
+    p.add_argument("--no-quat", action="store_true", help="leave the end-effector quaternions out")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
+    p.add_argument("--device", default=None, help="cpu, cuda, cuda:1 (default: cuda if present)")
+    p.add_argument("--name", default=None, help="skill name (default: the subtask, or <task>_e2e)")
+    p.add_argument("--checker", action="store_true", help="also train the learned success checker")
+    p.add_argument("--checker-only", action="store_true", help="only (re)train the learned checker in --out")
+    p.add_argument("--checker-steps", type=int, default=None, help="learned checker training steps")
+    p.add_argument("--max-episodes", type=int, default=None, help="use only the first N episodes")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def _config(args: argparse.Namespace) -> Any:
+    from skills.pvedp.config import preset
+
+    cfg = preset(args.config)
+    update: dict[str, Any] = {}
+    if args.cameras:
+        update["cameras"] = tuple(c.strip() for c in args.cameras.split(",") if c.strip())
+    if args.no_fe_ema:
+        update["fe_ema"] = False
+    if args.no_quat:
+        update["quat"] = False
+    if args.batch_size:
+        update["train"] = cfg.train.model_copy(update={"batch_size": args.batch_size})
+    return cfg.model_validate({**cfg.model_dump(), **update}) if update else cfg
+
+
+def run(args: argparse.Namespace) -> int:
+    import torch
+
+    from hardware.episodes import EpisodeReader
+    from skills.data import WindowDataset, episode_paths, fingerprint, load_segments, subtask_names
+    from skills.pvedp.skill import write_skill_json
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    try:
+        cfg = _config(args)
+        paths = episode_paths(args.data)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if args.max_episodes:
+        paths = paths[: args.max_episodes]
+    subtask = None if args.whole_task else args.subtask
+    if subtask is not None:
+        names = subtask_names(paths)
+        if subtask not in names:
+            print(
+                f"error: no episode in {args.data} has subtask {subtask!r}; marked subtasks: {names}", file=sys.stderr
+            )
+            return 2
+    with EpisodeReader(paths[0]) as r:
+        task = r.meta["task"]
+        source_size = list(r.image(r.cameras[0], 0).shape[:2]) if r.cameras else None
+    out = Path(args.out)
+    name = args.name or subtask or f"{task}_e2e"
+    try:
+        segments = load_segments(paths, cfg.cameras, cfg.image_size, subtask=subtask, quat=cfg.quat)
+    except (KeyError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    steps_total = sum(len(s) for s in segments)
+    print(
+        f"{len(segments)} segments ({steps_total} steps) from {len(paths)} episodes; preset {cfg.name}", file=sys.stderr
+    )
+    summary: dict[str, Any] = {
+        "name": name,
+        "task": task,
+        "subtask": subtask,
+        "episodes": len(paths),
+        "steps_data": steps_total,
+    }
+    timeout_s = 30.0
+    arms = "both"
+    try:
+        from hardware.sim.tasks import get_task
+
+        for sub in get_task(task).subtasks():
+            if sub.name == subtask:
+                timeout_s, arms = float(sub.timeout_s), sub.arms
+    except Exception:  # a real-robot task has no simulated definition: keep the defaults
+        pass
+    if not args.checker_only:
+        from skills.train import train
+
+        fp = fingerprint(paths, subtask, {"cameras": list(cfg.cameras), "quat": cfg.quat})
+        ds = WindowDataset(segments, cfg.n_obs_steps, cfg.horizon)
+        try:
+            result = train(
+                cfg,
+                ds,
+                out,
+                steps=args.steps,
+                seed=args.seed,
+                resume=args.resume,
+                device=args.device,
+                fingerprint=fp,
+                progress=not args.no_progress,
+                extra={"episodes": len(paths), "source_image_size": source_size, "task": task},
+            )
+        except (FileNotFoundError, ValueError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        summary.update(
+            {
+                "steps": result.steps,
+                "first_loss": result.first_loss,
+                "final_loss": result.final_loss,
+                "seconds": round(result.seconds, 1),
+            }
+        )
+    checker = "sim"
+    if args.checker or args.checker_only:
+        from skills.learned_checker import CheckerConfig, split_by_episode, train_checker
+        from skills.pvedp.skill import CHECKER_DIR
+
+        if subtask is None:
+            print("error: a learned checker is trained per subtask; pass --subtask", file=sys.stderr)
+            return 2
+        ccfg = CheckerConfig(camera=cfg.cameras[0], quat=cfg.quat)
+        if args.checker_steps:
+            ccfg = ccfg.model_copy(update={"steps": args.checker_steps})
+        try:
+            train_segs, held = split_by_episode(segments, ccfg.heldout_fraction, seed=args.seed)
+            chk, report = train_checker(train_segs, held, ccfg, camera_index=0, seed=args.seed)
+        except ValueError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        chk.save(out / CHECKER_DIR, report)
+        checker = "learned"
+        summary["checker"] = report.__dict__
+    if (out / "checkpoint.json").is_file():
+        write_skill_json(
+            out,
+            name,
+            subtask=subtask,
+            task=task,
+            arms=arms,
+            timeout_s=timeout_s,
+            checker=checker,
+            extra={"cameras": list(cfg.cameras), "source_image_size": source_size},
+        )
+    print(json.dumps(summary))
+    return 0

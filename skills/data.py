@@ -1,0 +1,206 @@
+"""Demonstrations -> training windows for chunked policies.
+
+Episodes (``hardware.episodes``) are cut into segments: one per subtask mark for a per-subtask
+dataset (the paper's step-wise saving: each subtask trains its own policy) or the whole episode
+for the end-to-end baseline. A window at step t holds the ``n_obs_steps`` observations ending at
+t and the ``horizon`` actions starting at the first of them; indices outside the segment repeat
+its first / last step, so a chunk near the end of a subtask learns to hold still.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from hardware.episodes import EpisodeReader, list_episodes
+
+log = logging.getLogger(__name__)
+
+FloatArray = NDArray[np.float64]
+
+DATA_FORMAT_VERSION = 1
+
+
+@dataclass
+class Segment:
+    """A contiguous run of steps from one episode, with everything a policy is trained on."""
+
+    episode: str
+    name: str | None
+    """Subtask name, or None for a whole episode."""
+    start: int
+    end: int
+    """Exclusive, in the episode's step numbering."""
+    state: NDArray[np.float32]
+    """(T, S) proprioception: qpos (14) then, with quaternions, ee_quat flattened (8)."""
+    action: NDArray[np.float32]
+    """(T, 16) joint targets then base (v, omega), the ``Action.vector()`` layout."""
+    images: NDArray[np.uint8]
+    """(T, n_cams, H, W, 3) frames resized to the policy's image size."""
+
+    def __len__(self) -> int:
+        return self.end - self.start
+
+
+def resize_frame(image: NDArray[np.uint8], size: tuple[int, int]) -> NDArray[np.uint8]:
+    """Resize an HxWx3 frame to ``size`` = (H, W) (area averaging when shrinking)."""
+    h, w = size
+    if image.shape[:2] == (h, w):
+        return image
+    interp = cv2.INTER_AREA if image.shape[0] >= h else cv2.INTER_LINEAR
+    return np.asarray(cv2.resize(image, (w, h), interpolation=interp), dtype=np.uint8)
+
+
+def proprio(qpos: FloatArray, ee_quat: FloatArray, quat: bool) -> FloatArray:
+    """(T, 14), (T, 2, 4) -> (T, 14 [+ 8]): the same layout as ``Observation.proprio``."""
+    if not quat:
+        return np.asarray(qpos, dtype=np.float64)
+    return np.concatenate([qpos, np.asarray(ee_quat).reshape(len(qpos), -1)], axis=1)
+
+
+def episode_paths(data: str | os.PathLike[str] | Sequence[str | os.PathLike[str]]) -> list[Path]:
+    """A directory of episodes, or an explicit list of files."""
+    if isinstance(data, str | os.PathLike):
+        root = Path(data)
+        paths = [root] if root.is_file() else list_episodes(root)
+    else:
+        paths = [Path(p) for p in data]
+    if not paths:
+        raise FileNotFoundError(f"no episode files (episode_XXXXXX.hdf5) found in {data}")
+    return paths
+
+
+def subtask_names(paths: Sequence[Path]) -> list[str]:
+    """Every subtask name marked in any of the episodes, in first-seen order."""
+    names: list[str] = []
+    for p in paths:
+        with EpisodeReader(p) as r:
+            for name, _ in r.marks:
+                if name not in names:
+                    names.append(name)
+    return names
+
+
+def load_segments(
+    paths: Sequence[Path],
+    cameras: Sequence[str],
+    image_size: tuple[int, int],
+    subtask: str | None = None,
+    quat: bool = True,
+) -> list[Segment]:
+    """Read episodes into segments: the ``subtask`` segment of each (skipping episodes without
+    it), or, with ``subtask=None``, each whole episode."""
+    segments: list[Segment] = []
+    for p in paths:
+        with EpisodeReader(p) as r:
+            spans: list[tuple[str | None, int, int]]
+            if subtask is None:
+                spans = [(None, 0, len(r))]
+            else:
+                spans = [(n, s, e) for n, s, e in r.segments() if n == subtask]
+                if not spans:
+                    log.warning("episode %s has no segment %r (marks: %s); skipped", p.name, subtask, r.marks)
+                    continue
+            missing = [c for c in cameras if c not in r.cameras]
+            if missing:
+                raise KeyError(f"episode {p} has no camera(s) {missing}; it has {list(r.cameras)}")
+            state = proprio(r.qpos, r.ee_quat, quat)
+            action = np.concatenate([r.action, r.base_action], axis=1)
+            for name, s, e in spans:
+                frames = np.stack(
+                    [np.stack([resize_frame(r.image(cam, i), image_size) for cam in cameras]) for i in range(s, e)]
+                )
+                segments.append(
+                    Segment(
+                        episode=p.name,
+                        name=name,
+                        start=s,
+                        end=e,
+                        state=state[s:e].astype(np.float32),
+                        action=action[s:e].astype(np.float32),
+                        images=frames,
+                    )
+                )
+    if not segments:
+        what = f"a {subtask!r} segment" if subtask else "any steps"
+        raise ValueError(f"none of the {len(paths)} episodes has {what}")
+    return segments
+
+
+def fingerprint(paths: Sequence[Path], subtask: str | None, extra: dict[str, Any] | None = None) -> str:
+    """SHA-256 over the episodes' proprioception, actions and marks plus the selection: two
+    trainings with the same fingerprint saw the same demonstrations."""
+    h = hashlib.sha256()
+    h.update(f"v{DATA_FORMAT_VERSION}|subtask={subtask}|{sorted((extra or {}).items())}".encode())
+    for p in paths:
+        with EpisodeReader(p) as r:
+            h.update(p.name.encode())
+            for arr in (r.qpos, r.ee_quat, r.action, r.base_action):
+                h.update(np.ascontiguousarray(arr, dtype=np.float64).tobytes())
+            h.update(repr(r.marks).encode())
+    return h.hexdigest()
+
+
+class WindowDataset:
+    """All windows of a list of segments, gathered in vectorised batches.
+
+    Arrays of every segment are concatenated once; a window is (segment, step). ``batch``
+    returns normalised numpy arrays; ``__getitem__`` one window (for generic samplers).
+    """
+
+    def __init__(self, segments: Sequence[Segment], n_obs_steps: int, horizon: int) -> None:
+        if not segments:
+            raise ValueError("a window dataset needs at least one segment")
+        self.n_obs_steps = n_obs_steps
+        self.horizon = horizon
+        self.segments = list(segments)
+        self.state = np.concatenate([s.state for s in segments])
+        self.action = np.concatenate([s.action for s in segments])
+        self.images = np.concatenate([s.images for s in segments])
+        lengths = np.array([len(s) for s in segments])
+        starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+        self._seg_start = np.repeat(starts, lengths)
+        self._seg_last = np.repeat(starts + lengths - 1, lengths)
+        self._index = np.arange(len(self.state))
+        self._obs_offsets = np.arange(-n_obs_steps + 1, 1)
+        self._act_offsets = np.arange(-n_obs_steps + 1, -n_obs_steps + 1 + horizon)
+        self.normalizer: Any = None
+
+    def __len__(self) -> int:
+        return len(self._index)
+
+    def set_normalizer(self, normalizer: Any) -> None:
+        """A ``MinMaxNormalizer`` (state, action) applied to every batch."""
+        self.normalizer = normalizer
+
+    def fit_stats(self) -> dict[str, FloatArray]:
+        """The arrays min-max statistics are fitted on."""
+        return {"state": self.state.astype(np.float64), "action": self.action.astype(np.float64)}
+
+    def batch(self, indices: NDArray[np.int64]) -> dict[str, NDArray[Any]]:
+        """Windows at flat step ``indices``: state (B, n_obs, S), images (B, n_obs, n_cams, H, W, 3),
+        action (B, horizon, 16)."""
+        idx = self._index[indices][:, None]
+        lo = self._seg_start[indices][:, None]
+        hi = self._seg_last[indices][:, None]
+        obs_idx = np.clip(idx + self._obs_offsets, lo, hi)
+        act_idx = np.clip(idx + self._act_offsets, lo, hi)
+        state = self.state[obs_idx]
+        action = self.action[act_idx]
+        if self.normalizer is not None:
+            state = self.normalizer.normalize("state", state).astype(np.float32)
+            action = self.normalizer.normalize("action", action).astype(np.float32)
+        return {"state": state, "images": self.images[obs_idx], "action": action}
+
+    def __getitem__(self, i: int) -> dict[str, NDArray[Any]]:
+        b = self.batch(np.array([i]))
+        return {k: v[0] for k, v in b.items()}

@@ -1,0 +1,329 @@
+"""The PVE-DP training loop: AdamW, warm-up + cosine learning rate, an EMA of the weights,
+periodic checkpoints with resume, a fixed seed, a progress bar and the loss curve.
+
+Device-agnostic: it picks CUDA when present, and under ``torchrun`` (WORLD_SIZE > 1) it joins
+the process group, wraps the model in DistributedDataParallel and draws a different batch
+stream per rank; only rank 0 writes files. The same seed, data and step count give the same
+weights (on one CPU process; GPU kernels may differ in the last bits).
+
+Output directory (a loadable skill once ``write_skill_json`` ran)::
+
+    model.safetensors, checkpoint.json     EMA weights + config + stats (skills.pvedp.checkpoint)
+    train_state.safetensors, train_state.json   raw weights, optimiser moments, RNG states (resume)
+    loss.csv, loss.png                     the loss curve
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import json
+import logging
+import math
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+from torch import nn
+
+from skills.data import WindowDataset
+from skills.pvedp.checkpoint import save_checkpoint, state_tensors
+from skills.pvedp.config import PVEDPConfig
+from skills.pvedp.model import PVEDPModel, images_to_tensor
+from skills.pvedp.normalize import MinMaxNormalizer
+
+log = logging.getLogger(__name__)
+
+TRAIN_STATE_VERSION = 1
+
+
+@dataclass
+class TrainResult:
+    out_dir: Path
+    steps: int
+    final_loss: float
+    first_loss: float
+    seconds: float
+    losses: list[tuple[int, float]]
+
+
+def lr_lambda(warmup: int, total: int) -> Any:
+    """Linear warm-up to 1, then cosine decay to 0 at ``total``."""
+
+    def f(step: int) -> float:
+        if step < warmup:
+            return (step + 1) / max(1, warmup)
+        progress = (step - warmup) / max(1, total - warmup)
+        return 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
+
+    return f
+
+
+class WeightEMA:
+    """Exponential moving average of a model's weights, decay warming up as (1 + n) / (10 + n)."""
+
+    def __init__(self, model: nn.Module, max_decay: float) -> None:
+        self.model = copy.deepcopy(model).eval()
+        for p in self.model.parameters():
+            p.requires_grad_(False)
+        self.max_decay = max_decay
+        self.updates = 0
+
+    @torch.no_grad()
+    def update(self, model: nn.Module) -> None:
+        self.updates += 1
+        d = min(self.max_decay, (1 + self.updates) / (10 + self.updates))
+        ema_params: list[torch.Tensor] = list(self.model.parameters())
+        params = [p.detach() for p in model.parameters()]
+        torch._foreach_lerp_(ema_params, params, 1.0 - d)  # one fused update instead of a Python loop
+        for eb, b in zip(self.model.buffers(), model.buffers()):
+            eb.copy_(b)
+
+
+class DenoisingLoss(nn.Module):
+    """The whole training forward (encode, noise, denoise, MSE) in one call, so DDP can wrap it."""
+
+    def __init__(self, model: PVEDPModel) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(
+        self, state: torch.Tensor, images: torch.Tensor, action: torch.Tensor, noise: torch.Tensor, t: torch.Tensor
+    ) -> torch.Tensor:
+        cond = self.model.condition(state, images)
+        noisy = self.model.schedule.add_noise(action, noise, t)
+        return torch.nn.functional.mse_loss(self.model(noisy, t, cond), noise)
+
+
+def _dist_info() -> tuple[int, int, int]:
+    """(rank, world_size, local_rank) from torchrun's environment (0, 1, 0 when absent)."""
+    return int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1)), int(os.environ.get("LOCAL_RANK", 0))
+
+
+def pick_device(device: str | None, local_rank: int = 0) -> torch.device:
+    if device:
+        return torch.device(device)
+    if torch.cuda.is_available():
+        return torch.device("cuda", local_rank)
+    return torch.device("cpu")
+
+
+def to_tensors(batch: dict[str, np.ndarray], device: torch.device) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """A numpy window batch -> (state, images as float (B, n_obs, n_cams, 3, H, W), action) on ``device``."""
+    state = torch.from_numpy(np.ascontiguousarray(batch["state"], dtype=np.float32)).to(device)
+    images = images_to_tensor(torch.from_numpy(batch["images"]).to(device))
+    action = torch.from_numpy(np.ascontiguousarray(batch["action"], dtype=np.float32)).to(device)
+    return state, images, action
+
+
+def _save_train_state(
+    out: Path,
+    step: int,
+    model: nn.Module,
+    ema: WeightEMA,
+    optim: torch.optim.Optimizer,
+    rng: np.random.Generator,
+    noise_gen: torch.Generator,
+    losses: list[tuple[int, float]],
+    fingerprint: str,
+    config: PVEDPConfig,
+) -> None:
+    tensors = {f"model.{k}": v for k, v in state_tensors(model).items()}
+    tensors["noise_rng"] = noise_gen.get_state().contiguous()
+    tensors["torch_rng"] = torch.get_rng_state().contiguous()
+    params = list(model.parameters())
+    for i, p in enumerate(params):
+        st = optim.state.get(p, {})
+        for key, val in st.items():
+            if isinstance(val, torch.Tensor):
+                tensors[f"optim.{i}.{key}"] = (
+                    val.detach().to("cpu").reshape(-1).clone() if val.dim() == 0 else val.detach().cpu().contiguous()
+                )
+    tmp = out / "train_state.safetensors.tmp"
+    save_file(tensors, str(tmp))
+    tmp.replace(out / "train_state.safetensors")
+    meta = {
+        "format": "pvedp-train-state",
+        "format_version": TRAIN_STATE_VERSION,
+        "step": step,
+        "ema_updates": ema.updates,
+        "rng": rng.bit_generator.state,
+        "losses": losses,
+        "data_fingerprint": fingerprint,
+        "config": config.model_dump(mode="json"),
+    }
+    (out / "train_state.json.tmp").write_text(json.dumps(meta))
+    (out / "train_state.json.tmp").replace(out / "train_state.json")
+
+
+def _load_train_state(
+    out: Path,
+    model: nn.Module,
+    ema: WeightEMA,
+    optim: torch.optim.Optimizer,
+    rng: np.random.Generator,
+    noise_gen: torch.Generator,
+    fingerprint: str,
+    config: PVEDPConfig,
+) -> tuple[int, list[tuple[int, float]]]:
+    meta_path = out / "train_state.json"
+    if not meta_path.is_file():
+        raise FileNotFoundError(f"--resume: {meta_path} does not exist (no earlier run in {out})")
+    meta = json.loads(meta_path.read_text())
+    if meta.get("format_version") != TRAIN_STATE_VERSION:
+        raise ValueError(f"{meta_path}: train-state version {meta.get('format_version')} is not {TRAIN_STATE_VERSION}")
+    if meta.get("data_fingerprint") != fingerprint:
+        raise ValueError(f"--resume: the data differ from the run in {out} (fingerprint mismatch); use a new --out")
+    if PVEDPConfig.model_validate(meta["config"]).model_dump(exclude={"train"}) != config.model_dump(exclude={"train"}):
+        raise ValueError(f"--resume: the model config differs from the run in {out}; use the same --config")
+    tensors = load_file(str(out / "train_state.safetensors"))
+    model.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model.")})
+    from skills.pvedp.checkpoint import load_checkpoint
+
+    ema.model.load_state_dict(load_checkpoint(out).model.state_dict())
+    ema.updates = int(meta["ema_updates"])
+    noise_gen.set_state(tensors["noise_rng"])
+    torch.set_rng_state(tensors["torch_rng"])
+    rng.bit_generator.state = meta["rng"]
+    params = list(model.parameters())
+    state: dict[int, dict[str, torch.Tensor]] = {}
+    for k, v in tensors.items():
+        if k.startswith("optim."):
+            _, idx, key = k.split(".", 2)
+            state.setdefault(int(idx), {})[key] = v
+    device = next(model.parameters()).device
+    for i, st in state.items():
+        p = params[i]
+        optim.state[p] = {key: (val.reshape(()) if key == "step" else val.to(device)) for key, val in st.items()}
+    losses = [(int(s), float(v)) for s, v in meta["losses"]]
+    return int(meta["step"]), losses
+
+
+def write_loss_curve(out: Path, losses: list[tuple[int, float]]) -> None:
+    """loss.csv (step, loss) and loss.png (log-scale plot, matplotlib Agg)."""
+    with (out / "loss.csv").open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["step", "loss"])
+        w.writerows(losses)
+    if not losses:
+        return
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot([s for s, _ in losses], [v for _, v in losses])
+    ax.set_yscale("log")
+    ax.set_xlabel("step")
+    ax.set_ylabel("denoising MSE")
+    ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out / "loss.png", dpi=100)
+    plt.close(fig)
+
+
+def train(
+    config: PVEDPConfig,
+    dataset: WindowDataset,
+    out_dir: str | Path,
+    *,
+    steps: int | None = None,
+    seed: int = 0,
+    resume: bool = False,
+    device: str | None = None,
+    fingerprint: str = "",
+    progress: bool = True,
+    extra: dict[str, Any] | None = None,
+) -> TrainResult:
+    """Train a PVE-DP model on ``dataset`` and write checkpoints into ``out_dir``."""
+    rank, world, local_rank = _dist_info()
+    distributed = world > 1
+    dev = pick_device(device, local_rank)
+    if distributed and not torch.distributed.is_initialized():
+        torch.distributed.init_process_group(backend="nccl" if dev.type == "cuda" else "gloo")
+    if dev.type == "cuda":
+        torch.cuda.set_device(dev)
+    out = Path(out_dir)
+    if rank == 0:
+        out.mkdir(parents=True, exist_ok=True)
+    tc = config.train
+    total = int(steps if steps is not None else tc.steps)
+
+    normalizer = MinMaxNormalizer.fit(dataset.fit_stats())
+    dataset.set_normalizer(normalizer)
+
+    torch.manual_seed(seed)
+    model = PVEDPModel(config).to(dev)
+    ema = WeightEMA(model, tc.ema_decay)
+    optim = torch.optim.AdamW(model.parameters(), lr=tc.lr, betas=tc.betas, weight_decay=tc.weight_decay, foreach=True)
+    sched = torch.optim.lr_scheduler.LambdaLR(optim, lr_lambda(tc.warmup_steps, total))
+    rng = np.random.default_rng(seed + 1000 * rank)
+    noise_gen = torch.Generator(device=dev)
+    noise_gen.manual_seed(seed + 1000 * rank)
+    start = 0
+    losses: list[tuple[int, float]] = []
+    if resume:
+        start, losses = _load_train_state(out, model, ema, optim, rng, noise_gen, fingerprint, config)
+        for _ in range(start):
+            sched.step()
+        log.info("resumed from step %d in %s", start, out)
+    net: nn.Module = DenoisingLoss(model)
+    if distributed:
+        net = torch.nn.parallel.DistributedDataParallel(net, device_ids=[dev.index] if dev.type == "cuda" else None)
+
+    def loss_of(batch: dict[str, np.ndarray]) -> torch.Tensor:
+        state, images, action = to_tensors(batch, dev)
+        noise = torch.randn(action.shape, generator=noise_gen, device=dev)
+        t = torch.randint(0, model.schedule.num_train_timesteps, (action.shape[0],), generator=noise_gen, device=dev)
+        loss: torch.Tensor = net(state, images, action, noise, t)
+        return loss
+
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, initial=start, disable=not progress or rank != 0, desc="train", unit="step")
+    t0 = time.perf_counter()
+    running: list[float] = []
+    model.train()
+    first_loss = losses[0][1] if losses else float("nan")
+
+    def save(step: int) -> None:
+        if rank != 0:
+            return
+        save_checkpoint(
+            out, ema.model, config, normalizer, fingerprint, extra={"step": step, "seed": seed, **(extra or {})}
+        )
+        _save_train_state(out, step, model, ema, optim, rng, noise_gen, losses, fingerprint, config)
+        write_loss_curve(out, losses)
+
+    for step in range(start, total):
+        idx = rng.integers(0, len(dataset), size=tc.batch_size)
+        loss = loss_of(dataset.batch(idx))
+        optim.zero_grad(set_to_none=True)
+        loss.backward()
+        nn.utils.clip_grad_norm_(model.parameters(), tc.grad_clip)
+        optim.step()
+        sched.step()
+        ema.update(model)
+        running.append(float(loss.detach()))
+        if (step + 1) % tc.log_every == 0 or step + 1 == total:
+            mean = float(np.mean(running))
+            running.clear()
+            losses.append((step + 1, mean))
+            if math.isnan(first_loss):
+                first_loss = mean
+            bar.set_postfix(loss=f"{mean:.4f}", lr=f"{sched.get_last_lr()[0]:.2e}")
+        bar.update(1)
+        if (step + 1) % tc.checkpoint_every == 0 and step + 1 < total:
+            save(step + 1)
+    bar.close()
+    save(total)
+    seconds = time.perf_counter() - t0
+    final = losses[-1][1] if losses else float("nan")
+    log.info("trained %d steps in %.0f s; loss %.4f -> %.4f", total - start, seconds, first_loss, final)
+    return TrainResult(out, total, final, first_loss, seconds, losses)
