@@ -14,7 +14,7 @@ from hardware.interface import START_ARM_QPOS, Observation
 from hardware.sim import model as rm
 from hardware.sim.robot import SimRobot
 from hardware.sim.tasks import get_task
-from hardware.sim.tasks.aloha_expert import PhaseController
+from hardware.sim.tasks.aloha_expert import PhaseController, quat_to_mat
 from hardware.sim.tasks.insertion import PEG, SOCKET, Insertion
 from hardware.sim.tasks.transfer_cube import CUBE, TransferCube
 
@@ -205,3 +205,24 @@ def test_stage_predicates_on_hand_made_states() -> None:
         assert insertion.peg_in_socket(state) is expected
     assert insertion.pin_touched(SimState(extras={insertion.PIN_DISTANCE: -0.001}))
     assert not insertion.pin_touched(SimState(extras={insertion.PIN_DISTANCE: 0.01}))
+
+
+@pytest.mark.parametrize("yaw_deg", [35.0, -60.0])
+def test_grasp_follows_a_turned_cube(yaw_deg: float) -> None:
+    """A cube turned on the table (not in ALOHA's layout, but where a dropped cube may lie) is pinched across two faces."""
+    import mujoco
+
+    robot = SimRobot("transfer_cube", seed=4, render=False)
+    adr = int(robot.model.joint("cube_joint").qposadr[0])
+    half = np.radians(yaw_deg) / 2
+    robot.data.qpos[adr + 3 : adr + 7] = (np.cos(half), 0.0, 0.0, np.sin(half))
+    mujoco.mj_forward(robot.model, robot.data)
+    done, _, obs = _run_controller(robot, robot.task.controllers()["grasp_cube"], "grasp_cube", limit=250)  # type: ignore[arg-type]
+    assert done
+    assert obs.sim is not None
+    assert all(obs.sim.touching(f, CUBE) for f in ("right_left_finger_link", "right_right_finger_link"))
+    # The fingers close across two faces: the finger axis is square to the cube's faces, not on its edges.
+    finger = quat_to_mat(obs.ee_quat[1])[:, 1]
+    cube_yaw = 2.0 * np.arctan2(obs.sim.object_poses[CUBE][6], obs.sim.object_poses[CUBE][3])
+    off = (np.arctan2(finger[1], finger[0]) - cube_yaw) % (np.pi / 2)
+    assert min(off, np.pi / 2 - off) < np.radians(6.0)

@@ -66,9 +66,26 @@ def flipped(quat: FloatArray) -> FloatArray:
     return quat_mul(quat, np.array([0.0, 1.0, 0.0, 0.0]))
 
 
-def down_quat(finger_axis: Sequence[float]) -> FloatArray:
+def down_quat(finger_axis: Sequence[float] | FloatArray) -> FloatArray:
     """Gripper pointing straight down with its fingers closing along the horizontal ``finger_axis``."""
     return quat_from_axes((0.0, 0.0, -1.0), finger_axis)
+
+
+def box_finger_axis(
+    quat: FloatArray, prefer: Sequence[float] | FloatArray = (1.0, 0.0, 0.0), axes: Sequence[int] = (0, 1)
+) -> FloatArray:
+    """A horizontal direction to close fingers along for a box lying with orientation ``quat``.
+
+    Of the box's local ``axes`` (face normals), the one nearest to ``prefer`` (in either sign),
+    flattened onto the table plane: a top-down pinch across two opposite faces.
+    """
+    rot = quat_to_mat(quat)
+    want = np.asarray(prefer, dtype=np.float64)
+    best = max(axes, key=lambda k: abs(float(rot[:2, k] @ want[:2])) / max(1e-9, float(np.linalg.norm(rot[:2, k]))))
+    axis = np.array([rot[0, best], rot[1, best], 0.0])
+    if float(axis @ want) < 0.0:
+        axis = -axis
+    return axis / np.linalg.norm(axis)
 
 
 class Ctx:

@@ -51,6 +51,7 @@ from hardware.sim.tasks.aloha_expert import (
     PhaseController,
     Servo,
     Wait,
+    box_finger_axis,
     down_quat,
     quat_to_mat,
 )
@@ -167,8 +168,10 @@ def _socket_xml(pos: FloatArray) -> str:
 
 # -- the expert ------------------------------------------------------------------------------
 
-PINCH = down_quat((1.0, 0.0, 0.0))
-"""A gripper pointing down with its fingers closing along the robot's forward axis."""
+
+def across(pose: FloatArray) -> FloatArray:
+    """A gripper pointing down with its fingers closing across a long object (along its local x)."""
+    return down_quat(box_finger_axis(pose[3:7], axes=(0,)))
 
 
 def _axis(pose: FloatArray) -> FloatArray:
@@ -199,10 +202,10 @@ class GraspPegAndSocket(PhaseController):
             return np.array([p[0], p[1], rm.TABLE_HEIGHT + height])
 
         def above(name: str, offset: float) -> Any:
-            return lambda c: (grasp_point(c, name, offset, 0.11), PINCH)
+            return lambda c: (grasp_point(c, name, offset, 0.11), across(c.object(name)))
 
         def pinch(name: str, offset: float, height: float) -> Any:
-            return lambda c: (grasp_point(c, name, offset, height), PINCH)
+            return lambda c: (grasp_point(c, name, offset, height), across(c.object(name)))
 
         def lift(side: str) -> Any:
             def goal(c: Ctx) -> tuple[FloatArray, FloatArray]:

@@ -34,7 +34,19 @@ import numpy as np
 from hardware.interface import FloatArray, SimState
 from hardware.sim import model as rm
 from hardware.sim.ik import quat_from_axes
-from hardware.sim.tasks.aloha_expert import CLOSED, OPEN, Ctx, Grip, Line, Move, Phase, PhaseController, Wait, down_quat
+from hardware.sim.tasks.aloha_expert import (
+    CLOSED,
+    OPEN,
+    Ctx,
+    Grip,
+    Line,
+    Move,
+    Phase,
+    PhaseController,
+    Wait,
+    box_finger_axis,
+    down_quat,
+)
 from hardware.sim.tasks.base import Stage, Subtask, SubtaskController, Task
 
 if TYPE_CHECKING:
@@ -98,8 +110,13 @@ def cube_spawn(rng: np.random.Generator) -> FloatArray:
 
 # -- the expert ------------------------------------------------------------------------------
 
-RIGHT_PINCH = down_quat((1.0, 0.0, 0.0))
-"""Right gripper pointing down, fingers closing along the robot's forward axis."""
+
+def right_pinch(ctx: Ctx) -> FloatArray:
+    """Right gripper pointing down, fingers closing across the cube's two faces nearest the robot's forward axis."""
+    forward = rm.base_to_world(ctx.base_pose, (1.0, 0.0, 0.0)) - rm.base_to_world(ctx.base_pose, (0.0, 0.0, 0.0))
+    return down_quat(box_finger_axis(ctx.object(CUBE)[3:7], prefer=forward))
+
+
 LEFT_SIDEWAYS = quat_from_axes((0.0, -1.0, 0.0), (0.0, 0.0, 1.0))
 """Left gripper pointing to the robot's right (towards the cube), fingers closing vertically."""
 
@@ -118,11 +135,11 @@ class GraspCube(PhaseController):
 
     def plan(self, ctx: Ctx) -> list[Phase]:
         def above(c: Ctx) -> tuple[FloatArray, FloatArray]:
-            return _cube_pos(c) + np.array([0.0, 0.0, 0.09]), RIGHT_PINCH
+            return _cube_pos(c) + np.array([0.0, 0.0, 0.09]), right_pinch(c)
 
         def pinch(c: Ctx) -> tuple[FloatArray, FloatArray]:
             p = _cube_pos(c)
-            return np.array([p[0], p[1], rm.TABLE_HEIGHT + 0.027]), RIGHT_PINCH
+            return np.array([p[0], p[1], rm.TABLE_HEIGHT + 0.027]), right_pinch(c)
 
         def lift(c: Ctx) -> tuple[FloatArray, FloatArray]:
             p, q = c.commanded_pose("right")
