@@ -41,11 +41,13 @@ def frames(n: int, h: int, w: int, rng: np.random.Generator) -> list[np.ndarray]
     return out
 
 
-def run(compress: str, steps: int, h: int, w: int, directory: Path) -> tuple[float, float, int]:
+def run(
+    compress: str, steps: int, h: int, w: int, directory: Path, threads: int | None = None
+) -> tuple[float, float, int]:
     rng = np.random.default_rng(0)
     pool = {cam: frames(16, h, w, rng) for cam in CAMERA_NAMES}
     q = np.tile([1.0, 0, 0, 0], (2, 1))
-    writer = EpisodeWriter(directory, task="bench", compress=compress, cameras=CAMERA_NAMES)  # type: ignore[arg-type]
+    writer = EpisodeWriter(directory, task="bench", compress=compress, cameras=CAMERA_NAMES, encode_threads=threads)  # type: ignore[arg-type]
     t0 = time.perf_counter()
     for i in range(steps):
         obs = Observation(
@@ -63,6 +65,24 @@ def run(compress: str, steps: int, h: int, w: int, directory: Path) -> tuple[flo
     return steps / t_add, t_close, size
 
 
+def naive(steps: int, h: int, w: int, directory: Path) -> float:
+    """Baseline: the plain h5py way, ``dataset[i] = frame`` into pre-sized chunked datasets."""
+    import h5py
+
+    rng = np.random.default_rng(0)
+    pool = frames(16, h, w, rng)
+    path = directory / "naive.hdf5"
+    with h5py.File(path, "w") as f:
+        ds = [f.create_dataset(c, (steps, h, w, 3), np.uint8, chunks=(1, h, w, 3)) for c in CAMERA_NAMES]
+        t0 = time.perf_counter()
+        for i in range(steps):
+            for d in ds:
+                d[i] = pool[i % 16]
+        rate = steps / (time.perf_counter() - t0)
+    path.unlink()
+    return rate
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=300)
@@ -74,11 +94,17 @@ def main() -> int:
         print(
             f"recorder throughput: 3 cameras at {h}x{w}, {args.steps} steps, budget {BUDGET_HZ:.0f} Hz, pid {os.getpid()}"
         )
-        for compress in ("none", "jpeg"):
-            rate, t_close, size = run(compress, args.steps, h, w, Path(tmp))
+        base = naive(args.steps, h, w, Path(tmp))
+        print(
+            f"  baseline (plain h5py slice writes, raw): {base:7.1f} steps/s  ratio to 50 Hz {base / BUDGET_HZ:5.2f}x"
+        )
+        for compress, threads in (("none", None), ("jpeg", 1), ("jpeg", None)):
+            rate, t_close, size = run(compress, args.steps, h, w, Path(tmp), threads)
+            label = compress if compress == "none" else f"jpeg/{'1 thread' if threads == 1 else 'threads'}"
             print(
-                f"  {compress:>4}: {rate:7.1f} steps/s ({3 * rate:7.1f} frames/s)  ratio to 50 Hz budget {rate / BUDGET_HZ:5.2f}x"
+                f"  {label:>15}: {rate:7.1f} steps/s ({3 * rate:7.1f} frames/s)  ratio to 50 Hz budget {rate / BUDGET_HZ:5.2f}x"
                 f"  | {1000 / rate:5.1f} ms/step | close {t_close * 1000:6.0f} ms | {size / args.steps / 1e6:5.2f} MB/step"
+                f" | vs baseline {rate / base:4.2f}x"
             )
     return 0
 

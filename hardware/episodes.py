@@ -35,6 +35,7 @@ import logging
 import os
 import re
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Literal
@@ -147,18 +148,21 @@ class _ImageStream:
                 name, shape=(_GROW, *shape), maxshape=(None, *shape), dtype=np.uint8, chunks=(1, *shape)
             )
 
-    def append(self, image: NDArray[np.uint8]) -> None:
+    def append(self, image: NDArray[np.uint8], encoded: NDArray[np.uint8] | None = None) -> None:
+        """Store one frame (``encoded``: its JPEG bytes, when already encoded elsewhere)."""
         if self.n >= self.ds.shape[0]:
             self.ds.resize(self.ds.shape[0] + _GROW, axis=0)
         if self.compress == "jpeg":
-            data = encode_jpeg(image, self.quality)
+            data = encode_jpeg(image, self.quality) if encoded is None else encoded
             if data.size > self.ds.shape[1]:
                 self.ds.resize(int(data.size * 1.25), axis=1)
             # only the bytes are written: the zero padding after them is never allocated on disk
             self.ds[self.n, : data.size] = data
             self.lengths.append(int(data.size))
         else:
-            self.ds[self.n] = image
+            # one frame is exactly one chunk: hand it to HDF5 as is (no selection, no conversion; ~2x faster)
+            frame = np.ascontiguousarray(image, dtype=np.uint8)
+            self.ds.id.write_direct_chunk((self.n, 0, 0, 0), frame.data)
         self.n += 1
 
     def finish(self) -> None:
@@ -187,6 +191,7 @@ class EpisodeWriter:
         jpeg_quality: int = 90,
         sim: bool | None = None,
         durable: bool = True,
+        encode_threads: int | None = None,
     ) -> None:
         if compress not in ("none", "jpeg"):
             raise ValueError(f"compress must be 'none' or 'jpeg', got {compress!r}")
@@ -227,6 +232,10 @@ class EpisodeWriter:
         self._t: list[float] = []
         self._marks: list[tuple[str, int]] = []
         self._closed = False
+        workers = min(len(cameras) if cameras else 3, os.cpu_count() or 1) if encode_threads is None else encode_threads
+        self._pool = (
+            ThreadPoolExecutor(workers, thread_name_prefix="jpeg") if compress == "jpeg" and workers > 1 else None
+        )
 
     def _claim(self, index: int | None) -> tuple[int, h5py.File]:
         """Create this episode's temporary file exclusively, so two recorders never share an index."""
@@ -283,13 +292,22 @@ class EpisodeWriter:
             self._start_images(obs)
             if self.sim is None:
                 self.sim = obs.sim is not None
+        imgs = []
         for cam, stream in self._streams.items():
             img = obs.images.get(cam)
             if img is None:
                 raise KeyError(f"step {len(self._t)}: camera {cam!r} is missing from the observation")
             if img.shape != stream.shape:
                 raise ValueError(f"step {len(self._t)}: camera {cam!r} gave {img.shape}, earlier {stream.shape}")
-            stream.append(img)
+            imgs.append(img)
+        if self._pool is not None:
+            # the cameras' JPEG encodes run side by side (OpenCV releases the GIL while encoding)
+            encoded = list(self._pool.map(lambda im: encode_jpeg(im, self.jpeg_quality), imgs))
+            for stream, img, enc in zip(self._streams.values(), imgs, encoded, strict=True):
+                stream.append(img, enc)
+        else:
+            for stream, img in zip(self._streams.values(), imgs, strict=True):
+                stream.append(img)
         low = self._low
         low["qpos"].append(np.asarray(obs.qpos, dtype=np.float64).reshape(14))
         low["qvel"].append(np.asarray(obs.qvel, dtype=np.float64).reshape(14))
@@ -351,7 +369,13 @@ class EpisodeWriter:
         a["complete"] = complete
         return rate
 
+    def _shutdown_pool(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
     def _finish_file(self, complete: bool) -> float:
+        self._shutdown_pool()
         f = self._open()
         try:
             rate = self._write_small(f, complete)
@@ -399,6 +423,7 @@ class EpisodeWriter:
 
     def discard(self) -> None:
         """Drop the episode being recorded (its temporary file is removed)."""
+        self._shutdown_pool()
         if self._file is not None:
             self._file.close()
             self._file = None
