@@ -91,7 +91,11 @@ class BaseGoTo:
         if dist < self.pos_tol or (self._arrived and dist < 4 * self.pos_tol):
             self._arrived = True
             e = wrap(gth - th)
-            return 0.0, float(np.clip(2.5 * e, -self.max_w, self.max_w)) if abs(e) > self.yaw_tol * 0.2 else 0.0
+            if abs(e) < 0.5 * self.yaw_tol:
+                return 0.0, 0.0
+            # Turn at least 0.1 rad/s so the last few hundredths of a radian do not take seconds.
+            w = float(np.clip(2.5 * e, -self.max_w, self.max_w))
+            return 0.0, math.copysign(max(abs(w), 0.1), e)
         self._arrived = False
         bearing = math.atan2(dy, dx)
         e = wrap(bearing - th)
@@ -103,7 +107,7 @@ class BaseGoTo:
         v_stop = math.sqrt(2 * (self.dv / 0.02) * dist)
         if abs(e) > 0.15:
             return 0.0, float(np.clip(2.5 * e, -self.max_w, self.max_w))
-        v = sign * min(self.max_v, v_stop, 2.0 * dist) * math.cos(e)
+        v = sign * max(min(self.max_v, 0.9 * v_stop), 0.03) * math.cos(e)
         return v, float(np.clip(3.0 * e, -self.max_w, self.max_w))
 
     def done(self, pose: Vec) -> bool:

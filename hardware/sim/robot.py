@@ -342,6 +342,7 @@ class SimRobot(RobotBase):
         extras: dict[str, Any] = {
             "step": self.step_count,
             "base_pose": np.array([self._base_pose[0], self._base_pose[1], wrap_angle(self._base_pose[2])]),
+            "base_vel": self._base_cmd.copy(),
             "grip_pos": {s: np.array(d.site_xpos[self._grip_site[s]]) for s in rm.SIDES},
             "gripper": {s: float(grip[k]) for k, s in enumerate(rm.SIDES)},
         }

@@ -9,11 +9,11 @@ left or right (bearing 100-160 deg either side), so the base must turn and drive
 Subtasks and stages (the predicates read ``SimState`` only):
 
 - ``grasp_trash`` / Grasp: both right finger pads touch the trash and it is 5 cm above the table.
-- ``move_to_bin`` / Move: the trash is held and above the bin's opening.
+- ``move_to_bin`` / Move: the trash is held above the bin's opening and the base has (almost) stopped.
 - ``throw_trash`` / Throw: the trash lies inside the bin and no finger touches it.
 - ``return_to_start`` / Back: Throw holds and the base is within 10 cm and 0.2 rad of its start pose.
 
-The expert uses the right arm and the base; episodes take about 700-900 control steps.
+The expert uses the right arm and the base; episodes take about 800-1000 control steps (16-20 s).
 """
 
 from __future__ import annotations
@@ -93,8 +93,13 @@ def grasp_done(state: SimState) -> bool:
     return held(state) and lifted(state)
 
 
+def base_stopped(state: SimState) -> bool:
+    v, w = np.asarray(state.extras["base_vel"])
+    return bool(abs(v) < 0.05 and abs(w) < 0.1)
+
+
 def move_done(state: SimState) -> bool:
-    return held(state) and above_bin(state)
+    return held(state) and above_bin(state) and base_stopped(state)
 
 
 def back_done(state: SimState) -> bool:
@@ -257,14 +262,26 @@ class GraspTrash(SubtaskController):
 
 
 def bin_goal(obs: Observation, grip_base: FloatArray) -> FloatArray:
-    """Base pose (x, y, theta) that puts a grip site at ``grip_base`` (base frame) over the bin centre."""
+    """Base pose (x, y, theta) that puts a grip site at ``grip_base`` (base frame) over the bin centre.
+
+    The heading is chosen to equal the bearing from the base's current position to the goal
+    position, so the base turns once, drives straight, and needs no final turn.
+    """
     assert obs.sim is not None
     b = np.asarray(obs.sim.extras["bin_pos"])
     x, y = float(obs.base_pose[0]), float(obs.base_pose[1])
     th = math.atan2(b[1] - y, b[0] - x)
-    c, s = math.cos(th), math.sin(th)
-    gx = b[0] - (c * grip_base[0] - s * grip_base[1])
-    gy = b[1] - (s * grip_base[0] + c * grip_base[1])
+    gx, gy = x, y
+    for _ in range(20):
+        c, s = math.cos(th), math.sin(th)
+        gx = b[0] - (c * grip_base[0] - s * grip_base[1])
+        gy = b[1] - (s * grip_base[0] + c * grip_base[1])
+        if math.hypot(gx - x, gy - y) < 0.05:
+            break  # already (almost) there: keep the bearing to the bin
+        th_new = math.atan2(gy - y, gx - x)
+        if abs(wrap(th_new - th)) < 1e-6:
+            break
+        th = th_new
     return np.array([gx, gy, th])
 
 
@@ -294,13 +311,13 @@ class MoveToBin(SubtaskController):
         assert self._player is not None
         q = self._player.next()
         # Drive once the trash is well clear of the table (the arm finishes rising on the way).
-        clear = obs.sim.object_poses["trash"][2] > rm.TABLE_HEIGHT + 0.15
+        clear = obs.sim.object_poses["trash"][2] > rm.TABLE_HEIGHT + 0.08
         base = self._drive.step(obs.base_pose) if clear or self._player.idle else np.zeros(2)
         return _action(self._left, 1.0, q, 0.0, base)
 
 
 class ThrowTrash(SubtaskController):
-    """Right arm: lower the trash to just above the bin rim, open, and lift back up; the base brakes to a stop."""
+    """Brake the base to a stop, then hold the trash over the bin centre just above the rim and open."""
 
     def __init__(self, kin: ArmKinematics) -> None:
         self.kin = kin
@@ -308,36 +325,48 @@ class ThrowTrash(SubtaskController):
 
     def reset(self) -> None:
         self._player: JointPlayer | None = None
-        self._left = np.array(rm.START_ARM_JOINTS)
+        self._left: FloatArray | None = None
+        self._hold: FloatArray | None = None
         self._grip: list[float] = []
         self._brake = np.zeros(2)
+        self._braking = True
+
+    def _plan(self, obs: Observation) -> None:
+        assert obs.sim is not None
+        q0 = _arm(obs, "right")
+        b = np.asarray(obs.sim.extras["bin_pos"])
+        grip = np.asarray(obs.sim.extras["grip_pos"]["right"])
+        near = abs(grip[0] - b[0]) < 0.3 and abs(grip[1] - b[1]) < 0.3
+        # Over the bin centre if it is within reach of where the gripper is; else drop where it is.
+        drop = np.array([b[0], b[1], BIN_HEIGHT + 0.3]) if near else grip
+        quat = top_down_quat(float(obs.base_pose[2]))
+        q_drop = self.kin.solve("right", drop, quat, q_init=q0, base_pose=obs.base_pose).q
+        player = JointPlayer(q0)
+        player.go(q_drop, max_speed=1.0)
+        closed = [0.0] * (player.pending + 5)
+        player.hold(35)
+        player.go(q0, max_speed=1.0)
+        self._player = player
+        self._grip = closed
 
     def act(self, obs: Observation) -> Action:
         assert obs.sim is not None
-        if self._player is None:
+        if self._left is None:
             self._left = _arm(obs, "left")
-            q0 = _arm(obs, "right")
-            b = np.asarray(obs.sim.extras["bin_pos"])
-            grip = np.asarray(obs.sim.extras["grip_pos"]["right"])
-            drop = (
-                np.array([b[0], b[1], BIN_HEIGHT + 0.3])
-                if abs(grip[0] - b[0]) < 0.3 and abs(grip[1] - b[1]) < 0.3
-                else grip
-            )
-            quat = top_down_quat(float(obs.base_pose[2]))
-            q_drop = self.kin.solve("right", drop, quat, q_init=q0, base_pose=obs.base_pose).q
-            player = JointPlayer(q0)
-            player.go(q_drop, max_speed=1.0)
-            n = player.pending
-            player.hold(30)
-            player.go(q0, max_speed=1.0)
-            self._player = player
-            self._grip = [0.0] * n + [1.0] * 10_000
+            self._hold = _arm(obs, "right")
             self._brake = obs.base_vel.copy()
+        assert self._hold is not None
+        self._brake = np.sign(self._brake) * np.maximum(np.abs(self._brake) - np.array([0.012, 0.03]), 0.0)
+        if self._braking:
+            self._braking = bool(np.any(np.abs(self._brake) > 0) or np.any(np.abs(obs.base_vel) > 0))
+            if self._braking:
+                return _action(self._left, 1.0, self._hold, 0.0, self._brake)
+        if self._player is None or self._player.idle:
+            self._plan(obs)
+        assert self._player is not None
         q = self._player.next()
         grip_cmd = self._grip.pop(0) if self._grip else 1.0
-        self._brake = np.sign(self._brake) * np.maximum(np.abs(self._brake) - np.array([0.012, 0.03]), 0.0)
-        return _action(self._left, 1.0, q, grip_cmd, self._brake)
+        return _action(self._left, 1.0, q, grip_cmd, np.zeros(2))
 
 
 class ReturnToStart(SubtaskController):
