@@ -73,3 +73,17 @@ def test_min_jerk_trajectory_ends_exactly_and_is_monotone() -> None:
     assert np.all(np.diff(traj[:, 0]) > 0) and np.all(np.diff(traj[:, 1]) < 0)
     n = steps_for([0.0], [1.0], max_speed=1.0)
     assert np.max(np.abs(np.diff(min_jerk([0.0], [1.0], n)[:, 0]))) / 0.02 <= 1.0 + 1e-9
+
+
+def test_controllers_plan_on_their_own_copy_not_the_robots_data() -> None:
+    from hardware.sim.robot import SimRobot
+
+    robot = SimRobot("clean_trash", seed=4, render=False)
+    obs = robot.observe()
+    before = (robot.data.qpos.copy(), robot.data.qvel.copy(), robot.data.ctrl.copy())
+    controllers = robot.task.controllers()
+    for name in ("grasp_trash", "move_to_bin", "throw_trash", "return_to_start"):
+        controllers[name].act(obs)  # each plans (IK) from the observation on first act
+    np.testing.assert_array_equal(robot.data.qpos, before[0])
+    np.testing.assert_array_equal(robot.data.qvel, before[1])
+    np.testing.assert_array_equal(robot.data.ctrl, before[2])
