@@ -17,7 +17,7 @@ The paper's six stages, one subtask (skill) each; the two grasps use different a
 - ``put_tools`` / Put: screw and pouch lie in the tray, released.
 - ``return_to_start`` / Back: Put holds and the base is within 10 cm and 0.2 rad of its start.
 
-Episodes take about 1300-1600 control steps.
+Episodes take about 1450-1750 control steps (50 seeds: mean 1612, max 1715).
 """
 
 from __future__ import annotations
@@ -55,7 +55,7 @@ POUCH = "pouch"
 TOOL_TABLE = "tool_table"
 WORKBENCH = "workbench"
 TRAY = "tray"
-SCREW_HALF = (0.05, 0.012, 0.012)
+SCREW_HALF = (0.05, 0.015, 0.015)
 """A large screw (or screwdriver) as a bar: long axis, across the fingers, height (m)."""
 POUCH_HALF = (0.045, 0.024, 0.03)
 """A small tool pouch (m)."""
@@ -347,7 +347,11 @@ class MoveTo(ScriptedController):
                 arms.append(ArmTo(side, _carry_target(side), speed=0.3))
             else:
                 arms.append(ArmJoints(side))
-        return [Together(*arms), Drive(lambda c: goal, pos_tol=0.01, yaw_tol=0.01), Wait(5)]
+        # Turn gently while carrying: a fast spin swings the held tools out of the fingers.
+        carrying = any(holding(ctx.obs, side) for side in rm.SIDES)
+        max_w, accel_w = (0.5, 0.6) if carrying else (1.0, 1.5)
+        drive = Drive(lambda c: goal, pos_tol=0.01, yaw_tol=0.01, max_w=max_w, accel_w=accel_w)
+        return [Together(*arms), drive, Wait(5)]
 
 
 class GraspTool(ScriptedController):

@@ -308,9 +308,11 @@ class Drive(Phase):
         yaw_tol: float = 0.01,
         allow_reverse: bool = False,
         max_v: float = 0.5,
+        max_w: float = 1.0,
+        accel_w: float = 1.5,
     ) -> None:
         self.goal_fn, self.pos_tol, self.yaw_tol = goal, pos_tol, yaw_tol
-        self.allow_reverse, self.max_v = allow_reverse, max_v
+        self.allow_reverse, self.max_v, self.max_w, self.accel_w = allow_reverse, max_v, max_w, accel_w
 
     def begin(self, ctx: Ctx) -> None:
         from hardware.sim.motion import BaseGoTo
@@ -318,6 +320,8 @@ class Drive(Phase):
         self.drive = BaseGoTo(
             np.asarray(self.goal_fn(ctx), dtype=np.float64),
             max_v=self.max_v,
+            max_w=self.max_w,
+            accel_w=self.accel_w,
             pos_tol=self.pos_tol,
             yaw_tol=self.yaw_tol,
             allow_reverse=self.allow_reverse,
