@@ -10,8 +10,8 @@ both it and its bin, and that arm moves it.
 Subtasks (skills): ``sort_piece_1`` ... ``sort_piece_N``, one per piece in play and in order:
 ``sort_piece_k`` puts piece k into the bin of its colour. Before the first reset the task lists
 ``MAX_PIECES`` subtasks (every skill it can ask for). Stages: ``sorted_k``, pieces 1 .. k all in
-their bins. Success: every piece in play lies in its bin, released. Episodes take about 600-1250
-control steps (three to five pieces).
+their bins. Success: every piece in play lies in its bin, released. Episodes take about 600-1300
+control steps (three to five pieces; 50 seeds: mean 887, max 1304).
 """
 
 from __future__ import annotations

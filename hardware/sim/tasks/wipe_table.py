@@ -7,7 +7,13 @@ cells turn the table's colour, and ``SimState.extras["cleaned_fraction"]`` track
 Success: at least 90% of the patch cleaned and the sponge released, resting on the table where
 it was picked up (within ``HOME_TOL``).
 
-Subtasks (skills), all with the right arm: ``grasp_sponge``, ``wipe_patch``, ``place_sponge``.
+The sponge is a round pad (its grasp and footprint do not depend on its heading) and is wiped in
+strokes along the finger axis only. The cleaned cells live in the simulator state (a mocap
+body's position), so ``SimRobot.snapshot`` / ``restore`` carry them.
+
+Subtasks (skills), all with the right arm: ``grasp_sponge``, ``wipe_patch``, ``place_sponge``
+(the stages have the same names and predicates). Episodes take about 700 control steps (50 seeds:
+mean 703, max 725).
 """
 
 from __future__ import annotations
