@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import json
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -132,3 +133,66 @@ def test_config_errors_name_the_entry(tmp_path: Path) -> None:
     p.write_text(yaml.safe_dump({"arms": {"left": {"port": "/dev/a", "prot": 1}, "right": {"port": "/dev/b"}}}))
     with pytest.raises(ConfigError, match="prot"):
         RealRobot.from_config(p)
+
+
+def test_teleop_cli_on_the_emulated_robot_and_cockpit(tmp_path: Path) -> None:
+    """`robomatch teleop --config` end to end: follower and leader buses on ptys, pedal IMUs on ptys, keys on stdin."""
+    import subprocess
+    import sys
+
+    from hardware.episodes import EpisodeReader, list_episodes
+    from hardware.real.dynamixel import radians_to_ticks
+
+    with (
+        DynamixelChainEmulator.interbotix_arm("follower") as fl,
+        DynamixelChainEmulator.interbotix_arm("follower") as fr,
+        DynamixelChainEmulator.interbotix_arm("leader") as ll,
+        DynamixelChainEmulator.interbotix_arm("leader") as lr,
+        Wt901Emulator(rate_hz=100) as pl,
+        Wt901Emulator(rate_hz=100) as pr,
+    ):
+        for leader in (ll, lr):
+            leader.servos[9].set_position(radians_to_ticks(-0.6842))  # both leader grippers closed: start
+            leader.servos[1].set_position(radians_to_ticks(0.3))
+        cfg = {
+            "arms": {"left": {"port": fl.port, "latency_ms": 150}, "right": {"port": fr.port, "latency_ms": 150}},
+            "cockpit": {
+                "leaders": {
+                    "left": {"port": ll.port, "latency_ms": 150},
+                    "right": {"port": lr.port, "latency_ms": 150},
+                },
+                "pedals": {"left": {"port": pl.port}, "right": {"port": pr.port}},
+            },
+        }
+        out = tmp_path / "eps"
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "robomatch_bt", "teleop", "--config", str(write(tmp_path, cfg)), "--task", "wipe_table",
+             "--subtasks", "reach,wipe", "--out", str(out), "--json"],
+            cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        assert proc.stdin is not None
+        try:
+            deadline = time.monotonic() + 30
+            while not list(out.glob(".episode_*.tmp")) and proc.poll() is None and time.monotonic() < deadline:
+                time.sleep(0.05)  # recording has begun once the temporary episode file exists
+            assert proc.poll() is None, (proc.communicate()[1], fl.faults, fr.faults, ll.faults, lr.faults)
+            time.sleep(0.5)
+            proc.stdin.write("m\n")
+            proc.stdin.flush()
+            time.sleep(0.4)
+            proc.stdin.write("q\n")
+            proc.stdin.flush()
+            stdout, stderr = proc.communicate(timeout=30)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        assert proc.returncode == 0, stderr
+        [row] = json.loads(stdout.strip().splitlines()[-1])
+        assert row["stopped_by"] == "operator" and [m[0] for m in row["marks"]] == ["reach"]
+        [path] = list_episodes(out)
+        with EpisodeReader(path) as r:
+            assert r.meta["mean_rate_hz"] > 30.0 and len(r) > 20
+            assert r.action[-1, 0] == pytest.approx(0.3, abs=0.01)  # the followers' target copies the leader waist
+        assert not any(s.torque for s in ll.servos.values())  # leaders stayed limp
+        assert fl.servos[1].present_position() == pytest.approx(radians_to_ticks(0.3), abs=3)  # follower followed

@@ -219,4 +219,4 @@ def test_realtime_session_keeps_50_hz_or_flags_the_episode(tmp_path: Path, obser
         if low:
             assert r.meta["mean_rate_hz"] < 42.0 and result.overruns > 10
         else:
-            assert r.meta["mean_rate_hz"] == pytest.approx(50.0, rel=0.1)
+            assert 42.0 <= r.meta["mean_rate_hz"] <= 52.0

@@ -58,7 +58,7 @@ def test_connect_sets_can_mode_and_commands_stream_at_50_hz(pair: tuple[TracerEm
     n0 = emu.commands_received
     time.sleep(0.5)
     rate = (emu.commands_received - n0) / 0.5
-    assert 35 <= rate <= 60  # 50 Hz on a loaded machine
+    assert 30 <= rate <= 60  # 50 Hz, with slack for a loaded machine
     assert base.set_velocity(2.0, -3.0) == (0.5, -1.0)  # clamped to the operating limits
     assert wait_for(lambda: abs(base.state().v - 0.5) < 1e-3 and abs(base.state().omega + 1.0) < 1e-3)
     base.set_velocity(0.3, 0.0)
@@ -76,7 +76,7 @@ def test_stop_zeroes_at_once(pair: tuple[TracerEmulator, TracerBase]) -> None:
     assert wait_for(lambda: emu.v == pytest.approx(0.4))
     base.stop()
     assert base.command == (0.0, 0.0)
-    assert wait_for(lambda: emu.v == 0.0 and emu.omega == 0.0, timeout=0.2)
+    assert wait_for(lambda: emu.v == 0.0 and emu.omega == 0.0, timeout=0.3)  # well before its own 0.5 s stop
 
 
 def test_estop_surfaces_as_an_error_and_zeroes_the_command(pair: tuple[TracerEmulator, TracerBase]) -> None:

@@ -147,6 +147,14 @@ class DynamixelBus:
                 self.packet_start_time = self.getCurrentTime()
                 self.packet_timeout = self.tx_time_per_byte * packet_length + 2.0 * latency + 2.0
 
+            def readPort(self, length: int) -> bytes:
+                # the SDK polls this in a tight loop while it waits for a reply; yielding the CPU for
+                # 0.1 ms when nothing has arrived keeps that wait from burning a whole core
+                data: bytes = self.ser.read(length)
+                if not data:
+                    time.sleep(0.0001)
+                return data
+
         port = _Port(self.port_name)
         try:
             ok = port.openPort()

@@ -175,7 +175,12 @@ def _run_real(args: argparse.Namespace) -> int:
         return 2
     leaders = RealLeaders(
         *(
-            WidowX250Leader(DynamixelBus(cockpit.leaders[s].port, cockpit.leaders[s].baudrate), name=s)
+            WidowX250Leader(
+                DynamixelBus(
+                    cockpit.leaders[s].port, cockpit.leaders[s].baudrate, latency_ms=cockpit.leaders[s].latency_ms
+                ),
+                name=s,
+            )
             for s in ("left", "right")
         )
     )

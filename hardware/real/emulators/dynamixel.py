@@ -181,7 +181,7 @@ class EmulatedServo:
 class DynamixelChainEmulator:
     """Servos on one bus, served on a pty from a background thread (``port`` is the slave path)."""
 
-    def __init__(self, servos: Iterable[EmulatedServo], tick_s: float = 0.002) -> None:
+    def __init__(self, servos: Iterable[EmulatedServo], tick_s: float = 0.02) -> None:
         self.servos: dict[int, EmulatedServo] = {}
         for s in servos:
             if s.dxl_id in self.servos:
@@ -192,6 +192,8 @@ class DynamixelChainEmulator:
         """Number of upcoming status packets to send with a wrong CRC."""
         self.received: list[p2.Packet] = []
         self.bad_crc_received = 0
+        self.faults: list[str] = []
+        """Packets the emulator could not handle (ignored, as a servo would)."""
         self.lock = threading.RLock()
         self._master, self._slave = os.openpty()
         tty.setraw(self._slave)
@@ -246,9 +248,13 @@ class DynamixelChainEmulator:
                 time.sleep(self.tick_s)
                 continue
             for pkt in self._parser.feed(data):
-                reply = self.handle(pkt)
-                if reply:
-                    os.write(self._master, reply)
+                try:
+                    reply = self.handle(pkt)
+                    if reply:
+                        os.write(self._master, reply)
+                except Exception as exc:  # a malformed packet must not kill the bus: real servos ignore it
+                    self.faults.append(f"{type(exc).__name__}: {exc} (packet {pkt})")
+                    log.warning("emulator on %s ignored a packet: %s", self.port, exc)
 
     def _step_all(self) -> None:
         with self.lock:
