@@ -35,6 +35,23 @@ def wire_ms(n: int = len(JOINT_IDS), baud: int = 1_000_000) -> float:
     return (sync_read + status + sync_write) * 10 / baud * 1000
 
 
+def cycle_times(port: str, cycles: int, yield_cpu: bool) -> tuple[np.ndarray, float]:
+    bus = DynamixelBus(port, latency_ms=50.0, yield_cpu=yield_cpu).open()
+    ids = list(JOINT_IDS)
+    bus.set_torque(ids, True)
+    times = []
+    c0, w0 = time.process_time(), time.perf_counter()
+    for k in range(cycles):
+        t0 = time.perf_counter()
+        bus.read_state(ids)
+        bus.write_positions({i: float(0.1 * np.sin(k / 50.0)) for i in ids})
+        times.append((time.perf_counter() - t0) * 1000)
+        time.sleep(0.002)  # the rest of a control step
+    cpu = (time.process_time() - c0) / (time.perf_counter() - w0)
+    bus.close()
+    return np.array(times[10:]), cpu
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cycles", type=int, default=500)
@@ -46,23 +63,18 @@ def main() -> int:
     try:
         assert emu.stdout is not None
         port = emu.stdout.readline().strip()
-        bus = DynamixelBus(port, latency_ms=50.0).open()
-        ids = list(JOINT_IDS)
-        bus.set_torque(ids, True)
-        times = []
-        for k in range(args.cycles):
-            t0 = time.perf_counter()
-            state = bus.read_state(ids)
-            bus.write_positions({i: float(0.1 * np.sin(k / 50.0)) for i in ids})
-            times.append((time.perf_counter() - t0) * 1000)
-        bus.close()
-        t = np.array(times[10:])
-        print(f"dynamixel cycle (sync read 7 servos + sync write 7 goals) vs emulator on {port}, {len(t)} cycles")
         print(
-            f"  mean {t.mean():.2f} ms  p50 {np.median(t):.2f} ms  p99 {np.percentile(t, 99):.2f} ms  max {t.max():.2f} ms"
-            f"  | ratio of the 20 ms budget used (mean) {t.mean() / BUDGET_MS:.3f}"
+            f"dynamixel cycle (sync read 7 servos + sync write 7 goals) vs emulator on {port}, {args.cycles - 10} cycles"
         )
-        print(f"  last positions {np.round(state.position, 3).tolist()}")
+        means = {}
+        for label, yield_cpu in (("SDK busy-wait port (baseline)", False), ("ours (yields while waiting)", True)):
+            t, cpu = cycle_times(port, args.cycles, yield_cpu)
+            means[yield_cpu] = t.mean()
+            print(
+                f"  {label:>30}: mean {t.mean():.2f} ms  p50 {np.median(t):.2f}  p99 {np.percentile(t, 99):.2f}"
+                f"  max {t.max():.2f} ms | {t.mean() / BUDGET_MS:.3f} of the 20 ms budget | driver CPU {cpu:.0%} of a core"
+            )
+        print(f"  ratio baseline/ours (mean cycle): {means[False] / means[True]:.2f}")
         print(
             f"  real bus estimate: wire {wire_ms():.2f} ms at 1 Mbps per cycle, plus the USB latency timer per read "
             "(16 ms default, 1 ms when set in udev as ALOHA does)"

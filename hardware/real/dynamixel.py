@@ -120,8 +120,12 @@ def _signed(value: int, size: int) -> int:
 class DynamixelBus:
     """One Protocol 2.0 bus. ``open()`` it, use it, ``close()`` it (or ``with bus:``)."""
 
-    def __init__(self, port: str, baudrate: int = 1_000_000, retries: int = 2, latency_ms: float = 16.0) -> None:
+    def __init__(
+        self, port: str, baudrate: int = 1_000_000, retries: int = 2, latency_ms: float = 16.0, yield_cpu: bool = True
+    ) -> None:
         self.port_name = port
+        self.yield_cpu = yield_cpu
+        """Sleep 0.1 ms between empty polls while waiting for a reply (the SDK alone spins a core)."""
         self.latency_ms = latency_ms
         """Reply-time margin per transaction (the USB adapter's latency timer; the SDK assumes 16 ms)."""
         self.baudrate = baudrate
@@ -141,6 +145,7 @@ class DynamixelBus:
 
         self._sdk = sdk
         latency = self.latency_ms
+        nap = 0.0001 if self.yield_cpu else 0.0
 
         class _Port(sdk.PortHandler):  # type: ignore[misc, name-defined]
             def setPacketTimeout(self, packet_length: int) -> None:
@@ -151,8 +156,8 @@ class DynamixelBus:
                 # the SDK polls this in a tight loop while it waits for a reply; yielding the CPU for
                 # 0.1 ms when nothing has arrived keeps that wait from burning a whole core
                 data: bytes = self.ser.read(length)
-                if not data:
-                    time.sleep(0.0001)
+                if not data and nap:
+                    time.sleep(nap)
                 return data
 
         port = _Port(self.port_name)
