@@ -98,3 +98,18 @@ def test_bno055_wrong_chip_is_refused() -> None:
     chip.registers[0] = 0x12
     with pytest.raises(OSError, match="not a BNO055"):
         Bno055(Bno055Uart(chip)).connect()
+
+
+def test_bno055_over_a_pty_through_the_robot_imu_adapter() -> None:
+    from hardware.real.emulators.imu import Bno055PtyEmulator
+    from hardware.real.robot import Bno055Serial
+
+    with Bno055PtyEmulator() as emu:
+        emu.chip.set_quaternion(np.array([0.0, 0.0, 0.0, 1.0]), sign=-1.0)
+        imu = Bno055Serial(emu.port, name="right_ee")
+        imu.connect()
+        try:
+            assert emu.chip.mode == 0x0C
+            np.testing.assert_allclose(imu.latest().quat, [0.0, 0.0, 0.0, 1.0], atol=1e-3)
+        finally:
+            imu.disconnect()

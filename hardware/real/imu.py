@@ -37,13 +37,20 @@ WT_TYPES = {0x50, WT_ACCEL, WT_GYRO, WT_ANGLE, 0x54, 0x55, 0x56, 0x57, 0x58, WT_
 
 
 def canonical(q: FloatArray) -> FloatArray:
-    """Unit quaternion, w-first, with w >= 0; identity for a zero vector."""
+    """Unit quaternion, w-first, with w >= 0 (for w = 0 the first non-zero part positive); identity for zero."""
     arr = np.asarray(q, dtype=np.float64).reshape(4)
     n = float(np.linalg.norm(arr))
     if n < 1e-9 or not math.isfinite(n):
         return np.array([1.0, 0.0, 0.0, 0.0])
     arr = arr / n
-    return -arr if arr[0] < 0 else arr
+    if arr[0] < 0:
+        return -arr
+    if arr[0] == 0.0:
+        # a half turn (w = 0) has two w >= 0 forms: keep the one whose first non-zero component is positive
+        nz = np.flatnonzero(arr)
+        if nz.size and arr[nz[0]] < 0:
+            return -arr
+    return arr
 
 
 def quat_from_euler(roll: float, pitch: float, yaw: float) -> FloatArray:

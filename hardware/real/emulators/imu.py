@@ -154,3 +154,66 @@ class Bno055SerialEmulator:
 
     def close(self) -> None:
         """Nothing to release (there is no device behind it)."""
+
+
+class Bno055PtyEmulator:
+    """A BNO055 in UART mode behind a pty: requests are parsed from the byte stream and answered."""
+
+    def __init__(self) -> None:
+        self.chip = Bno055SerialEmulator()
+        self._master, self._slave = os.openpty()
+        tty.setraw(self._slave)
+        self.port = os.ttyname(self._slave)
+        self._buf = bytearray()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def start(self) -> Bno055PtyEmulator:
+        self._thread = threading.Thread(target=self._run, name="bno055-emulator", daemon=True)
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        import select
+
+        while not self._stop.is_set():
+            ready, _, _ = select.select([self._master], [], [], 0.02)
+            if not ready:
+                continue
+            try:
+                self._buf += os.read(self._master, 256)
+            except OSError:
+                continue
+            while True:
+                start = self._buf.find(b"\xaa")
+                if start < 0:
+                    self._buf.clear()
+                    break
+                del self._buf[:start]
+                if len(self._buf) < 4:
+                    break
+                need = 4 + (self._buf[3] if self._buf[1] == 0x00 else 0)
+                if len(self._buf) < need:
+                    break
+                request = bytes(self._buf[:need])
+                del self._buf[:need]
+                self.chip.write(request)
+                reply = self.chip.read(2 + 255)
+                if reply:
+                    os.write(self._master, reply)
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=1.0)
+        for fd in (self._master, self._slave):
+            try:
+                os.close(fd)
+            except OSError:
+                continue
+
+    def __enter__(self) -> Bno055PtyEmulator:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
