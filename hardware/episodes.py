@@ -563,6 +563,25 @@ class EpisodeReader:
         for i in range(len(self)):
             yield self.image(cam, i)
 
+    def observation(self, i: int, cameras: tuple[str, ...] | None = None) -> Observation:
+        """Step ``i`` as the ``Observation`` the recorder saw (images of ``cameras``, default all)."""
+        cams = self.cameras if cameras is None else cameras
+        return Observation(
+            t=float(self.timestamps[i]),
+            qpos=self.qpos[i].copy(),
+            qvel=self.qvel[i].copy(),
+            effort=self.effort[i].copy(),
+            ee_quat=self.ee_quat[i].copy(),
+            ee_gyro=self.ee_gyro[i].copy(),
+            base_vel=self.base_vel[i].copy(),
+            base_pose=self.base_pose[i].copy(),
+            images={c: self.image(c, i) for c in cams},
+        )
+
+    def action_at(self, i: int) -> Action:
+        """Step ``i``'s recorded action."""
+        return Action(qpos=self.action[i].copy(), base_vel=self.base_action[i].copy())
+
     def segments(self) -> list[tuple[str, int, int]]:
         """Subtask segments ``(name, start, end_exclusive)``; steps after the last mark belong to none."""
         out = []

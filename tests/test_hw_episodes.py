@@ -69,6 +69,11 @@ def test_round_trip_keeps_every_field_marks_and_segments(tmp_path: Path) -> None
         assert r.meta["low_rate"] is False
         with pytest.raises(KeyError, match="cam_right_wrist"):
             r.image("cam_right_wrist", 0)
+        o = r.observation(6)
+        np.testing.assert_array_equal(o.qpos, obs[6].qpos)
+        np.testing.assert_array_equal(o.images["cam_high"], obs[6].images["cam_high"])
+        assert o.t == pytest.approx(obs[6].t) and o.ee_quat.shape == (2, 4)
+        np.testing.assert_array_equal(r.action_at(6).vector(), acts[6].vector())
     with h5py.File(path) as f:  # the ALOHA layout itself, for tools that read it directly
         assert f["observations/images/cam_high"].chunks == (1, 48, 64, 3)
         assert f.attrs["sim"] == np.False_ and f.attrs["compress"] == np.False_
