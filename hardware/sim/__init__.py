@@ -11,6 +11,7 @@ from typing import Any
 
 _EXPORTS = {
     "SimRobot": "hardware.sim.robot",
+    "SimulationDiverged": "hardware.sim.robot",
     "rollout_expert": "hardware.sim.rollout",
     "ExpertResult": "hardware.sim.rollout",
     "StageResult": "hardware.sim.rollout",

@@ -42,6 +42,16 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 
+class SimulationDiverged(RuntimeError):
+    """The physics blew up (MuJoCo found NaN/huge accelerations and reset its state).
+
+    MuJoCo recovers from a diverged step by resetting the simulation to the model's default
+    pose, which would silently teleport robot and objects; ``SimRobot.act`` raises this instead
+    so that a run fails loudly (the executive stops and reports it) rather than continuing from
+    a state that never happened.
+    """
+
+
 @dataclass(frozen=True)
 class SimSnapshot:
     """Everything needed to put a ``SimRobot`` back into one state (``snapshot`` / ``restore``)."""
@@ -111,6 +121,14 @@ class SimRobot(RobotBase):
         self.data: mujoco.MjData = mujoco.MjData(self.model)
         self._index_model()
         self._renderer: CameraRenderer | None = None
+        self._divergence_warnings = [
+            int(w)
+            for w in (
+                mujoco.mjtWarning.mjWARN_BADQPOS,
+                mujoco.mjtWarning.mjWARN_BADQVEL,
+                mujoco.mjtWarning.mjWARN_BADQACC,
+            )
+        ]
         self._connected = False
         self.step_count = 0
         self._base_cmd = np.zeros(2)
@@ -265,7 +283,15 @@ class SimRobot(RobotBase):
         chord = (end - self._base_pose) / span
         d.qpos[q0 : q0 + 3] = self._base_pose
         d.qvel[v0 : v0 + 3] = chord
+        before = [int(d.warning[w].number) for w in self._divergence_warnings]
         self._mj.mj_step(m, d, n)
+        for w, count in zip(self._divergence_warnings, before):
+            if int(d.warning[w].number) != count:
+                kind = self._mj.mjtWarning(w).name.removeprefix("mjWARN_BAD").lower()
+                raise SimulationDiverged(
+                    f"the simulation diverged at step {self.step_count} (NaN or huge {kind} at DOF "
+                    f"{int(d.warning[w].lastinfo)}); MuJoCo reset its state, so this episode cannot go on: reset the robot"
+                )
         self._base_pose = end
         d.qpos[q0 : q0 + 3] = end
         d.qvel[v0 : v0 + 3] = chord
