@@ -200,3 +200,39 @@ class RobotBase:
             self.stop()  # type: ignore[attr-defined]
         finally:
             self.disconnect()  # type: ignore[attr-defined]
+
+
+class RobotWrapper(RobotBase):
+    """A Robot decorator: delegates everything to ``robot``; subclasses override what they add.
+
+    Used for things that watch or shape a run from outside the control loop (recording to
+    Rerun, a film strip, rendering on demand) without the robot or the executive knowing.
+    Unknown attributes (``step_count``, ``model``, ``task``, ...) fall through to the robot.
+    """
+
+    def __init__(self, robot: Robot) -> None:
+        self.robot = robot
+
+    def __getattr__(self, name: str) -> Any:
+        if name == "robot":  # not yet set (during unpickling or a failed __init__)
+            raise AttributeError(name)
+        return getattr(self.robot, name)
+
+    @property
+    def spec(self) -> RobotSpec:
+        return self.robot.spec
+
+    def connect(self) -> None:
+        self.robot.connect()
+
+    def observe(self) -> Observation:
+        return self.robot.observe()
+
+    def act(self, action: Action) -> None:
+        self.robot.act(action)
+
+    def stop(self) -> None:
+        self.robot.stop()
+
+    def disconnect(self) -> None:
+        self.robot.disconnect()

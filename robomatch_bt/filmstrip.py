@@ -12,28 +12,18 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from hardware.interface import Action, Observation, Robot, RobotBase, RobotSpec
+from hardware.interface import Observation, Robot, RobotWrapper
 
 
-class FilmStrip(RobotBase):
+class FilmStrip(RobotWrapper):
     """Wraps a robot; ``on_transition`` is the listener; ``save(path)`` writes the PNG strip."""
 
     def __init__(self, robot: Robot, camera: str = "cam_high", max_frames: int = 12) -> None:
-        self.robot = robot
+        super().__init__(robot)
         self.camera = camera
         self.max_frames = max_frames
         self.frames: list[tuple[str, NDArray[np.uint8]]] = []
         self._latest: NDArray[np.uint8] | None = None
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self.robot, name)
-
-    @property
-    def spec(self) -> RobotSpec:
-        return self.robot.spec
-
-    def connect(self) -> None:
-        self.robot.connect()
 
     def observe(self) -> Observation:
         obs = self.robot.observe()
@@ -43,15 +33,6 @@ class FilmStrip(RobotBase):
             if not self.frames:
                 self.frames.append(("start", img.copy()))
         return obs
-
-    def act(self, action: Action) -> None:
-        self.robot.act(action)
-
-    def stop(self) -> None:
-        self.robot.stop()
-
-    def disconnect(self) -> None:
-        self.robot.disconnect()
 
     def on_transition(self, event: Any) -> None:
         skill = getattr(event, "skill", None)

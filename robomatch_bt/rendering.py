@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from typing import Any
 
-from hardware.interface import RobotBase
+from hardware.interface import Action, Observation, RobotWrapper
 
 
-class RenderEvery(RobotBase):
+class RenderEvery(RobotWrapper):
     """Wraps a ``SimRobot``: images on tick 0 (the planner's look) and every ``every``-th tick after.
 
     The scripted experts act on privileged state and need no pixels; rendering every tick would
@@ -16,31 +16,18 @@ class RenderEvery(RobotBase):
     """
 
     def __init__(self, robot: Any, every: int) -> None:
-        self.robot = robot
+        if not hasattr(robot, "render_images"):
+            raise TypeError(f"RenderEvery wraps a simulated robot with render_images, not {type(robot).__name__}")
+        super().__init__(robot)
+        self.sim: Any = robot
         self.every = every
         self.ticks = 0
 
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self.robot, name)
-
-    @property
-    def spec(self) -> Any:
-        return self.robot.spec
-
-    def connect(self) -> None:
-        self.robot.connect()
-
-    def observe(self) -> Any:
+    def observe(self) -> Observation:
         # Tick 0 is the planner's look at the scene; after that every ``every``-th tick.
-        self.robot.render_images = self.ticks == 0 or (self.every > 0 and self.ticks % self.every == 0)
+        self.sim.render_images = self.ticks == 0 or (self.every > 0 and self.ticks % self.every == 0)
         return self.robot.observe()
 
-    def act(self, action: Any) -> None:
+    def act(self, action: Action) -> None:
         self.robot.act(action)
         self.ticks += 1
-
-    def stop(self) -> None:
-        self.robot.stop()
-
-    def disconnect(self) -> None:
-        self.robot.disconnect()

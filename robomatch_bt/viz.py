@@ -25,12 +25,11 @@ from __future__ import annotations
 import json
 import logging
 from pathlib import Path
-from types import TracebackType
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from hardware.interface import JOINT_NAMES, Action, Observation, RobotBase, RobotSpec
+from hardware.interface import JOINT_NAMES, Action, Observation, RobotWrapper
 
 if TYPE_CHECKING:
     from hardware.interface import Robot
@@ -299,7 +298,7 @@ class RerunSink:
         self.close()
 
 
-class RecordingRobot(RobotBase):
+class RecordingRobot(RobotWrapper):
     """A Robot decorator that logs every observation and command to a ``RerunSink``.
 
     The wrapped robot is driven exactly as before; the sink only reads. For a simulated robot
@@ -307,19 +306,9 @@ class RecordingRobot(RobotBase):
     """
 
     def __init__(self, robot: Robot, sink: RerunSink) -> None:
-        self.robot = robot
+        super().__init__(robot)
         self.sink = sink
         self._ticks = 0
-
-    def __getattr__(self, name: str) -> Any:  # step_count, model, data, task, reset, ...
-        return getattr(self.robot, name)
-
-    @property
-    def spec(self) -> RobotSpec:
-        return self.robot.spec
-
-    def connect(self) -> None:
-        self.robot.connect()
 
     def observe(self) -> Observation:
         obs = self.robot.observe()
@@ -340,17 +329,6 @@ class RecordingRobot(RobotBase):
         except Exception:
             log.exception("Rerun logging failed; the run goes on")
         self._ticks += 1
-
-    def stop(self) -> None:
-        self.robot.stop()
-
-    def disconnect(self) -> None:
-        self.robot.disconnect()
-
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        super().__exit__(exc_type, exc, tb)
 
 
 def read_entities(path: str | Path) -> set[str]:
