@@ -22,6 +22,7 @@ import logging
 import math
 import os
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -270,8 +271,10 @@ def train(
     losses: list[tuple[int, float]] = []
     if resume:
         start, losses = _load_train_state(out, model, ema, optim, rng, noise_gen, fingerprint, config)
-        for _ in range(start):
-            sched.step()
+        with warnings.catch_warnings():  # fast-forwarding the schedule before any optimiser step is intended
+            warnings.simplefilter("ignore", UserWarning)
+            for _ in range(start):
+                sched.step()
         log.info("resumed from step %d in %s", start, out)
     net: nn.Module = DenoisingLoss(model)
     if distributed:

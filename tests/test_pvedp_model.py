@@ -158,3 +158,21 @@ def test_cost_table_rows_for_the_three_variants() -> None:
     # FE-EMA costs FLOPs on the feature map; the quaternions only widen the FiLM inputs
     assert rows[1]["flops"] > rows[0]["flops"]
     assert 0 < rows[2]["flops"] - rows[1]["flops"] < 0.01 * rows[1]["flops"]
+
+
+def test_normalizer_round_trips_and_pins_constant_dimensions() -> None:
+    import numpy as np
+
+    from skills.pvedp.normalize import MinMaxNormalizer
+
+    data = np.stack([np.linspace(-2.0, 4.0, 50), np.full(50, 0.7), np.zeros(50)], axis=1)
+    n = MinMaxNormalizer.fit({"action": data})
+    z = n.normalize("action", data)
+    assert z[:, 0].min() == -1.0 and z[:, 0].max() == 1.0 and np.all(z[:, 1:] == 0.0)
+    np.testing.assert_allclose(n.unnormalize("action", z), data, atol=1e-12)
+    # whatever the network outputs in a dimension that never varied, the command is that constant
+    wild = np.array([[0.0, 0.9, -1.0]])
+    np.testing.assert_allclose(n.unnormalize("action", wild), [[1.0, 0.7, 0.0]])
+    assert n.constant_dims("action") == [1, 2]
+    with pytest.raises(ValueError, match="fitted on 3"):
+        n.normalize("action", np.zeros((1, 4)))

@@ -1,0 +1,16 @@
+"""PVE-DP: Diffusion Policy + end-effector IMU quaternions + FE-EMA (wavelet + attention) visual features.
+
+Public API (import the modules; this package imports nothing heavy by itself):
+
+- ``config.preset("paper" | "cpu-small" | "tiny") -> PVEDPConfig``; flags ``fe_ema`` and ``quat``
+  (both off = plain Diffusion Policy from the same code).
+- ``model.PVEDPModel(cfg)``: the network; ``cost.cost_table(preset)``: params / GFLOPs of DP,
+  DP + FE-EMA, DP + FE-EMA + quat.
+- ``checkpoint.save_checkpoint / load_checkpoint``: safetensors + JSON, never pickle.
+- ``policy.PVEDPPolicy(model, normalizer, device=, num_threads=, compile=, background=)``: a
+  ``skills.base.Policy``.
+- ``skill.load_skill(directory) -> Skill`` (registered as the ``pvedp`` loader of
+  ``SkillLibrary``) and ``skill.write_skill_json``.
+- Training and data: ``skills.data``, ``skills.train``, ``skills.evaluate``, ``skills.learned_checker``;
+  CLI ``robomatch train`` / ``robomatch eval``.
+"""

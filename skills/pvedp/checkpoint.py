@@ -174,3 +174,24 @@ def load_checkpoint(directory: str | Path, device: str | torch.device = "cpu") -
     return LoadedCheckpoint(
         model, config, normalizer, str(meta.get("data_fingerprint", "")), dict(meta.get("extra", {}))
     )
+
+
+def convert_weights(directory: str | Path, dtype: str = "float16") -> Path:
+    """Rewrite a checkpoint's floating-point tensors as ``float16`` / ``bfloat16`` / ``float32``
+    (halves the file for committing or shipping; loading casts back to the model's float32).
+    The JSON's hash and ``extra.weights_dtype`` are updated."""
+    d = Path(directory)
+    meta = read_meta(d)
+    target = {"float16": torch.float16, "bfloat16": torch.bfloat16, "float32": torch.float32}.get(dtype)
+    if target is None:
+        raise ValueError(f"dtype must be float16, bfloat16 or float32, got {dtype!r}")
+    weights = d / WEIGHTS_FILE
+    tensors = load_file(str(weights))
+    out = {k: (v.to(target) if v.is_floating_point() else v).contiguous() for k, v in tensors.items()}
+    tmp = weights.with_suffix(".safetensors.tmp")
+    save_file(out, str(tmp), metadata={"format": CHECKPOINT_FORMAT, "version": str(CHECKPOINT_VERSION)})
+    tmp.replace(weights)
+    meta["weights_sha256"] = sha256_file(weights)
+    meta.setdefault("extra", {})["weights_dtype"] = dtype
+    (d / META_FILE).write_text(json.dumps(meta, indent=1))
+    return d

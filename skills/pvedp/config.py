@@ -196,9 +196,9 @@ def _tiny() -> PVEDPConfig:
             feature_dim=16,
             ema_groups=4,
         ),
-        unet=UNetConfig(down_dims=(64, 128), kernel_size=3, n_groups=8, step_embed_dim=32),
+        unet=UNetConfig(down_dims=(128, 256), kernel_size=3, n_groups=8, step_embed_dim=32),
         train=TrainConfig(
-            steps=200, batch_size=16, lr=1e-3, warmup_steps=10, ema_decay=0.9, checkpoint_every=100, log_every=10
+            steps=1000, batch_size=32, lr=2e-3, warmup_steps=10, ema_decay=0.9, checkpoint_every=500, log_every=10
         ),
     )
 

@@ -2,7 +2,9 @@
 
 The statistics are plain lists in the checkpoint's JSON, so they are visible, diffable and
 never pickled. A dimension that never varied in the data (e.g. the base velocity of a static
-task) maps to 0 and back to its constant value.
+task, or the idle arm of a one-arm subtask) maps to 0, and un-normalising returns its constant
+value whatever the network says: a sampled chunk's residual noise in such a dimension must not
+become a command (with a unit scale it would move an idle arm by up to 1 rad).
 """
 
 from __future__ import annotations
@@ -26,13 +28,15 @@ class MinMaxNormalizer:
         }
         self._centre: dict[str, FloatArray] = {}
         self._half: dict[str, FloatArray] = {}
+        self._constant: dict[str, NDArray[np.bool_]] = {}
         for key, v in self.stats.items():
             lo, hi = np.asarray(v["min"]), np.asarray(v["max"])
             if lo.shape != hi.shape:
                 raise ValueError(f"normalisation stats for {key!r}: min and max differ in length")
             half = (hi - lo) / 2
             self._centre[key] = (hi + lo) / 2
-            self._half[key] = np.where(half < MIN_HALF_RANGE, 1.0, half)
+            self._constant[key] = half < MIN_HALF_RANGE
+            self._half[key] = np.where(self._constant[key], 1.0, half)
 
     @classmethod
     def fit(cls, arrays: dict[str, FloatArray]) -> MinMaxNormalizer:
@@ -52,8 +56,14 @@ class MinMaxNormalizer:
 
     def unnormalize(self, key: str, x: Any) -> FloatArray:
         arr = np.asarray(x, dtype=np.float64)
-        out: FloatArray = arr * self._half[key] + self._centre[key]
+        if arr.shape[-1] != self.dim(key):
+            raise ValueError(f"{key} has {arr.shape[-1]} dimensions; the normaliser was fitted on {self.dim(key)}")
+        out: FloatArray = np.where(self._constant[key], self._centre[key], arr * self._half[key] + self._centre[key])
         return out
+
+    def constant_dims(self, key: str) -> list[int]:
+        """Dimensions that never varied in the data (un-normalised to their constant)."""
+        return [int(i) for i in np.flatnonzero(self._constant[key])]
 
     def to_json(self) -> dict[str, dict[str, list[float]]]:
         return {k: {"min": list(v["min"]), "max": list(v["max"])} for k, v in self.stats.items()}

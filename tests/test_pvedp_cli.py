@@ -1,0 +1,94 @@
+"""`robomatch train` and `robomatch eval` end to end on small inputs (tiny preset, a few steps)."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+import torch
+from pvedp_support import write_demo
+
+from robomatch_bt.cli import main
+from skills.learned_checker import LearnedChecker
+from skills.library import SkillLibrary
+from skills.pvedp.policy import PVEDPPolicy
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering for the evaluation's cameras
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("cli")
+    for seed in range(3):
+        write_demo(d / "eps", steps=40, seed=seed)
+    out = d / "skills" / "reach"
+    rc = main(
+        [
+            "train",
+            "--data",
+            str(d / "eps"),
+            "--subtask",
+            "reach",
+            "--config",
+            "tiny",
+            "--out",
+            str(out),
+            "--steps",
+            "4",
+            "--checker",
+            "--checker-steps",
+            "5",
+            "--no-progress",
+        ]
+    )
+    assert rc == 0
+    return out
+
+
+def test_train_writes_a_loadable_skill_with_a_learned_checker(
+    trained: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    meta = json.loads((trained / "skill.json").read_text())
+    assert meta["kind"] == "pvedp" and meta["subtask"] == "reach" and meta["checker"] == "learned"
+    skill = SkillLibrary.from_directory(trained.parent).get("reach")
+    assert isinstance(skill.policy, PVEDPPolicy) and isinstance(skill.checker, LearnedChecker)
+    assert json.loads((trained / "checkpoint.json").read_text())["extra"]["step"] == 4
+    rc = main(
+        [
+            "train",
+            "--data",
+            str(trained.parent.parent / "eps"),
+            "--subtask",
+            "grasp",
+            "--config",
+            "tiny",
+            "--out",
+            str(trained.parent / "x"),
+        ]
+    )
+    assert rc == 2
+    assert "marked subtasks: ['reach', 'lift']" in capsys.readouterr().err
+
+
+def test_eval_runs_the_expert_prefix_then_the_policy(
+    trained: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import shutil
+
+    skill = tmp_path / "handover"
+    shutil.copytree(trained, skill)
+    meta = json.loads((skill / "skill.json").read_text())
+    meta.update({"name": "handover_cube", "subtask": "handover_cube", "task": "transfer_cube"})
+    (skill / "skill.json").write_text(json.dumps(meta))
+    rc = main(["eval", "--skill", str(skill), "--task", "transfer_cube", "--seeds", "3", "--timeout", "0.2", "--json"])
+    assert rc == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert result["seeds"] == [3] and result["prefix_failures"] == []  # the expert grasped the cube first
+    assert result["evaluated"] == 1 and result["successes"] == 0  # 10 steps of an untrained policy do not hand over
+    assert result["outcomes"][0]["steps"] == 10
+    assert result["chunk_ms_median"] > 0
+    rc = main(["eval", "--skill", str(skill), "--task", "transfer_cube", "--seeds", "9-3"])
+    assert rc == 2
