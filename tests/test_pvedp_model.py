@@ -176,3 +176,16 @@ def test_normalizer_round_trips_and_pins_constant_dimensions() -> None:
     assert n.constant_dims("action") == [1, 2]
     with pytest.raises(ValueError, match="fitted on 3"):
         n.normalize("action", np.zeros((1, 4)))
+
+
+def test_encoder_feature_map_keeps_room_for_keypoints() -> None:
+    from skills.pvedp.encoder import ImageEncoder, feature_map_size
+
+    assert feature_map_size((240, 320)) == (8, 10)  # resnet18's stride 32
+    assert feature_map_size((72, 96), stem_pool=False) == (5, 6)
+    cfg = preset("cpu-small")
+    enc = ImageEncoder(cfg.encoder, cfg.image_size, fe_ema=True)
+    with torch.no_grad():
+        fmap = enc.trunk(torch.zeros(1, 3, *cfg.image_size))
+    assert tuple(fmap.shape[-2:]) == feature_map_size(cfg.image_size, cfg.encoder.stem_pool) == (5, 6)
+    assert enc(torch.zeros(2, 3, *cfg.image_size)).shape == (2, cfg.encoder.feature_dim)

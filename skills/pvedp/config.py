@@ -32,6 +32,9 @@ class EncoderConfig(BaseModel):
     blocks: tuple[int, int, int, int] = (2, 2, 2, 2)
     """BasicBlocks per stage; (2, 2, 2, 2) is resnet18."""
     stem_width: int = 64
+    stem_pool: bool = True
+    """The stem's 3x3 max-pool (resnet18 has it). Off halves the total stride to 16, so a small
+    image keeps a usable feature map for the keypoints (72x96 -> 5x6 instead of 3x3)."""
     gn_group_size: int = 16
     """GroupNorm replaces BatchNorm with channels // gn_group_size groups (Diffusion Policy's choice)."""
     num_keypoints: int = 32
@@ -45,7 +48,12 @@ class EncoderConfig(BaseModel):
 
     @property
     def is_torchvision_resnet18(self) -> bool:
-        return self.widths == (64, 128, 256, 512) and self.blocks == (2, 2, 2, 2) and self.stem_width == 64
+        return (
+            self.widths == (64, 128, 256, 512)
+            and self.blocks == (2, 2, 2, 2)
+            and self.stem_width == 64
+            and self.stem_pool
+        )
 
 
 class UNetConfig(BaseModel):
@@ -167,6 +175,7 @@ def _cpu_small() -> PVEDPConfig:
             widths=(16, 32, 64, 128),
             blocks=(1, 1, 1, 1),
             stem_width=16,
+            stem_pool=False,
             gn_group_size=8,
             num_keypoints=32,
             feature_dim=64,
@@ -174,7 +183,7 @@ def _cpu_small() -> PVEDPConfig:
         ),
         unet=UNetConfig(down_dims=(64, 128, 256), kernel_size=5, n_groups=8, step_embed_dim=64),
         train=TrainConfig(
-            steps=3000, batch_size=32, lr=3e-4, warmup_steps=200, ema_decay=0.99, checkpoint_every=500, log_every=25
+            steps=4000, batch_size=32, lr=3e-4, warmup_steps=200, ema_decay=0.99, checkpoint_every=500, log_every=25
         ),
     )
 

@@ -47,7 +47,7 @@ def resnet_trunk(cfg: EncoderConfig) -> nn.Sequential:
         nn.Conv2d(3, cfg.stem_width, kernel_size=7, stride=2, padding=3, bias=False),
         norm(cfg.stem_width),
         nn.ReLU(inplace=True),
-        nn.MaxPool2d(kernel_size=3, stride=2, padding=1),
+        nn.MaxPool2d(kernel_size=3, stride=2, padding=1) if cfg.stem_pool else nn.Identity(),
     )
     stages: list[nn.Module] = []
     inplanes = cfg.stem_width
@@ -75,10 +75,11 @@ class SpatialSoftmax(nn.Module):
         return (attn @ self.grid).reshape(b, 2 * self.num_keypoints)
 
 
-def feature_map_size(image_size: tuple[int, int]) -> tuple[int, int]:
-    """Spatial size of the trunk's last map for an input of ``image_size`` (five stride-2 steps)."""
+def feature_map_size(image_size: tuple[int, int], stem_pool: bool = True) -> tuple[int, int]:
+    """Spatial size of the trunk's last map for an input of ``image_size`` (five stride-2 steps,
+    four without the stem's max-pool)."""
     h, w = image_size
-    for _ in range(5):
+    for _ in range(5 if stem_pool else 4):
         h, w = (h + 1) // 2, (w + 1) // 2
     return h, w
 
@@ -91,7 +92,7 @@ class ImageEncoder(nn.Module):
         self.trunk = resnet_trunk(cfg)
         c = cfg.widths[-1]
         self.fe_ema: nn.Module = FEEMA(c, cfg.ema_groups, cfg.gn_group_size) if fe_ema else nn.Identity()
-        fh, fw = feature_map_size(image_size)
+        fh, fw = feature_map_size(image_size, cfg.stem_pool)
         self.keypoints = SpatialSoftmax(c, cfg.num_keypoints, fh, fw)
         self.out = nn.Sequential(nn.Linear(2 * cfg.num_keypoints, cfg.feature_dim), nn.ReLU())
 
