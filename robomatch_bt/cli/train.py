@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -143,6 +144,8 @@ def run(args: argparse.Namespace) -> int:
         except (FileNotFoundError, ValueError) as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
+        if int(os.environ.get("RANK", "0")) != 0:
+            return 0  # under torchrun only rank 0 writes the skill and reports
         summary.update(
             {
                 "steps": result.steps,
