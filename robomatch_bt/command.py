@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 from hardware.interface import Robot
 from planners.base import Plan, PlanError, Planner
 from planners.spec import AnyNode, tree_to_dict, validate
+from skills.base import Skill
 from skills.library import SkillLibrary
 
 if TYPE_CHECKING:
@@ -82,7 +83,10 @@ def load_library(skills: str, task: str | None = None) -> SkillLibrary:
     """``sim-experts`` for the scripted experts, or a directory of trained skills.
 
     Trained skills replace the experts of the same name; skills no trained policy covers stay
-    the experts, so a partially trained library still runs the whole task in simulation.
+    the experts, so a partially trained library still runs the whole task in simulation. In
+    simulation a trained skill keeps the expert's success checker (the simulator's ground-truth
+    predicate), so a run measures the policy, not the policy and a learned checker together;
+    on a real robot (``task=None``) the trained skill's own checker decides.
     """
     if skills == "sim-experts":
         return SkillLibrary.sim_experts([task] if task else None)
@@ -92,7 +96,15 @@ def load_library(skills: str, task: str | None = None) -> SkillLibrary:
     trained = SkillLibrary.from_directory(path)
     if task is None:
         return trained
-    return SkillLibrary.sim_experts([task]).merge(trained, replace=True)
+    library = SkillLibrary.sim_experts([task])
+    for skill in trained:
+        if skill.name in library:
+            expert = library.get(skill.name)
+            skill = Skill(
+                spec=skill.spec, policy=skill.policy, checker=expert.checker, meta={**skill.meta, "checker": "sim"}
+            )
+        library.add(skill, replace=True)
+    return library
 
 
 def run_command(

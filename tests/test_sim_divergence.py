@@ -38,3 +38,21 @@ def test_the_executive_reports_divergence_as_failure_and_stops() -> None:
         result = Executive(robot, library).run(skill("wobble"))
     assert result.status == "FAILURE"
     assert "diverged" in result.reason
+
+
+def test_rendering_first_then_loading_a_learned_policy_does_not_crash() -> None:
+    """torchvision pulls in Triton, whose native library used to segfault after an EGL context existed."""
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "from hardware.sim.robot import SimRobot\n"
+        "r = SimRobot('transfer_cube', render=True)\n"
+        "assert r.observe().images['cam_high'].shape == (240, 320, 3)\n"
+        "import torchvision.models\n"
+        "print('ok')\n"
+    )
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-1500:]

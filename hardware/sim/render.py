@@ -19,6 +19,25 @@ from numpy.typing import NDArray
 log = logging.getLogger(__name__)
 
 
+def _load_triton_before_gl() -> None:
+    """Load Triton (if installed) before the first GL context exists.
+
+    Triton's native library crashes the process (SIGSEGV) when it is first loaded after an EGL
+    context was created, and torchvision loads it on import through ``torch._dynamo``; the
+    CUDA builds of torch install it even on CPU machines. Loading it first (~0.1 s) makes the
+    order in which a program renders and imports a learned policy irrelevant.
+    """
+    import importlib.util
+    import sys
+
+    if "triton" in sys.modules or importlib.util.find_spec("triton") is None:
+        return
+    try:
+        import triton  # noqa: F401
+    except Exception:  # a broken triton must not stop rendering; torch then treats it as absent
+        log.debug("triton failed to import before the GL context", exc_info=True)
+
+
 def ensure_gl_backend() -> None:
     """Default to EGL offscreen rendering when no backend was chosen (headless machines)."""
     os.environ.setdefault("MUJOCO_GL", "egl")
@@ -30,6 +49,7 @@ class CameraRenderer:
 
     def __init__(self, model: object, height: int, width: int) -> None:
         ensure_gl_backend()
+        _load_triton_before_gl()
         import mujoco
 
         self._mujoco = mujoco

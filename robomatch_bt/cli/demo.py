@@ -5,6 +5,7 @@ recorded for Rerun, with a film strip of its subtasks."""
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 from typing import Any
 
@@ -22,13 +23,22 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=_demo)
 
 
+def best_skills(task: str, root: Path = Path("trained")) -> str:
+    """``root`` when it holds trained skills for ``task`` (they replace those experts), else ``sim-experts``."""
+    for meta in root.glob("*/skill.json"):
+        try:
+            if json.loads(meta.read_text()).get("task") == task:
+                return str(root)
+        except (OSError, ValueError):
+            continue
+    return "sim-experts"
+
+
 def _demo(args: argparse.Namespace) -> int:
     from robomatch_bt.cli.run import add_run_arguments, run_cli
 
     out = Path(args.out)
-    skills = args.skills
-    if skills is None:
-        skills = "trained" if any(Path("trained").glob("*/skill.json")) else "sim-experts"
+    skills = args.skills if args.skills is not None else best_skills("clean_trash")
     parser = argparse.ArgumentParser()
     parser.add_argument("instruction")
     add_run_arguments(parser)

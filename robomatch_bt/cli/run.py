@@ -73,15 +73,11 @@ def infer_task(instruction: str) -> str | None:
     return None
 
 
-def _make_robot(args: argparse.Namespace, render_every_tick: bool) -> tuple[Any, str | None]:
-    cameras = tuple(c.strip() for c in args.cameras.split(",") if c.strip())
+def _sim_task(args: argparse.Namespace) -> str | None:
+    """The simulated task to run (None on the real robot)."""
     if args.robot:
-        from hardware.real.robot import RealRobot
-
-        return RealRobot.from_config(args.robot), None
-    from hardware.sim.robot import SimRobot
-
-    task = args.task or infer_task(args.instruction)
+        return None
+    task: str | None = args.task or infer_task(args.instruction)
     if task is None:
         from hardware.sim.tasks import task_names
 
@@ -89,9 +85,27 @@ def _make_robot(args: argparse.Namespace, render_every_tick: bool) -> tuple[Any,
             f"error: cannot tell which simulated task {args.instruction!r} is about; "
             f"pass --task (one of: {', '.join(task_names())})"
         )
-    robot = SimRobot(task, seed=args.seed, cameras=cameras, render=True)
-    robot.render_images = render_every_tick
-    return robot, task
+    return task
+
+
+def _make_robot(args: argparse.Namespace, task: str | None, cameras: tuple[str, ...]) -> Any:
+    if task is None:
+        from hardware.real.robot import RealRobot
+
+        return RealRobot.from_config(args.robot)
+    from hardware.sim.robot import SimRobot
+
+    return SimRobot(task, seed=args.seed, cameras=cameras, render=True)
+
+
+def _cameras(args: argparse.Namespace, library: Any) -> tuple[str, ...]:
+    """The cameras asked for plus every camera a learned skill in the library reads."""
+    cameras = [c.strip() for c in args.cameras.split(",") if c.strip()]
+    for skill in library:
+        for cam in skill.meta.get("cameras", []) or []:
+            if cam not in cameras:
+                cameras.append(str(cam))
+    return tuple(cameras)
 
 
 def run_cli(args: argparse.Namespace) -> int:
@@ -108,8 +122,10 @@ def run_cli(args: argparse.Namespace) -> int:
         return 2
     learned = args.skills != "sim-experts"
     try:
-        robot, task = _make_robot(args, render_every_tick=True)
-        library = load_library(args.skills, task if not args.robot else None)
+        task = _sim_task(args)
+        # Learned skills load before the robot: their cameras decide what the robot renders.
+        library = load_library(args.skills, task)
+        robot = _make_robot(args, task, _cameras(args, library))
     except (FileNotFoundError, ValueError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
