@@ -80,7 +80,7 @@ def export_lerobot(
     """Write every complete episode in ``episodes_dir`` as one LeRobot v3.0 dataset in ``out_dir``."""
     paths = list_episodes(episodes_dir)
     if not paths:
-        raise FileNotFoundError(f"no complete episodes (episode_XXXXXX.hdf5) in {episodes_dir}")
+        raise FileNotFoundError(f"no complete episodes (episode_NNNNNN.hdf5) in {episodes_dir}")
     out = Path(out_dir)
     if out.exists() and any(out.iterdir()):
         raise FileExistsError(f"{out} is not empty; export into a new directory")

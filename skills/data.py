@@ -75,7 +75,7 @@ def episode_paths(data: str | os.PathLike[str] | Sequence[str | os.PathLike[str]
     else:
         paths = [Path(p) for p in data]
     if not paths:
-        raise FileNotFoundError(f"no episode files (episode_XXXXXX.hdf5) found in {data}")
+        raise FileNotFoundError(f"no episode files (episode_NNNNNN.hdf5) found in {data}")
     return paths
 
 

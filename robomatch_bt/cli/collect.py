@@ -50,7 +50,7 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("--task", required=True, help="simulated task name (e.g. clean_trash, transfer_cube)")
     p.add_argument("--episodes", type=int, required=True, help="number of successful episodes to keep")
-    p.add_argument("--out", required=True, help="directory for episode_XXXXXX.hdf5 files")
+    p.add_argument("--out", required=True, help="directory for episode_NNNNNN.hdf5 files")
     p.add_argument("--seed", type=int, default=0, help="first layout seed (default 0); attempts use seed, seed+1, ...")
     p.add_argument(
         "--cameras",

@@ -27,7 +27,7 @@ def register(subparsers: Any) -> None:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--data", required=True, help="directory of episode_XXXXXX.hdf5 files")
+    p.add_argument("--data", required=True, help="directory of episode_NNNNNN.hdf5 files")
     which = p.add_mutually_exclusive_group(required=True)
     which.add_argument("--subtask", help="train on this subtask's segments (a skill per subtask)")
     which.add_argument("--whole-task", action="store_true", help="train one policy on whole episodes (baseline)")

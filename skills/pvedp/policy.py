@@ -153,11 +153,11 @@ class PVEDPPolicy(Policy):
     @torch.inference_mode()
     def _features(self, frames: list[_Frame]) -> torch.Tensor:
         """(1, n_obs, n_cams * F): encodes, in one batch, only the frames never encoded before."""
-        todo = [f for f in dict.fromkeys(frames) if f.features is None]
-        if todo:
-            imgs = torch.from_numpy(np.stack([f.images for f in todo])).to(self.device)
+        unencoded = [f for f in dict.fromkeys(frames) if f.features is None]
+        if unencoded:
+            imgs = torch.from_numpy(np.stack([f.images for f in unencoded])).to(self.device)
             feats = self.model.encode_frames(imgs.movedim(-1, -3).float())
-            for f, x in zip(todo, feats):
+            for f, x in zip(unencoded, feats):
                 f.features = x
         return torch.stack([f.features for f in frames if f.features is not None]).unsqueeze(0)
 
