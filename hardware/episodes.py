@@ -22,9 +22,9 @@ once at ``close``; camera frames (2.7 MB a step for three 480x640 cameras, ~8 GB
 3000-step episode) are streamed into pre-grown chunked datasets as they arrive, so memory stays
 flat and each step costs one memcpy per camera (or one JPEG encode), well inside 20 ms.
 
-Crash safety: everything is written into ``.episode_XXXXXX.hdf5.tmp`` in the target directory;
+Crash safety: everything is written into ``.episode_NNNNNN.hdf5.tmp`` in the target directory;
 ``close`` writes the small arrays, sets ``complete``, flushes, fsyncs and only then renames to
-``episode_XXXXXX.hdf5``. A recorder killed at any point leaves finished episodes untouched and
+``episode_NNNNNN.hdf5``. A recorder killed at any point leaves finished episodes untouched and
 at most one temporary file, which ``list_episodes`` ignores and ``EpisodeReader`` refuses.
 """
 
@@ -175,7 +175,7 @@ class EpisodeWriter:
     """Records one episode step by step; ``close()`` makes it a finished file atomically.
 
     As a context manager a clean exit closes; an exception keeps what was recorded as
-    ``episode_XXXXXX.hdf5.partial`` (marked incomplete, never listed or read as whole).
+    ``episode_NNNNNN.hdf5.partial`` (marked incomplete, never listed or read as whole).
     """
 
     def __init__(
@@ -401,7 +401,7 @@ class EpisodeWriter:
                 os.close(fd)
 
     def close(self) -> Path:
-        """Finish the episode: write, flush, fsync, rename to ``episode_XXXXXX.hdf5``; returns that path."""
+        """Finish the episode: write, flush, fsync, rename to ``episode_NNNNNN.hdf5``; returns that path."""
         if self._closed:
             if self.path.exists():
                 return self.path
@@ -431,7 +431,7 @@ class EpisodeWriter:
         self.tmp_path.unlink(missing_ok=True)
 
     def keep_partial(self) -> Path | None:
-        """Keep what was recorded as ``episode_XXXXXX.hdf5.partial`` (marked incomplete)."""
+        """Keep what was recorded as ``episode_NNNNNN.hdf5.partial`` (marked incomplete)."""
         if self._closed:
             return None
         if not self._t:
