@@ -11,9 +11,12 @@ cameras and observation steps. Weights are random: latency does not depend on th
 
     .venv/bin/python benchmarks/policy_latency.py [--presets paper,cpu-small] [--threads 2] [--repeats 5] [--compile] [--json]
 
-LeRobot's diffusion policy is timed beside it only if a separate venv exists at
-/tmp/lerobot-venv (not a project dependency; see BENCHMARKS.md); otherwise the reference
-figures of BENCHMARKS.md are printed for comparison.
+A preset name with ``:dp`` (``paper:dp``) is that preset with FE-EMA and the quaternions off:
+plain Diffusion Policy from the same code, the exact match for LeRobot's policy. LeRobot's
+diffusion policy is timed beside it, on the same inputs' sizes and right after ours, when a
+separate venv exists at /tmp/lerobot-venv (not a project dependency; BENCHMARKS.md says how to
+make it; ``benchmarks/_lerobot_dp.py`` runs inside it); otherwise the reference figure of
+BENCHMARKS.md is printed.
 """
 
 from __future__ import annotations
@@ -21,7 +24,9 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import subprocess
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -50,8 +55,31 @@ def _obs(cameras: tuple[str, ...], size: tuple[int, int], rng: np.random.Generat
     )
 
 
+LEROBOT_PYTHON = Path("/tmp/lerobot-venv/bin/python")
+
+
+def lerobot_chunk_ms(cfg: object, threads: int, repeats: int) -> dict[str, object] | None:
+    """LeRobot's DP at the size of ``cfg`` (cameras, image, U-Net dims), or None without its venv."""
+    if not LEROBOT_PYTHON.exists():
+        return None
+    script = Path(__file__).with_name("_lerobot_dp.py")
+    h, w = cfg.image_size  # type: ignore[attr-defined]
+    dims = ",".join(str(d) for d in cfg.unet.down_dims)  # type: ignore[attr-defined]
+    cmd = [str(LEROBOT_PYTHON), str(script), "--cameras", str(len(cfg.cameras)), "--height", str(h)]  # type: ignore[attr-defined]
+    cmd += ["--width", str(w), "--down-dims", dims, "--threads", str(threads), "--repeats", str(repeats)]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+    if out.returncode != 0:
+        print(f"LeRobot run failed: {out.stderr[-800:]}")
+        return None
+    result: dict[str, object] = json.loads(out.stdout.strip().splitlines()[-1])
+    return result
+
+
 def bench(name: str, repeats: int, compile: bool) -> dict[str, float | int | str]:
-    cfg = preset(name)
+    base, _, variant = name.partition(":")
+    cfg = preset(base)
+    if variant == "dp":
+        cfg = cfg.model_copy(update={"fe_ema": False, "quat": False})
     torch.manual_seed(0)
     model = PVEDPModel(cfg)
     stats = {
@@ -99,9 +127,15 @@ def bench(name: str, repeats: int, compile: bool) -> dict[str, float | int | str
     }
 
 
+def _cfg_of(name: str) -> object:
+    base, _, variant = name.partition(":")
+    cfg = preset(base)
+    return cfg.model_copy(update={"fe_ema": False, "quat": False}) if variant == "dp" else cfg
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--presets", default="paper,cpu-small")
+    ap.add_argument("--presets", default="paper,paper:dp,cpu-small")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--compile", action="store_true", help="torch.compile the U-Net (needs a C compiler)")
@@ -120,12 +154,20 @@ def main() -> int:
             f"DDIM x{r['ddim_steps']} {r['ddim_ms']:.1f})  50 Hz budget {r['chunk_budget_ms']:.0f} ms -> "
             f"headroom x{r['headroom']:.2f}; background fits {r['background_budget_ms']:.0f} ms: {r['background_ok']}"
         )
-        ref = LEROBOT_REFERENCE_MS.get(str(r["preset"]))
-        if ref:
-            print(
-                f"             LeRobot DP at this size (BENCHMARKS.md reference, not re-measured): ~{ref:.0f} ms "
-                f"-> ratio {ref / float(r['chunk_ms']):.2f}x"
-            )
+        if r["preset"] == "paper:dp":
+            lr = lerobot_chunk_ms(_cfg_of(str(r["preset"])), args.threads, args.repeats)
+            if lr is not None:
+                ms = float(lr["lerobot_chunk_ms"])  # type: ignore[arg-type]
+                print(
+                    f"             LeRobot DP, same size, measured now ({lr['params']:,} params, torch {lr['torch']}): "
+                    f"{ms:.1f} ms -> ours is {ms / float(r['chunk_ms']):.2f}x as fast"
+                )
+            else:
+                ref = LEROBOT_REFERENCE_MS["paper"]
+                print(
+                    f"             LeRobot DP at this size (BENCHMARKS.md reference, not re-measured): ~{ref:.0f} ms "
+                    f"-> ratio {ref / float(r['chunk_ms']):.2f}x"
+                )
     return 0
 
 

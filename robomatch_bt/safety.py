@@ -85,11 +85,13 @@ class SafetyFilter:
             lo, hi = self.lower, self.upper
         out = np.minimum(cmd, hi)
         np.maximum(out, lo, out=out)
-        # One dot product says both whether anything was clamped and whether cmd was finite:
+        # One reduction says both whether anything was clamped and whether cmd was finite:
         # NaN propagates through minimum/maximum, and an inf leaves an infinite difference.
+        # (Not a BLAS dot: for 16 numbers its thread hand-off cost ~20 us beside the log thread.)
         d = self._d
         np.subtract(out, cmd, d)
-        moved = float(d.dot(d))
+        np.abs(d, out=d)
+        moved = float(np.add.reduce(d))
         if not math.isfinite(moved):
             raise ActionError("refusing a non-finite command (NaN or inf) at the safety filter")
         if moved > 0.0:

@@ -35,7 +35,7 @@ def _summary(path: Path) -> str:
 
 def _bench(args: argparse.Namespace) -> int:
     root = benchmarks_dir()
-    scripts = {p.stem: p for p in sorted(root.glob("*.py"))} if root.is_dir() else {}
+    scripts = {p.stem: p for p in sorted(root.glob("*.py")) if not p.name.startswith("_")} if root.is_dir() else {}
     if not scripts:
         print(f"error: no benchmarks found in {root} (they ship with a source checkout)", file=sys.stderr)
         return 2
