@@ -360,6 +360,8 @@ class SimRobot(RobotBase):
         contacts: set[tuple[str, str]] = set()
         for i in range(d.ncon):
             c = d.contact[i]
+            if c.exclude != 0:  # inside a geom's gap, fused or without dofs: MuJoCo applies no force
+                continue
             a = self._body_names[m.geom_bodyid[c.geom1]]
             b = self._body_names[m.geom_bodyid[c.geom2]]
             if a != b:
