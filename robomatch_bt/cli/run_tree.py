@@ -9,6 +9,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from hardware.interface import Observation, RobotWrapper
+
 
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser("run-tree", help="run a behaviour-tree file on a simulated task")
@@ -22,23 +24,20 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=_run)
 
 
-class _VideoRecorder:
+class _VideoRecorder(RobotWrapper):
     """Wraps a simulated robot and writes each observed ``cam_high`` frame to an mp4."""
 
     def __init__(self, robot: Any, path: Path, fps: float) -> None:
-        self._robot = robot
+        super().__init__(robot)
         self._path = path
         self._fps = fps
         self._writer: Any = None
         self.frames = 0
 
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._robot, name)
-
-    def observe(self) -> Any:
+    def observe(self) -> Observation:
         import cv2
 
-        obs = self._robot.observe()
+        obs = self.robot.observe()
         frame = obs.images.get("cam_high")
         if frame is not None:
             if self._writer is None:
@@ -85,7 +84,7 @@ def _run(args: argparse.Namespace) -> int:
     recorder = _VideoRecorder(robot, video, 1.0 / robot.spec.dt) if video is not None else None
     try:
         with robot:
-            ex = Executive(recorder or robot, library, dt=robot.spec.dt, lockstep=True, log_dir=args.log_dir)  # type: ignore[arg-type]
+            ex = Executive(recorder or robot, library, dt=robot.spec.dt, lockstep=True, log_dir=args.log_dir)
             result = ex.run(tree, instruction=robot.task.instruction, max_seconds=max_seconds)
     except TreeSpecError as exc:
         print(f"{args.file}: {exc}", file=sys.stderr)
