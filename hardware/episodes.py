@@ -1,6 +1,6 @@
 """Episode files: one demonstration per HDF5 file in the ALOHA layout, written crash-safely.
 
-Layout (``format_version`` 1)::
+Layout (``format_version`` 2; version 1 files, which lack ``step_source``, read as all demonstration)::
 
     /observations/qpos, qvel, effort   (T, 14) float64
     /observations/ee_quat               (T, 2, 4) w-first
@@ -14,6 +14,9 @@ Layout (``format_version`` 1)::
     /base_action                        (T, 2)  commanded (v, omega)
     /timestamps                         (T,) observation times (s)
     /subtask_marks/names, /end_step     the operator's / expert's subtask ends (inclusive step)
+    /step_source                        (T,) uint8 who chose each action: 0 demonstration,
+                                        1 policy, 2 correction (an expert or operator taking over
+                                        from a policy: the data aggregation rounds record these)
     root attrs: sim, compress (bool, as ALOHA), image_codec, format, format_version, task,
                 instruction, fps, spec (JSON), n_steps, mean_rate_hz, low_rate, complete
 
@@ -50,7 +53,9 @@ from hardware.interface import Action, FloatArray, Observation, RobotSpec
 log = logging.getLogger(__name__)
 
 FORMAT_NAME = "robomatch-episode"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+STEP_SOURCES = ("demo", "policy", "correction")
+"""Who chose a step's action; stored as the index into this tuple."""
 LOW_RATE_HZ = 42.0
 """ALOHA re-records an episode whose mean rate fell below this."""
 
@@ -230,6 +235,7 @@ class EpisodeWriter:
             )
         }
         self._t: list[float] = []
+        self._source: list[int] = []
         self._marks: list[tuple[str, int]] = []
         self._closed = False
         workers = min(len(cameras) if cameras else 3, os.cpu_count() or 1) if encode_threads is None else encode_threads
@@ -285,9 +291,12 @@ class EpisodeWriter:
                 raise ValueError(f"camera {cam!r} must give HxWx3 uint8 images, got {img.dtype} {img.shape}")
             self._streams[cam] = _ImageStream(group, cam, img.shape, self.compress, self.jpeg_quality)
 
-    def add(self, obs: Observation, action: Action) -> None:
-        """Record one step: the observation and the action taken from it."""
+    def add(self, obs: Observation, action: Action, source: str = "demo") -> None:
+        """Record one step: the observation, the action taken from it and who chose it
+        (``STEP_SOURCES``: a demonstration, a policy, or a correction taking over from one)."""
         self._open()
+        if source not in STEP_SOURCES:
+            raise ValueError(f"step source must be one of {STEP_SOURCES}, got {source!r}")
         if not self._t:
             self._start_images(obs)
             if self.sim is None:
@@ -318,6 +327,7 @@ class EpisodeWriter:
         low["base_pose"].append(np.asarray(obs.base_pose, dtype=np.float64).reshape(3))
         low["action"].append(np.asarray(action.qpos, dtype=np.float64))
         low["base_action"].append(np.asarray(action.base_vel, dtype=np.float64))
+        self._source.append(STEP_SOURCES.index(source))
         self._t.append(float(obs.t))
 
     def mark_subtask_end(self, name: str) -> None:
@@ -343,6 +353,7 @@ class EpisodeWriter:
         f.create_dataset("base_action", data=np.asarray(self._low["base_action"]).reshape(-1, 2))
         ts = np.asarray(self._t, dtype=np.float64)
         f.create_dataset("timestamps", data=ts)
+        f.create_dataset("step_source", data=np.asarray(self._source, dtype=np.uint8))
         for stream in self._streams.values():
             stream.finish()
         if self.compress == "jpeg":
@@ -508,6 +519,12 @@ class EpisodeReader:
         self.action: FloatArray = f["action"][()]
         self.base_action: FloatArray = f["base_action"][()]
         self.timestamps: FloatArray = f["timestamps"][()]
+        self.step_source: NDArray[np.uint8] = (
+            f["step_source"][()].astype(np.uint8)
+            if "step_source" in f
+            else np.zeros(len(self.timestamps), dtype=np.uint8)
+        )
+        """Per step, the index into ``STEP_SOURCES`` of who chose the action."""
         self.cameras: tuple[str, ...] = tuple(json.loads(a["cameras"]))
         self.compressed = bool(a["compress"])
         self._compress_len: NDArray[np.int64] | None = f["compress_len"][()] if self.compressed else None
@@ -528,7 +545,12 @@ class EpisodeReader:
             "low_rate": bool(a["low_rate"]),
         }
         n = len(self.timestamps)
-        if int(a["n_steps"]) != n or self.qpos.shape != (n, 14) or self.action.shape != (n, 14):
+        if (
+            int(a["n_steps"]) != n
+            or self.qpos.shape != (n, 14)
+            or self.action.shape != (n, 14)
+            or self.step_source.shape != (n,)
+        ):
             raise EpisodeFormatError(f"{self.path} has inconsistent array lengths (n_steps={int(a['n_steps'])})")
 
     def __len__(self) -> int:
@@ -582,12 +604,22 @@ class EpisodeReader:
         """Step ``i``'s recorded action."""
         return Action(qpos=self.action[i].copy(), base_vel=self.base_action[i].copy())
 
-    def segments(self) -> list[tuple[str, int, int]]:
-        """Subtask segments ``(name, start, end_exclusive)``; steps after the last mark belong to none."""
+    def segments(self, trainable: bool = False) -> list[tuple[str, int, int]]:
+        """Subtask segments ``(name, start, end_exclusive)``; steps after the last mark belong to none.
+
+        With ``trainable``, each segment starts after its last policy-chosen step: what is left
+        are the demonstration or correction steps a policy should imitate (a segment that ends
+        on a policy step is dropped)."""
         out = []
         start = 0
+        policy = STEP_SOURCES.index("policy")
         for name, end in self.marks:
-            out.append((name, start, end + 1))
+            s = start
+            if trainable:
+                chosen = np.flatnonzero(self.step_source[start : end + 1] == policy)
+                s = start + int(chosen[-1]) + 1 if len(chosen) else start
+            if s <= end:
+                out.append((name, s, end + 1))
             start = end + 1
         return out
 

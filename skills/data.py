@@ -60,6 +60,29 @@ def resize_frame(image: NDArray[np.uint8], size: tuple[int, int]) -> NDArray[np.
     return np.asarray(cv2.resize(image, (w, h), interpolation=interp), dtype=np.uint8)
 
 
+Crop = tuple[float, float, float, float]
+"""A region of a frame as fractions of its size: (top, left, bottom, right), each in [0, 1]."""
+
+
+def crop_frame(image: NDArray[np.uint8], crop: Crop | None) -> NDArray[np.uint8]:
+    """The ``crop`` region of an HxWx3 frame (fractions, so it holds at any source resolution)."""
+    if crop is None:
+        return image
+    h, w = image.shape[:2]
+    top, left, bottom, right = crop
+    y0, y1 = int(round(top * h)), max(int(round(bottom * h)), int(round(top * h)) + 1)
+    x0, x1 = int(round(left * w)), max(int(round(right * w)), int(round(left * w)) + 1)
+    return image[y0:y1, x0:x1]
+
+
+def prepare_frame(image: NDArray[np.uint8], size: tuple[int, int], crop: Crop | None = None) -> NDArray[np.uint8]:
+    """What a policy sees of a camera frame: its ``crop`` region resized to ``size`` = (H, W).
+
+    Training data and every policy at run time go through this one function, so a skill sees
+    exactly the pixels it was trained on."""
+    return resize_frame(crop_frame(image, crop), size)
+
+
 def proprio(qpos: FloatArray, ee_quat: FloatArray, quat: bool) -> FloatArray:
     """(T, 14), (T, 2, 4) -> (T, 14 [+ 8]): the same layout as ``Observation.proprio``."""
     if not quat:
@@ -96,17 +119,23 @@ def load_segments(
     image_size: tuple[int, int],
     subtask: str | None = None,
     quat: bool = True,
+    crops: dict[str, Crop] | None = None,
 ) -> list[Segment]:
     """Read episodes into segments: the ``subtask`` segment of each (skipping episodes without
-    it), or, with ``subtask=None``, each whole episode."""
+    it), or, with ``subtask=None``, each whole episode. Frames are cut to ``crops[camera]``
+    (when given) and resized to ``image_size``."""
+    crops = crops or {}
     segments: list[Segment] = []
     for p in paths:
         with EpisodeReader(p) as r:
             spans: list[tuple[str | None, int, int]]
             if subtask is None:
-                spans = [(None, 0, len(r))]
+                spans = [(None, 0, len(r))] if not (r.step_source == 1).any() else []
+                if not spans:
+                    log.warning("episode %s has policy steps; a whole-task dataset skips it", p.name)
+                    continue
             else:
-                spans = [(n, s, e) for n, s, e in r.segments() if n == subtask]
+                spans = [(n, s, e) for n, s, e in r.segments(trainable=True) if n == subtask]
                 if not spans:
                     log.warning("episode %s has no segment %r (marks: %s); skipped", p.name, subtask, r.marks)
                     continue
@@ -116,9 +145,10 @@ def load_segments(
             state = proprio(r.qpos, r.ee_quat, quat)
             action = np.concatenate([r.action, r.base_action], axis=1)
             for name, s, e in spans:
-                frames = np.stack(
-                    [np.stack([resize_frame(r.image(cam, i), image_size) for cam in cameras]) for i in range(s, e)]
-                )
+                frames = np.zeros((e - s, len(cameras), *image_size, 3), dtype=np.uint8)
+                for i in range(s, e):
+                    for c, cam in enumerate(cameras):
+                        frames[i - s, c] = prepare_frame(r.image(cam, i), image_size, crops.get(cam))
                 segments.append(
                     Segment(
                         episode=p.name,
@@ -144,7 +174,7 @@ def fingerprint(paths: Sequence[Path], subtask: str | None, extra: dict[str, Any
     for p in paths:
         with EpisodeReader(p) as r:
             h.update(p.name.encode())
-            for arr in (r.qpos, r.ee_quat, r.action, r.base_action):
+            for arr in (r.qpos, r.ee_quat, r.action, r.base_action, r.step_source):
                 h.update(np.ascontiguousarray(arr, dtype=np.float64).tobytes())
             h.update(repr(r.marks).encode())
     return h.hexdigest()
