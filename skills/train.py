@@ -241,8 +241,12 @@ def train(
     fingerprint: str = "",
     progress: bool = True,
     extra: dict[str, Any] | None = None,
+    init: str | Path | None = None,
 ) -> TrainResult:
-    """Train a PVE-DP model on ``dataset`` and write checkpoints into ``out_dir``."""
+    """Train a PVE-DP model on ``dataset`` and write checkpoints into ``out_dir``.
+
+    ``init`` starts from a trained skill's weights and keeps its normalisation (fine-tuning,
+    e.g. after a data aggregation round); its model config must match ``config``."""
     rank, world, local_rank = _dist_info()
     distributed = world > 1
     dev = pick_device(device, local_rank)
@@ -256,11 +260,20 @@ def train(
     tc = config.train
     total = int(steps if steps is not None else tc.steps)
 
-    normalizer = MinMaxNormalizer.fit(dataset.fit_stats())
+    init_ckpt = None
+    if init is not None:
+        from skills.pvedp.checkpoint import load_checkpoint
+
+        init_ckpt = load_checkpoint(Path(init))
+        if init_ckpt.model.cfg.model_dump(exclude={"train"}) != config.model_dump(exclude={"train"}):
+            raise ValueError(f"--init {init}: its model config differs from this run's; use the same --config")
+    normalizer = init_ckpt.normalizer if init_ckpt is not None else MinMaxNormalizer.fit(dataset.fit_stats())
     dataset.set_normalizer(normalizer)
 
     torch.manual_seed(seed)
     model = PVEDPModel(config).to(dev)
+    if init_ckpt is not None:
+        model.load_state_dict(init_ckpt.model.state_dict())
     ema = WeightEMA(model, tc.ema_decay)
     optim = torch.optim.AdamW(model.parameters(), lr=tc.lr, betas=tc.betas, weight_decay=tc.weight_decay, foreach=True)
     sched = torch.optim.lr_scheduler.LambdaLR(optim, lr_lambda(tc.warmup_steps, total))

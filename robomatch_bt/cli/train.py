@@ -27,15 +27,25 @@ def register(subparsers: Any) -> None:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--data", required=True, help="directory of episode_NNNNNN.hdf5 files")
+    p.add_argument(
+        "--data",
+        required=True,
+        action="append",
+        help="directory of episode_NNNNNN.hdf5 files; repeat to train on several (demos + aggregation rounds)",
+    )
     which = p.add_mutually_exclusive_group(required=True)
     which.add_argument("--subtask", help="train on this subtask's segments (a skill per subtask)")
     which.add_argument("--whole-task", action="store_true", help="train one policy on whole episodes (baseline)")
-    p.add_argument("--config", default="cpu-small", help="PVE-DP preset: paper, cpu-small, tiny (default cpu-small)")
+    p.add_argument(
+        "--config", default="cpu-small", help="PVE-DP preset: paper, cpu-small, cpu-crop, tiny (default cpu-small)"
+    )
     p.add_argument("--out", required=True, help="skill directory to write")
     p.add_argument("--steps", type=int, default=None, help="training steps (default: the preset's)")
     p.add_argument("--batch-size", type=int, default=None, help="override the preset's batch size")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    p.add_argument(
+        "--init", default=None, metavar="SKILL_DIR", help="start from this trained skill's weights and normalisation"
+    )
     p.add_argument("--seed", type=int, default=0, help="random seed (same seed + data + steps = same weights)")
     p.add_argument("--cameras", default=None, help="comma-separated cameras (default: the preset's)")
     p.add_argument("--no-fe-ema", action="store_true", help="switch FE-EMA off (with --no-quat: plain DP)")
@@ -58,6 +68,7 @@ def _config(args: argparse.Namespace) -> Any:
     update: dict[str, Any] = {}
     if args.cameras:
         update["cameras"] = tuple(c.strip() for c in args.cameras.split(",") if c.strip())
+        update["crops"] = {c: v for c, v in cfg.crops.items() if c in update["cameras"]}
     if args.no_fe_ema:
         update["fe_ema"] = False
     if args.no_quat:
@@ -78,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     try:
         cfg = _config(args)
-        paths = episode_paths(args.data)
+        paths = [p for d in args.data for p in episode_paths(d)]
     except (ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -98,7 +109,9 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     name = args.name or subtask or f"{task}_e2e"
     try:
-        segments = load_segments(paths, cfg.cameras, cfg.image_size, subtask=subtask, quat=cfg.quat)
+        segments = load_segments(
+            paths, cfg.cameras, cfg.image_size, subtask=subtask, quat=cfg.quat, crops=dict(cfg.crops)
+        )
     except (KeyError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -140,6 +153,7 @@ def run(args: argparse.Namespace) -> int:
                 fingerprint=fp,
                 progress=not args.no_progress,
                 extra={"episodes": len(paths), "source_image_size": source_size, "task": task},
+                init=args.init,
             )
         except (FileNotFoundError, ValueError) as exc:
             print(f"error: {exc}", file=sys.stderr)
@@ -156,18 +170,20 @@ def run(args: argparse.Namespace) -> int:
         )
     checker = "sim"
     if args.checker or args.checker_only:
-        from skills.learned_checker import CheckerConfig, split_by_episode, train_checker
+        from skills.learned_checker import CheckerConfig, label_segments, split_groups, train_checker
         from skills.pvedp.skill import CHECKER_DIR
 
         if subtask is None:
             print("error: a learned checker is trained per subtask; pass --subtask", file=sys.stderr)
             return 2
-        ccfg = CheckerConfig(camera=cfg.cameras[0], quat=cfg.quat)
+        # frames are already cropped and resized to the policy's input: the checker sees the same
+        ccfg = CheckerConfig(camera=cfg.cameras[0], quat=cfg.quat, crop=cfg.crops.get(cfg.cameras[0]))
         if args.checker_steps:
             ccfg = ccfg.model_copy(update={"steps": args.checker_steps})
         try:
-            train_segs, held = split_by_episode(segments, ccfg.heldout_fraction, seed=args.seed)
-            chk, report = train_checker(train_segs, held, ccfg, camera_index=0, seed=args.seed)
+            frames = label_segments(segments, ccfg, camera_index=0)
+            train_frames, held = split_groups(frames, ccfg.heldout_fraction, seed=args.seed)
+            chk, report = train_checker(train_frames, held, ccfg, seed=args.seed)
         except ValueError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2

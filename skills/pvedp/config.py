@@ -107,7 +107,11 @@ class PVEDPConfig(BaseModel):
     name: str = "custom"
     cameras: tuple[str, ...] = CAMERA_NAMES
     image_size: tuple[int, int] = (240, 320)
-    """(H, W) the frames are resized to before the encoder (full frame, no random crop)."""
+    """(H, W) the frames are resized to before the encoder (after the camera's crop, if any)."""
+    crops: dict[str, tuple[float, float, float, float]] = Field(default_factory=dict)
+    """Per camera, the region the policy looks at: (top, left, bottom, right) as fractions of the
+    frame. A workspace crop of ``cam_high`` makes a 4 cm cube several pixels wide at a small
+    input size instead of under two."""
     n_obs_steps: int = 2
     horizon: int = 16
     n_action_steps: int = 8
@@ -137,6 +141,14 @@ class PVEDPConfig(BaseModel):
                 f"n_obs_steps - 1 + n_action_steps = {self.n_obs_steps - 1 + self.n_action_steps} "
                 f"exceeds horizon {self.horizon}"
             )
+        for cam, (top, left, bottom, right) in self.crops.items():
+            if cam not in self.cameras:
+                raise ValueError(f"crop for camera {cam!r}, which is not one of the policy's cameras {self.cameras}")
+            if not (0.0 <= top < bottom <= 1.0 and 0.0 <= left < right <= 1.0):
+                raise ValueError(
+                    f"crop {cam}: (top, left, bottom, right) must be fractions with top < bottom and left < right, "
+                    f"got {(top, left, bottom, right)}"
+                )
         if self.diffusion.num_inference_steps > self.diffusion.num_train_timesteps:
             raise ValueError("num_inference_steps cannot exceed num_train_timesteps")
         return self
@@ -188,6 +200,25 @@ def _cpu_small() -> PVEDPConfig:
     )
 
 
+CAM_HIGH_TABLE = (0.1667, 0.175, 0.6333, 0.825)
+"""The table and both arms' workspace in ``cam_high`` (the robot parked at a table, as in the
+ALOHA tasks): the middle 47% of the rows and 65% of the columns."""
+
+
+def _cpu_crop() -> PVEDPConfig:
+    """cpu-small's networks on a workspace crop of cam_high plus the working arm's wrist camera."""
+    base = _cpu_small()
+    return base.model_copy(
+        update={
+            "name": "cpu-crop",
+            "cameras": ("cam_high", "cam_right_wrist"),
+            "image_size": (64, 96),
+            "crops": {"cam_high": CAM_HIGH_TABLE},
+            "train": base.train.model_copy(update={"steps": 8000, "checkpoint_every": 250}),
+        }
+    )
+
+
 def _tiny() -> PVEDPConfig:
     return PVEDPConfig(
         name="tiny",
@@ -212,11 +243,11 @@ def _tiny() -> PVEDPConfig:
     )
 
 
-PRESETS = {"paper": _paper, "cpu-small": _cpu_small, "tiny": _tiny}
+PRESETS = {"paper": _paper, "cpu-small": _cpu_small, "cpu-crop": _cpu_crop, "tiny": _tiny}
 
 
 def preset(name: str) -> PVEDPConfig:
-    """A fresh copy of a named preset (``paper``, ``cpu-small``, ``tiny``)."""
+    """A fresh copy of a named preset (``paper``, ``cpu-small``, ``cpu-crop``, ``tiny``)."""
     if name not in PRESETS:
         raise ValueError(f"unknown PVE-DP preset {name!r}; choose one of {sorted(PRESETS)}")
     return PRESETS[name]()

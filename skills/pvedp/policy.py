@@ -137,7 +137,7 @@ class PVEDPPolicy(Policy):
         self._gen.manual_seed(int(seed))
 
     def _frame(self, obs: Observation) -> _Frame:
-        from skills.data import resize_frame
+        from skills.data import prepare_frame
 
         state = self.normalizer.normalize("state", obs.proprio(quat=self.cfg.quat)).astype(np.float32)
         imgs = []
@@ -147,7 +147,9 @@ class PVEDPPolicy(Policy):
                     f"PVE-DP policy needs camera {cam!r}; the observation has {sorted(obs.images)} "
                     f"(trained cameras: {list(self.cfg.cameras)})"
                 )
-            imgs.append(resize_frame(np.asarray(obs.images[cam], dtype=np.uint8), self.cfg.image_size))
+            imgs.append(
+                prepare_frame(np.asarray(obs.images[cam], dtype=np.uint8), self.cfg.image_size, self.cfg.crops.get(cam))
+            )
         return _Frame(state, np.stack(imgs))
 
     @torch.inference_mode()
