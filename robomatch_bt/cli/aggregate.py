@@ -1,0 +1,214 @@
+"""``robomatch aggregate``: improve a trained skill by data aggregation with the expert in the loop.
+
+Each round rolls the current policy out on fresh seeds (from the expert's prefix); where it
+fails, the scripted expert takes over from a step of the failed rollout and finishes the
+subtask. Those corrected rollouts (steps marked policy / correction) join the demonstrations
+and the policy is fine-tuned from its current weights on all of it. After the last round the
+final policy is rolled out once more, so every round's policy has a success rate. Writes
+``OUT/round_K/{episodes,skill}``, ``OUT/aggregate.json`` and the plot ``OUT/aggregate.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+EPILOG = """examples:
+  robomatch aggregate --skill trained/grasp_cube --data data/cube --task transfer_cube --rounds 3 --episodes 30 \\
+      --steps 1500 --out runs/grasp_agg
+  robomatch aggregate --skill runs/grasp_agg/round_3/skill --data data/cube --data runs/grasp_agg/round_1/episodes \\
+      --task transfer_cube --rounds 1 --episodes 30 --seeds-from 6000 --out runs/grasp_agg2
+"""
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "aggregate",
+        help="improve a skill by rounds of expert corrections (DAgger-style)",
+        description=__doc__,
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--skill", required=True, help="the trained skill to start from (a directory with skill.json)")
+    p.add_argument("--data", required=True, action="append", help="its demonstrations (repeat for several dirs)")
+    p.add_argument("--task", required=True, help="simulated task the skill belongs to")
+    p.add_argument("--out", required=True, help="directory for the rounds' episodes, skills and the report")
+    p.add_argument("--rounds", type=int, default=2, help="aggregation rounds (default 2)")
+    p.add_argument("--episodes", type=int, default=30, help="policy rollouts per round (default 30)")
+    p.add_argument("--seeds-from", type=int, default=5000, help="first rollout seed (default 5000; keep clear of eval)")
+    p.add_argument("--steps", type=int, default=1500, help="fine-tuning steps per round (default 1500)")
+    p.add_argument("--timeout", type=float, default=None, help="seconds per policy attempt (default: the subtask's)")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument("--no-final-eval", action="store_true", help="skip rolling out the last round's policy")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.set_defaults(func=run)
+
+
+def _plot(out: Path, rows: list[dict[str, Any]]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    xs = [r["round"] for r in rows]
+    ps = [r["success_rate"] for r in rows]
+    lo = [r["success_rate"] - r["ci95"][0] for r in rows]
+    hi = [r["ci95"][1] - r["success_rate"] for r in rows]
+    fig, ax = plt.subplots(figsize=(5, 3.2))
+    ax.errorbar(xs, ps, yerr=[lo, hi], marker="o", capsize=4)
+    ax.set_xlabel("aggregation round (0 = the starting policy)")
+    ax.set_ylabel("policy success (Wilson 95%)")
+    ax.set_ylim(0, 1.05)
+    ax.set_xticks(xs)
+    ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out / "aggregate.png", dpi=100)
+    plt.close(fig)
+
+
+def run(args: argparse.Namespace) -> int:
+    import torch
+    from tqdm import tqdm
+
+    from robomatch_bt.cli import main as cli_main
+    from skills.aggregate import collect_corrections
+    from skills.evaluate import evaluate_skill, wilson_interval
+    from skills.pvedp.skill import load_skill
+
+    if args.rounds < 1 or args.episodes < 1:
+        print("error: --rounds and --episodes must be at least 1", file=sys.stderr)
+        return 2
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    current = Path(args.skill)
+    data = list(args.data)
+    rows: list[dict[str, Any]] = []
+    seed = args.seeds_from
+    for k in range(1, args.rounds + 1):
+        try:
+            skill = load_skill(current)
+        except (ValueError, FileNotFoundError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        policy_cfg: Any = skill.policy.cfg  # type: ignore[attr-defined]
+        size = tuple(skill.meta.get("source_image_size") or (240, 320))
+        seeds = list(range(seed, seed + args.episodes))
+        seed += args.episodes
+        episodes = out / f"round_{k}" / "episodes"
+        bar = tqdm(total=len(seeds), desc=f"round {k} rollouts", unit="ep", disable=args.no_progress, file=sys.stderr)
+        t0 = time.perf_counter()
+
+        def tick(r: Any, bar: Any = bar) -> None:
+            bar.update(1)
+            bar.set_postfix(policy_ok=r.policy_success, corrected=r.corrected)
+
+        try:
+            res = collect_corrections(
+                skill,
+                args.task,
+                seeds,
+                episodes,
+                cameras=list(policy_cfg.cameras),
+                image_size=(int(size[0]), int(size[1])),
+                rng_seed=k,
+                timeout_s=args.timeout,
+                on_rollout=tick,
+            )
+        except ValueError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        finally:
+            bar.close()
+        n = len(res.counted)
+        lo, hi = wilson_interval(res.successes, n)
+        row: dict[str, Any] = {
+            "round": k - 1,
+            "skill": str(current),
+            "seeds": [seeds[0], seeds[-1]],
+            "rollouts": n,
+            "successes": res.successes,
+            "success_rate": res.successes / n if n else float("nan"),
+            "ci95": [lo, hi],
+            "corrections_kept": len(res.episodes),
+            "rollout_seconds": round(time.perf_counter() - t0, 1),
+        }
+        print(
+            f"round {k}: policy {res.successes}/{n} on seeds {seeds[0]}-{seeds[-1]}; "
+            f"{len(res.episodes)} corrected rollouts kept",
+            file=sys.stderr,
+        )
+        if res.episodes:
+            data.append(str(episodes))
+        next_skill = out / f"round_{k}" / "skill"
+        train_args = ["train", "--subtask", str(skill.spec.subtask), "--out", str(next_skill)]
+        train_args += ["--init", str(current), "--steps", str(args.steps), "--name", skill.name]
+        train_args += ["--config", str(policy_cfg.name), "--cameras", ",".join(policy_cfg.cameras)]
+        for d in data:
+            train_args += ["--data", d]
+        if args.no_progress:
+            train_args.append("--no-progress")
+        t1 = time.perf_counter()
+        code = cli_main(train_args)
+        row["train_seconds"] = round(time.perf_counter() - t1, 1)
+        row["train_steps"] = args.steps
+        rows.append(row)
+        if code != 0:
+            print(f"error: fine-tuning in round {k} failed (exit {code})", file=sys.stderr)
+            return code
+        current = next_skill
+        (out / "aggregate.json").write_text(json.dumps({"task": args.task, "rounds": rows}, indent=1))
+    if not args.no_final_eval:
+        skill = load_skill(current)
+        policy_cfg = skill.policy.cfg  # type: ignore[attr-defined]
+        size = tuple(skill.meta.get("source_image_size") or (240, 320))
+        seeds = list(range(seed, seed + args.episodes))
+        bar = tqdm(total=len(seeds), desc="final rollouts", unit="ep", disable=args.no_progress, file=sys.stderr)
+
+        def advance(_: Any, bar: Any = bar) -> None:
+            bar.update(1)
+
+        result = evaluate_skill(
+            skill,
+            args.task,
+            seeds,
+            cameras=list(policy_cfg.cameras),
+            image_size=(int(size[0]), int(size[1])),
+            timeout_s=args.timeout,
+            stop_on="truth",
+            confirm_steps=0,
+            on_episode=advance,
+        )
+        bar.close()
+        n = len(result.counted)
+        k_ok = sum(o.success for o in result.counted)
+        rows.append(
+            {
+                "round": args.rounds,
+                "skill": str(current),
+                "seeds": [seeds[0], seeds[-1]],
+                "rollouts": n,
+                "successes": k_ok,
+                "success_rate": k_ok / n if n else float("nan"),
+                "ci95": list(wilson_interval(k_ok, n)),
+            }
+        )
+    report = {"task": args.task, "final_skill": str(current), "data": data, "rounds": rows}
+    (out / "aggregate.json").write_text(json.dumps(report, indent=1))
+    _plot(out, rows)
+    if args.json:
+        print(json.dumps(report))
+    else:
+        for r in rows:
+            print(
+                f"round {r['round']}: {r['successes']}/{r['rollouts']} = {100 * r['success_rate']:.0f}% "
+                f"(95% CI {100 * r['ci95'][0]:.0f}-{100 * r['ci95'][1]:.0f}%)"
+            )
+        print(f"final skill: {current}; report {out / 'aggregate.json'}, plot {out / 'aggregate.png'}")
+    return 0

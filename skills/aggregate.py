@@ -1,0 +1,220 @@
+"""Data aggregation with an expert in the loop (DAgger-style, as HG-DAgger: the expert takes over).
+
+One round rolls the current policy out from the expert's prefix on fresh seeds. Where the
+policy fails, the simulation is rewound to a step of its own rollout and the scripted expert
+takes over from that state until the subtask is done: the states the policy actually reaches,
+labelled with what the expert does from them. Each corrected rollout becomes an ordinary
+episode file whose steps say who chose them (``step_source``: demo for the prefix, policy,
+correction); training then imitates only the correction part (``EpisodeReader.segments
+(trainable=True)``). A human operator taking over from a failing policy on the real robot
+through the teleop rig writes the same kind of episode, so both land in the same dataset.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hardware.interface import DT, Action, Observation
+from skills.base import NoArgs, Skill
+from skills.evaluate import run_expert_prefix, wilson_interval
+
+__all__ = ["CorrectedRollout", "RoundResult", "collect_corrections", "wilson_interval"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class CorrectedRollout:
+    """What one aggregation rollout gave."""
+
+    seed: int
+    policy_success: bool
+    """The policy finished the subtask on its own (nothing to correct)."""
+    policy_steps: int
+    takeover_step: int | None = None
+    """The policy step the expert took over at (None: no takeover)."""
+    corrected: bool = False
+    """The expert's correction finished the subtask (the episode was kept)."""
+    episode: str | None = None
+    prefix_ok: bool = True
+
+
+@dataclass
+class RoundResult:
+    """One aggregation round's rollouts."""
+
+    rollouts: list[CorrectedRollout] = field(default_factory=list)
+
+    @property
+    def counted(self) -> list[CorrectedRollout]:
+        return [r for r in self.rollouts if r.prefix_ok]
+
+    @property
+    def successes(self) -> int:
+        return sum(r.policy_success for r in self.counted)
+
+    @property
+    def episodes(self) -> list[str]:
+        return [r.episode for r in self.rollouts if r.episode]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "rollouts": len(self.counted),
+            "policy_successes": self.successes,
+            "corrections_kept": len(self.episodes),
+            "outcomes": [asdict(r) for r in self.rollouts],
+        }
+
+
+StepProbe = Callable[[int, Observation, bool], None]
+"""Called after every policy and correction step: (seed, observation, ground truth of the subtask)."""
+
+
+def collect_corrections(
+    skill: Skill,
+    task: str,
+    seeds: Sequence[int],
+    out_dir: str | Path,
+    *,
+    cameras: Sequence[str],
+    image_size: tuple[int, int] = (240, 320),
+    timeout_s: float | None = None,
+    compress: str = "jpeg",
+    rng_seed: int = 0,
+    on_rollout: Callable[[CorrectedRollout], None] | None = None,
+    on_step: StepProbe | None = None,
+) -> RoundResult:
+    """Roll ``skill`` out on ``seeds`` of ``task``; where it fails, let the expert take over from a
+    uniformly drawn step of the failed rollout and write the corrected rollout into ``out_dir``."""
+    from hardware.sim.robot import SimRobot
+
+    if skill.spec.subtask is None:
+        raise ValueError(f"skill {skill.name!r} has no subtask; aggregation corrects per-subtask skills")
+    robot = SimRobot(task, seed=int(seeds[0]), cameras=tuple(cameras), image_size=image_size)
+    names = [s.name for s in robot.task.subtasks()]
+    if skill.spec.subtask not in names:
+        raise ValueError(f"task {task!r} has no subtask {skill.spec.subtask!r}; its subtasks are {names}")
+    rng = np.random.default_rng(rng_seed)
+    result = RoundResult()
+    try:
+        for seed in seeds:
+            record = _corrected_rollout(
+                robot, skill, names.index(skill.spec.subtask), int(seed), rng, timeout_s, on_step
+            )
+            if record.steps:
+                record.rollout.episode = str(
+                    _write(out_dir, task, record.steps, record.marks, tuple(cameras), compress)
+                )
+            result.rollouts.append(record.rollout)
+            r = record.rollout
+            log.info(
+                "seed %d: policy %s after %d steps%s",
+                seed,
+                "succeeded" if r.policy_success else "failed",
+                r.policy_steps,
+                "" if r.policy_success else f", expert took over at step {r.takeover_step} (kept: {r.corrected})",
+            )
+            if on_rollout is not None:
+                on_rollout(r)
+    finally:
+        skill.policy.close()
+        robot.disconnect()
+    return result
+
+
+@dataclass
+class _Recorded:
+    rollout: CorrectedRollout
+    steps: list[tuple[Observation, Action, str]] = field(default_factory=list)
+    """Empty unless a correction finished the subtask: then the whole episode to write."""
+    marks: list[tuple[str, int]] = field(default_factory=list)
+
+
+def _corrected_rollout(
+    robot: Any,
+    skill: Skill,
+    idx: int,
+    seed: int,
+    rng: np.random.Generator,
+    timeout_s: float | None,
+    on_step: StepProbe | None,
+) -> _Recorded:
+    sub = robot.task.subtasks()[idx]
+    limit = int(round((timeout_s if timeout_s is not None else sub.timeout_s) / DT))
+    obs = robot.reset(seed)
+    prefix: list[tuple[Observation, Action, str]] = []
+    marks: list[tuple[str, int]] = []
+    obs, ok = run_expert_prefix(
+        robot,
+        obs,
+        idx,
+        on_step=lambda o, a: prefix.append((o, a, "demo")),
+        on_subtask_end=lambda name: marks.append((name, len(prefix) - 1)),
+    )
+    if not ok:
+        return _Recorded(CorrectedRollout(seed, False, 0, prefix_ok=False))
+    skill.policy.reset(NoArgs())
+    snapshots = []
+    own: list[tuple[Observation, Action]] = []
+    success = False
+    for _ in range(limit):
+        snapshots.append(robot.snapshot())
+        action = skill.policy.act(obs)
+        own.append((obs, action))
+        robot.act(action)
+        obs = robot.observe()
+        success = bool(sub.done(obs.sim))
+        if on_step is not None:
+            on_step(seed, obs, success)
+        if success:
+            break
+    rollout = CorrectedRollout(seed, success, len(own))
+    if success:
+        return _Recorded(rollout)
+    t = int(rng.integers(0, len(own)))
+    rollout.takeover_step = t
+    obs = robot.restore(snapshots[t])
+    ctrl = robot.task.controllers()[sub.name]
+    ctrl.reset()
+    corrections: list[tuple[Observation, Action]] = []
+    done = bool(sub.done(obs.sim))
+    for _ in range(int(round(sub.timeout_s / DT))):
+        if done:
+            break
+        action = ctrl.act(obs)
+        corrections.append((obs, action))
+        robot.act(action)
+        obs = robot.observe()
+        done = bool(sub.done(obs.sim))
+        if on_step is not None:
+            on_step(seed, obs, done)
+    if not (done and corrections):
+        return _Recorded(rollout)
+    rollout.corrected = True
+    steps = prefix + [(o, a, "policy") for o, a in own[:t]] + [(o, a, "correction") for o, a in corrections]
+    return _Recorded(rollout, steps, [*marks, (sub.name, len(steps) - 1)])
+
+
+def _write(
+    out_dir: str | Path,
+    task: str,
+    steps: list[tuple[Observation, Action, str]],
+    marks: list[tuple[str, int]],
+    cameras: tuple[str, ...],
+    compress: Any,
+) -> Path:
+    from hardware.episodes import EpisodeWriter
+
+    with EpisodeWriter(out_dir, task, cameras=cameras, compress=compress, sim=True, durable=False) as w:
+        ends = {i: n for n, i in marks}
+        for i, (o, a, source) in enumerate(steps):
+            w.add(o, a, source=source)
+            if i in ends:
+                w.mark_subtask_end(ends[i])
+    return w.path

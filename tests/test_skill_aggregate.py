@@ -1,0 +1,174 @@
+"""Data aggregation with the expert in the loop, checkers trained from rollouts, per-camera crops.
+
+Real parts throughout: expert demonstrations recorded from the MuJoCo transfer_cube, a tiny PVE-DP
+trained on them by the CLI, its rollouts corrected by the scripted expert and written as episode
+files, and a learned checker recorded from those rollouts.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from hardware.episodes import STEP_SOURCES, EpisodeReader, list_episodes
+from robomatch_bt.cli import main
+from skills.data import crop_frame, load_segments, prepare_frame
+from skills.learned_checker import LearnedChecker, ambiguous, calibrate_threshold
+from skills.pvedp.config import PVEDPConfig, preset
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def tiny_grasp(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """Two real transfer_cube demonstrations (cam_high 48x64) and a tiny grasp_cube skill trained on them."""
+    d = tmp_path_factory.mktemp("agg")
+    demos = d / "demos"
+    rc = main(
+        ["collect", "--task", "transfer_cube", "--episodes", "2", "--out", str(demos)]
+        + ["--cameras", "cam_high", "--image-size", "48x64"]
+    )
+    assert rc == 0
+    skill = d / "grasp_cube"
+    rc = main(
+        ["train", "--data", str(demos), "--subtask", "grasp_cube", "--config", "tiny", "--out", str(skill)]
+        + ["--steps", "3", "--no-progress"]
+    )
+    assert rc == 0
+    return demos, skill
+
+
+def test_an_aggregation_round_records_corrections_and_fine_tunes(tiny_grasp: tuple[Path, Path], tmp_path: Path) -> None:
+    demos, skill = tiny_grasp
+    out = tmp_path / "agg"
+    rc = main(
+        ["aggregate", "--skill", str(skill), "--data", str(demos), "--task", "transfer_cube", "--out", str(out)]
+        + ["--rounds", "1", "--episodes", "2", "--steps", "2", "--timeout", "0.3", "--no-progress", "--json"]
+    )
+    assert rc == 0
+    report = json.loads((out / "aggregate.json").read_text())
+    first, final = report["rounds"]
+    assert first["rollouts"] == 2 and first["successes"] == 0  # 15 steps of a 3-step policy grasp nothing
+    assert first["corrections_kept"] == 2  # the expert finished both from where the policy left off
+    assert final["round"] == 1 and final["rollouts"] == 2
+    assert (out / "aggregate.png").stat().st_size > 0
+    episodes = list_episodes(out / "round_1" / "episodes")
+    assert len(episodes) == 2
+    for path in episodes:
+        with EpisodeReader(path) as r:
+            sources = [STEP_SOURCES[i] for i in r.step_source]
+            assert sources[0] == "demo" or "policy" in sources  # grasp_cube is first: no prefix
+            assert "correction" in sources
+            # the subtask's trainable part is exactly the correction
+            (name, start, end), = r.segments(trainable=True)
+            assert name == "grasp_cube" and set(sources[start:end]) == {"correction"}
+            assert end == len(r)
+            assert r.meta["version"] == 2
+    # fine-tuned from the starting weights, on demonstrations + corrections
+    ckpt = json.loads((out / "round_1" / "skill" / "checkpoint.json").read_text())
+    assert ckpt["extra"]["episodes"] == 4
+    assert json.loads((out / "round_1" / "skill" / "skill.json").read_text())["name"] == "grasp_cube"
+
+
+def test_policy_steps_are_never_trained_on(tmp_path: Path) -> None:
+    from hardware.episodes import EpisodeWriter
+    from hardware.interface import Action, Observation
+
+    w = EpisodeWriter(tmp_path, task="synthetic", durable=False)
+    for t in range(10):
+        obs = Observation(
+            t=t * 0.02,
+            qpos=np.full(14, t / 10),
+            qvel=np.zeros(14),
+            effort=np.zeros(14),
+            ee_quat=np.tile([1.0, 0, 0, 0], (2, 1)),
+            ee_gyro=np.zeros((2, 3)),
+            base_vel=np.zeros(2),
+            base_pose=np.zeros(3),
+            images={},
+        )
+        w.add(obs, Action(qpos=np.full(14, t / 10)), source="demo" if t < 3 else "policy" if t < 6 else "correction")
+        if t in (2, 9):
+            w.mark_subtask_end("a" if t == 2 else "b")
+    with pytest.raises(ValueError, match="step source"):
+        w.add(obs, Action(qpos=np.zeros(14)), source="guess")
+    path = w.close()
+    with EpisodeReader(path) as r:
+        assert r.segments() == [("a", 0, 3), ("b", 3, 10)]
+        assert r.segments(trainable=True) == [("a", 0, 3), ("b", 6, 10)]
+    segs = load_segments([path], (), (8, 8), subtask="b")
+    assert len(segs) == 1 and (segs[0].start, segs[0].end) == (6, 10)
+    assert segs[0].state[0, 0] == pytest.approx(0.6)
+
+
+def test_calibration_keeps_every_held_out_failure_from_saying_done() -> None:
+    # group 0: a failure with a 3-frame stretch at 0.8 (a confident false "done")
+    # group 1: a success whose done frames score 0.9
+    scores = np.array([0.1, 0.8, 0.8, 0.8, 0.2, 0.1, 0.2, 0.3, 0.9, 0.9, 0.9])
+    labels = np.array([0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1], dtype=np.float32)
+    groups = np.array([0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1])
+    th, false_done, recall = calibrate_threshold(scores, labels, groups, consecutive=3)
+    assert 0.8 < th < 0.9 and false_done == 0 and recall == 1.0
+    # with one frame enough, a single 0.95 spike in a failure pushes the threshold past the success
+    spiky = scores.copy()
+    spiky[2] = 0.95
+    th1, _, recall1 = calibrate_threshold(spiky, labels, groups, consecutive=1)
+    assert th1 > 0.95 and recall1 == 0.0
+    # never below the floor, even when everything separates
+    th2, _, _ = calibrate_threshold(np.array([0.0, 0.01, 0.02]), np.array([0, 0, 1.0]), np.zeros(3, int), 1)
+    assert th2 == 0.5
+    # a not-done frame just before the goal is ambiguous; one long before is not
+    amb = ambiguous(np.array([0, 0, 0, 0, 1], dtype=np.float32), np.zeros(5, int), gap=2)
+    assert amb.tolist() == [False, False, True, True, False]
+
+
+def test_checker_cli_trains_on_rollouts_and_eval_reports_agreement(
+    tiny_grasp: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import shutil
+
+    _, trained = tiny_grasp
+    skill = tmp_path / "grasp_cube"
+    shutil.copytree(trained, skill)
+    rc = main(
+        ["checker", "--skill", str(skill), "--task", "transfer_cube", "--seeds", "20-21", "--expert-seeds", "22-23"]
+        + ["--timeout", "0.3", "--steps", "20", "--image-size", "24x32", "--json"]
+    )
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    data = out["data"]
+    assert data["policy_rollouts"] == 2 and data["expert_rollouts"] == 2
+    assert data["positive_frames"] >= 2 * 25  # each expert success runs 25 steps past the goal
+    assert out["checker"]["threshold"] >= 0.5
+    assert json.loads((skill / "skill.json").read_text())["checker"] == "learned"
+    assert isinstance(LearnedChecker.load(skill / "checker"), LearnedChecker)
+    rc = main(
+        ["eval", "--skill", str(skill), "--task", "transfer_cube", "--seeds", "30"]
+        + ["--timeout", "0.2", "--json", "--report", str(tmp_path / "r.json")]
+    )
+    assert rc == 0
+    res = json.loads((tmp_path / "r.json").read_text())
+    assert res["stop_on"] == "checker" and res["checker_kind"] == "learned"
+    assert set(res["checker"]) == {"on_successes", "on_failures", "false_successes"}
+    assert len(res["success_ci95"]) == 2
+
+
+def test_crops_are_fractions_applied_before_resizing() -> None:
+    img = np.zeros((240, 320, 3), dtype=np.uint8)
+    img[120:, 160:] = 255  # bottom-right quadrant white
+    assert crop_frame(img, (0.5, 0.5, 1.0, 1.0)).shape == (120, 160, 3)
+    assert prepare_frame(img, (12, 16), (0.5, 0.5, 1.0, 1.0)).min() == 255
+    small = img[::2, ::2]  # the same crop at another resolution sees the same region
+    assert prepare_frame(small, (12, 16), (0.5, 0.5, 1.0, 1.0)).min() == 255
+    cfg = preset("cpu-crop")
+    assert cfg.crops["cam_high"] and "cam_high" in cfg.cameras
+    with pytest.raises(ValueError, match="not one of the policy's cameras"):
+        PVEDPConfig.model_validate({**cfg.model_dump(), "crops": {"cam_left_wrist": (0, 0, 1, 1)}})
+    with pytest.raises(ValueError, match="top < bottom"):
+        PVEDPConfig.model_validate({**cfg.model_dump(), "crops": {"cam_high": (0.6, 0, 0.5, 1)}})
