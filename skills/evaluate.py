@@ -10,15 +10,19 @@ task's final success. Seeds on which the expert prefix itself fails are reported
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from hardware.interface import DT
+from hardware.interface import DT, Action, Observation
 from skills.base import NoArgs, Skill
+
+if TYPE_CHECKING:
+    from hardware.sim.robot import SimRobot
 
 log = logging.getLogger(__name__)
 
@@ -27,13 +31,36 @@ log = logging.getLogger(__name__)
 class EpisodeOutcome:
     seed: int
     success: bool
+    """The attempt ended with the subtask done: stopped by the skill's checker while the
+    ground-truth predicate held (or, when the run stops on the ground truth, that it held)."""
     steps: int
-    """Policy control steps until success or timeout."""
+    """Policy control steps until the attempt stopped."""
     prefix_ok: bool = True
     """False when the expert could not reach the skill's start state (seed not counted)."""
     checker_said_done: bool | None = None
-    """What the skill's own checker said at the end (None if it could not run)."""
+    """The skill's own checker said done during the attempt (None if it could not run)."""
     seconds: float = 0.0
+    truth_step: int | None = None
+    """First step at which the ground-truth predicate held (None: never)."""
+    checker_step: int | None = None
+    """First step at which the checker said done (None: never)."""
+    checker_truth: bool | None = None
+    """The ground truth at ``checker_step``: False is a false success."""
+
+    @property
+    def reached(self) -> bool:
+        """The ground truth held at some step of the attempt."""
+        return self.truth_step is not None
+
+    @property
+    def checker_agrees(self) -> bool | None:
+        """On an attempt that reached the goal: the checker said done while the goal held; on one
+        that never did: the checker never said done."""
+        if self.checker_said_done is None:
+            return None
+        if self.reached:
+            return bool(self.checker_said_done and self.checker_truth)
+        return not self.checker_said_done
 
 
 @dataclass
@@ -41,6 +68,7 @@ class EvalResult:
     skill: str
     task: str
     subtask: str | None
+    stop_on: str = "truth"
     outcomes: list[EpisodeOutcome] = field(default_factory=list)
     chunk_ms: list[float] = field(default_factory=list)
 
@@ -53,27 +81,56 @@ class EvalResult:
         c = self.counted
         return sum(o.success for o in c) / len(c) if c else float("nan")
 
+    def checker_agreement(self) -> dict[str, Any]:
+        """Agreement of the skill's checker with the ground truth, on attempts that reached the
+        goal and on those that did not, counted separately."""
+        out: dict[str, Any] = {}
+        for key, group in (
+            ("on_successes", [o for o in self.counted if o.reached]),
+            ("on_failures", [o for o in self.counted if not o.reached]),
+        ):
+            votes = [o.checker_agrees for o in group if o.checker_agrees is not None]
+            out[key] = {"agree": int(sum(votes)), "n": len(votes), "rate": float(np.mean(votes)) if votes else None}
+        out["false_successes"] = sum(1 for o in self.counted if o.checker_said_done and o.checker_truth is False)
+        return out
+
     def to_dict(self) -> dict[str, Any]:
         c = self.counted
         ms = np.asarray(self.chunk_ms) if self.chunk_ms else np.asarray([np.nan])
+        k = sum(o.success for o in c)
+        agreement = self.checker_agreement()
+        votes = [o.checker_agrees for o in c if o.checker_agrees is not None]
         return {
             "skill": self.skill,
             "task": self.task,
             "subtask": self.subtask,
+            "stop_on": self.stop_on,
             "seeds": [o.seed for o in self.outcomes],
             "evaluated": len(c),
-            "successes": sum(o.success for o in c),
+            "successes": k,
             "success_rate": self.success_rate,
+            "success_ci95": list(wilson_interval(k, len(c))),
+            "reached": sum(o.reached for o in c),
             "prefix_failures": [o.seed for o in self.outcomes if not o.prefix_ok],
-            "checker_agreement": (
-                float(np.mean([o.checker_said_done == o.success for o in c if o.checker_said_done is not None]))
-                if any(o.checker_said_done is not None for o in c)
-                else None
-            ),
+            "checker_agreement": float(np.mean(votes)) if votes else None,
+            "checker": agreement,
             "chunk_ms_median": float(np.median(ms)),
             "chunk_ms_p95": float(np.percentile(ms, 95)),
-            "outcomes": [asdict(o) for o in self.outcomes],
+            "outcomes": [
+                {**asdict(o), "reached": o.reached, "checker_agrees": o.checker_agrees} for o in self.outcomes
+            ],
         }
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval for a binomial proportion (95% by default); (nan, nan) for n = 0."""
+    if n <= 0:
+        return float("nan"), float("nan")
+    p = successes / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -98,6 +155,50 @@ def parse_seeds(text: str) -> list[int]:
     return seeds
 
 
+PrefixStep = Callable[[Observation, Action], None]
+"""Called for every expert step of a prefix: (observation, action taken from it)."""
+SubtaskEnd = Callable[[str], None]
+"""Called when a prefix subtask's predicate holds (its name)."""
+
+
+def run_expert_prefix(
+    robot: SimRobot,
+    obs: Observation,
+    upto: int,
+    *,
+    on_step: PrefixStep | None = None,
+    on_subtask_end: SubtaskEnd | None = None,
+) -> tuple[Observation, bool]:
+    """Run the task's scripted expert through its first ``upto`` subtasks, each until its
+    predicate holds (or its timeout passes). Returns the last observation and whether every
+    prefix subtask was done: the state a skill for subtask ``upto`` starts from."""
+    subtasks = robot.task.subtasks()
+    controllers = robot.task.controllers()
+    for sub in subtasks[:upto]:
+        ctrl = controllers[sub.name]
+        ctrl.reset()
+        budget = int(round(sub.timeout_s / DT))
+        for _ in range(budget):
+            assert obs.sim is not None
+            if sub.done(obs.sim):
+                break
+            action = ctrl.act(obs)
+            if on_step is not None:
+                on_step(obs, action)
+            robot.act(action)
+            obs = robot.observe()
+        assert obs.sim is not None
+        if not sub.done(obs.sim):
+            return obs, False
+        if on_subtask_end is not None:
+            on_subtask_end(sub.name)
+    return obs, True
+
+
+StepProbe = Callable[[int, Observation, bool], None]
+"""Called after every policy step of an attempt: (seed, observation, ground truth of the subtask)."""
+
+
 def evaluate_skill(
     skill: Skill,
     task: str,
@@ -106,11 +207,22 @@ def evaluate_skill(
     cameras: Sequence[str],
     image_size: tuple[int, int] = (240, 320),
     timeout_s: float | None = None,
+    stop_on: str = "truth",
+    confirm_steps: int = 25,
     on_episode: Callable[[EpisodeOutcome], None] | None = None,
+    on_step: StepProbe | None = None,
 ) -> EvalResult:
-    """Success rate of ``skill`` on ``task`` over ``seeds`` (see the module docstring)."""
+    """Success rate of ``skill`` on ``task`` over ``seeds`` (see the module docstring).
+
+    ``stop_on="checker"`` ends each attempt when the skill's own checker says done, as a
+    behaviour tree does (success = the ground truth held then); ``"truth"`` ends it
+    ``confirm_steps`` after the simulator's predicate first holds (the checker may agree then).
+    Every step the checker is asked too, so its agreement with the ground truth is measured.
+    """
     from hardware.sim.robot import SimRobot
 
+    if stop_on not in ("truth", "checker"):
+        raise ValueError(f"stop_on must be 'truth' or 'checker', got {stop_on!r}")
     robot = SimRobot(task, seed=int(seeds[0]), cameras=tuple(cameras), image_size=image_size)
     subtasks = robot.task.subtasks()
     names = [s.name for s in subtasks]
@@ -122,52 +234,66 @@ def evaluate_skill(
         timeout_s if timeout_s is not None else (subtasks[idx].timeout_s if sub_name else robot.task.max_steps * DT)
     )
     limit = int(round(limit_s / DT))
-    result = EvalResult(skill.name, task, sub_name)
+    result = EvalResult(skill.name, task, sub_name, stop_on)
     policy = skill.policy
     chunk_ms = getattr(policy, "chunk_ms", None)
+
+    def truth(o: Observation) -> bool:
+        assert o.sim is not None
+        return bool(subtasks[idx].done(o.sim) if sub_name is not None else robot.task.success(o.sim))
+
     try:
         for seed in seeds:
             t0 = time.perf_counter()
             obs = robot.reset(int(seed))
             prefix_ok = True
             if sub_name is not None:
-                controllers = robot.task.controllers()
-                for sub in subtasks[:idx]:
-                    ctrl = controllers[sub.name]
-                    ctrl.reset()
-                    budget = int(round(sub.timeout_s / DT))
-                    for _ in range(budget):
-                        assert obs.sim is not None
-                        if sub.done(obs.sim):
-                            break
-                        robot.act(ctrl.act(obs))
-                        obs = robot.observe()
-                    assert obs.sim is not None
-                    if not sub.done(obs.sim):
-                        prefix_ok = False
-                        break
-            success, steps = False, 0
-            checker_done: bool | None = None
+                obs, prefix_ok = run_expert_prefix(robot, obs, idx)
+            outcome = EpisodeOutcome(int(seed), False, 0, prefix_ok)
             if prefix_ok:
                 policy.reset(NoArgs())
-                skill.checker.reset(NoArgs())
-                for steps in range(1, limit + 1):  # noqa: B007 - steps is read after the loop
+                checker_ok = True
+                try:
+                    skill.checker.reset(NoArgs())
+                except Exception as exc:  # a checker that cannot even reset is reported, not fatal
+                    log.debug("checker could not reset: %s", exc)
+                    checker_ok = False
+                steps = 0
+                while steps < limit:
+                    steps += 1
                     robot.act(policy.act(obs))
                     obs = robot.observe()
-                    assert obs.sim is not None
-                    done = subtasks[idx].done(obs.sim) if sub_name is not None else robot.task.success(obs.sim)
-                    if done:
-                        success = True
+                    holds = truth(obs)
+                    if on_step is not None:
+                        on_step(int(seed), obs, holds)
+                    if holds and outcome.truth_step is None:
+                        outcome.truth_step = steps
+                    if checker_ok and outcome.checker_step is None:
+                        try:
+                            if skill.checker.check(obs).done:
+                                outcome.checker_step, outcome.checker_truth = steps, holds
+                        except (RuntimeError, KeyError) as exc:
+                            log.debug("checker could not run: %s", exc)
+                            checker_ok = False
+                    if stop_on == "checker" and outcome.checker_step is not None:
                         break
+                    if (
+                        stop_on == "truth"
+                        and outcome.truth_step is not None
+                        and steps - outcome.truth_step >= confirm_steps
+                    ):
+                        break
+                outcome.steps = steps
+                outcome.checker_said_done = (outcome.checker_step is not None) if checker_ok else None
+                if stop_on == "checker":
+                    outcome.success = bool(outcome.checker_step is not None and outcome.checker_truth)
+                else:
+                    outcome.success = outcome.truth_step is not None
                 if chunk_ms is not None:
                     result.chunk_ms.extend(chunk_ms)
-                try:
-                    checker_done = bool(skill.checker.check(obs).done)
-                except (RuntimeError, KeyError) as exc:
-                    log.debug("checker could not run: %s", exc)
-            outcome = EpisodeOutcome(int(seed), success, steps, prefix_ok, checker_done, time.perf_counter() - t0)
+            outcome.seconds = time.perf_counter() - t0
             result.outcomes.append(outcome)
-            log.info("seed %d: %s after %d steps", seed, "success" if success else "failure", steps)
+            log.info("seed %d: %s after %d steps", seed, "success" if outcome.success else "failure", outcome.steps)
             if on_episode is not None:
                 on_episode(outcome)
     finally:

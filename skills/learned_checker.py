@@ -1,10 +1,13 @@
 """A learned success checker: a small image + proprioception classifier that says a subtask is done.
 
-Trained from the same subtask-split demonstrations as the policy: in each segment the last
-``positive_frames`` steps (the subtask has just been achieved) are positives and every step at
-least ``gap_frames`` before them is a negative; the frames in between are ambiguous and unused.
-The decision threshold is chosen on held-out episodes (maximum balanced accuracy), because a
-real robot has no simulator predicate to ask. Weights are safetensors, the rest JSON.
+Trained on labelled frames: the states a skill's own rollouts visit (its failures are the
+negatives a demonstration never shows), the expert's, and demonstration segments, each frame
+labelled by the simulator's ground-truth predicate (``FrameRecorder``; ``label_segments`` for
+demonstrations: the last ``positive_frames`` of a subtask segment are positives). Frames just
+before a goal is reached are ambiguous and unused. The threshold is calibrated on held-out
+rollouts so that no held-out failure ever says done (``consecutive`` frames in a row above it):
+a checker that is unsure does not say done. A real robot has no simulator predicate to ask, so
+this is what ends a learned skill there. Weights are safetensors, the rest JSON.
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ from torch import nn
 
 from hardware.interface import Observation
 from skills.base import Check, SuccessChecker
-from skills.data import Segment, resize_frame
+from skills.data import Segment, prepare_frame, resize_frame
 
 log = logging.getLogger(__name__)
 
@@ -40,6 +43,8 @@ class CheckerConfig(BaseModel):
     version: int = CHECKER_VERSION
     camera: str = "cam_high"
     image_size: tuple[int, int] = (48, 64)
+    crop: tuple[float, float, float, float] | None = None
+    """The region of ``camera`` it looks at (fractions: top, left, bottom, right), as a policy's crop."""
     quat: bool = True
     widths: tuple[int, int, int] = (16, 32, 64)
     positive_frames: int = 5
@@ -48,8 +53,10 @@ class CheckerConfig(BaseModel):
     batch_size: int = 64
     lr: float = 2e-3
     heldout_fraction: float = 0.25
-    consecutive: int = 1
+    consecutive: int = 3
     """Frames in a row above the threshold before ``check`` says done (debounce)."""
+    min_threshold: float = 0.5
+    """The calibrated threshold is never below this probability."""
 
 
 class CheckerNet(nn.Module):
@@ -80,24 +87,182 @@ class CheckerReport:
     heldout_positives: int
     heldout_negatives: int
     train_examples: int
+    heldout_groups: int = 0
+    """Held-out rollouts / episodes the threshold was calibrated on."""
+    heldout_false_done: int = 0
+    """Held-out rollouts in which a not-done stretch would have said done (0 by construction
+    unless no threshold achieves it)."""
+    heldout_recall: float = float("nan")
+    """Held-out rollouts that reached the goal and in which the checker says done."""
 
 
-def label_segments(
-    segments: list[Segment], cfg: CheckerConfig, camera_index: int = 0
-) -> tuple[NDArray[np.uint8], NDArray[np.float32], NDArray[np.float32]]:
-    """(images, states, labels) of the labelled frames of ``segments``."""
-    imgs, states, labels = [], [], []
-    for seg in segments:
+@dataclass
+class LabelledFrames:
+    """Checker training data: frames as the checker sees them, proprioception, labels, and the
+    rollout (group) each frame came from, in time order within a group."""
+
+    images: NDArray[np.uint8]
+    states: NDArray[np.float32]
+    labels: NDArray[np.float32]
+    groups: NDArray[np.int64]
+
+    def __len__(self) -> int:
+        return len(self.labels)
+
+    @classmethod
+    def concat(cls, parts: list[LabelledFrames]) -> LabelledFrames:
+        """One set from several; group ids are renumbered so that groups stay distinct."""
+        parts = [p for p in parts if len(p)]
+        if not parts:
+            raise ValueError("no labelled frames")
+        offset, groups = 0, []
+        for p in parts:
+            groups.append(p.groups + offset)
+            offset += int(p.groups.max()) + 1
+        return cls(
+            np.concatenate([p.images for p in parts]),
+            np.concatenate([p.states for p in parts]),
+            np.concatenate([p.labels for p in parts]),
+            np.concatenate(groups),
+        )
+
+    def subset(self, mask: NDArray[np.bool_]) -> LabelledFrames:
+        return LabelledFrames(self.images[mask], self.states[mask], self.labels[mask], self.groups[mask])
+
+    def save(self, path: str | Path) -> Path:
+        """An .npz of plain arrays (read back without unpickling)."""
+        p = Path(path)
+        np.savez_compressed(p, images=self.images, states=self.states, labels=self.labels, groups=self.groups)
+        return p
+
+    @classmethod
+    def load(cls, path: str | Path) -> LabelledFrames:
+        with np.load(Path(path), allow_pickle=False) as z:
+            return cls(
+                z["images"],
+                z["states"].astype(np.float32),
+                z["labels"].astype(np.float32),
+                z["groups"].astype(np.int64),
+            )
+
+
+class FrameRecorder:
+    """Collects labelled frames from live observations (rollouts in simulation)."""
+
+    def __init__(self, cfg: CheckerConfig) -> None:
+        self.cfg = cfg
+        self._images: list[NDArray[np.uint8]] = []
+        self._states: list[NDArray[np.float32]] = []
+        self._labels: list[float] = []
+        self._groups: list[int] = []
+
+    def add(self, group: int, obs: Observation, done: bool) -> None:
+        cam = self.cfg.camera
+        if cam not in obs.images:
+            raise KeyError(f"the checker's camera {cam!r} is not rendered; the observation has {sorted(obs.images)}")
+        self._images.append(
+            prepare_frame(np.asarray(obs.images[cam], dtype=np.uint8), self.cfg.image_size, self.cfg.crop)
+        )
+        self._states.append(obs.proprio(quat=self.cfg.quat).astype(np.float32))
+        self._labels.append(1.0 if done else 0.0)
+        self._groups.append(int(group))
+
+    def frames(self) -> LabelledFrames:
+        if not self._labels:
+            raise ValueError("no frames were recorded")
+        return LabelledFrames(
+            np.stack(self._images),
+            np.stack(self._states),
+            np.asarray(self._labels, dtype=np.float32),
+            np.asarray(self._groups, dtype=np.int64),
+        )
+
+
+def label_segments(segments: list[Segment], cfg: CheckerConfig, camera_index: int = 0) -> LabelledFrames:
+    """Labelled frames of demonstration ``segments``: the last ``positive_frames`` of each are
+    done, the rest not done (frames are already cropped and resized to the policy's input)."""
+    imgs, states, labels, groups = [], [], [], []
+    for g, seg in enumerate(segments):
         n = len(seg)
         pos_start = max(0, n - cfg.positive_frames)
-        neg_end = max(0, pos_start - cfg.gap_frames)
-        for i in list(range(neg_end)) + list(range(pos_start, n)):
+        for i in range(n):
             imgs.append(resize_frame(seg.images[i, camera_index], cfg.image_size))
             states.append(seg.state[i])
             labels.append(1.0 if i >= pos_start else 0.0)
+            groups.append(g)
     if not labels:
         raise ValueError("no labelled frames: the segments are empty")
-    return np.stack(imgs), np.stack(states).astype(np.float32), np.asarray(labels, dtype=np.float32)
+    return LabelledFrames(
+        np.stack(imgs),
+        np.stack(states).astype(np.float32),
+        np.asarray(labels, dtype=np.float32),
+        np.asarray(groups, dtype=np.int64),
+    )
+
+
+def ambiguous(labels: NDArray[np.float32], groups: NDArray[np.int64], gap: int) -> NDArray[np.bool_]:
+    """Not-done frames less than ``gap`` steps before a done frame of the same group: the goal
+    is all but reached there, so they teach nothing and must not set the threshold."""
+    out = np.zeros(len(labels), dtype=bool)
+    for g in np.unique(groups):
+        idx = np.flatnonzero(groups == g)
+        pos = labels[idx] > 0.5
+        next_pos = np.full(len(idx), np.inf)
+        upcoming = np.inf
+        for k in range(len(idx) - 1, -1, -1):
+            if pos[k]:
+                upcoming = k
+            next_pos[k] = upcoming - k
+        out[idx] = (~pos) & (next_pos < gap + 1) & (next_pos > 0)
+    return out
+
+
+def _max_run_scores(scores: NDArray[np.float64], run: int) -> NDArray[np.float64]:
+    """For each window of ``run`` consecutive frames, its minimum: a streak of ``run`` frames all
+    at or above t exists iff some window minimum is >= t."""
+    if len(scores) < run:
+        return np.asarray([], dtype=np.float64)
+    windows = np.lib.stride_tricks.sliding_window_view(scores, run)
+    mins: NDArray[np.float64] = windows.min(axis=1)
+    return mins
+
+
+def calibrate_threshold(
+    scores: NDArray[np.float64],
+    labels: NDArray[np.float32],
+    groups: NDArray[np.int64],
+    consecutive: int,
+    min_threshold: float = 0.5,
+) -> tuple[float, int, float]:
+    """The lowest threshold (>= ``min_threshold``) at which no not-done stretch of any held-out
+    group holds ``consecutive`` frames in a row above it. Returns (threshold, groups that would
+    still say done falsely, recall over groups that reached the goal)."""
+    neg_peaks, pos_peaks = [], []
+    for g in np.unique(groups):
+        idx = np.flatnonzero(groups == g)
+        lab = labels[idx] > 0.5
+        sc = scores[idx]
+        # split the group into stretches of equal label; a streak never spans a label change
+        cuts = np.flatnonzero(np.diff(lab.astype(np.int8))) + 1
+        neg_peak, pos_peak = -np.inf, -np.inf
+        for part, part_lab in zip(np.split(sc, cuts), np.split(lab, cuts), strict=True):
+            mins = _max_run_scores(part, consecutive)
+            if len(mins) == 0:
+                continue
+            if part_lab[0]:
+                pos_peak = max(pos_peak, float(mins.max()))
+            else:
+                neg_peak = max(neg_peak, float(mins.max()))
+        neg_peaks.append(neg_peak)
+        if lab.any():
+            pos_peaks.append(pos_peak)
+    threshold = max(min_threshold, max(neg_peaks, default=-np.inf) + 1e-4)
+    false_done = 0
+    if threshold > 1.0:  # some failure looks certain: no threshold separates them
+        threshold = 1.0
+        false_done = sum(1 for p in neg_peaks if p >= threshold)
+    recall = float(np.mean([p >= threshold for p in pos_peaks])) if pos_peaks else float("nan")
+    return float(threshold), false_done, recall
 
 
 def best_threshold(scores: NDArray[np.float64], labels: NDArray[np.float32]) -> tuple[float, float]:
@@ -146,7 +311,7 @@ class LearnedChecker(SuccessChecker):
         cam = self.cfg.camera
         if cam not in obs.images:
             raise KeyError(f"the learned checker needs camera {cam!r}; the observation has {sorted(obs.images)}")
-        img = resize_frame(np.asarray(obs.images[cam], dtype=np.uint8), self.cfg.image_size)
+        img = prepare_frame(np.asarray(obs.images[cam], dtype=np.uint8), self.cfg.image_size, self.cfg.crop)
         score = float(self.scores(img[None], obs.proprio(quat=self.cfg.quat)[None])[0])
         self._streak = self._streak + 1 if score >= self.threshold else 0
         done = self._streak >= self.cfg.consecutive
@@ -192,20 +357,33 @@ class LearnedChecker(SuccessChecker):
         return cls(net, cfg, float(meta["threshold"]), lo, np.asarray(meta["state_max"], dtype=np.float32))
 
 
+def split_groups(
+    frames: LabelledFrames, heldout_fraction: float, seed: int = 0
+) -> tuple[LabelledFrames, LabelledFrames]:
+    """Hold out whole groups (rollouts or episodes; never frames of a training group)."""
+    ids = np.unique(frames.groups)
+    if len(ids) < 2:
+        raise ValueError(f"calibrating on held-out rollouts needs >= 2 rollouts or episodes, got {len(ids)}")
+    rng = np.random.default_rng(seed)
+    n_hold = min(len(ids) - 1, max(1, round(heldout_fraction * len(ids))))
+    hold = np.isin(frames.groups, rng.choice(ids, n_hold, replace=False))
+    return frames.subset(~hold), frames.subset(hold)
+
+
 def train_checker(
-    train_segments: list[Segment],
-    heldout_segments: list[Segment],
+    train: LabelledFrames,
+    heldout: LabelledFrames,
     cfg: CheckerConfig,
-    camera_index: int = 0,
     seed: int = 0,
 ) -> tuple[LearnedChecker, CheckerReport]:
-    """Fit the classifier on ``train_segments`` and choose its threshold on ``heldout_segments``."""
-    imgs, states, labels = label_segments(train_segments, cfg, camera_index)
-    if states.shape[1] != 14 + (8 if cfg.quat else 0):
+    """Fit the classifier on ``train`` and calibrate its threshold on ``heldout`` (see the module docstring)."""
+    if train.states.shape[1] != 14 + (8 if cfg.quat else 0):
         raise ValueError(
-            f"segments carry {states.shape[1]}-D proprioception but the checker config has quat={cfg.quat}; "
-            "load the segments with the same quat setting"
+            f"frames carry {train.states.shape[1]}-D proprioception but the checker config has quat={cfg.quat}; "
+            "record them with the same quat setting"
         )
+    keep = ~ambiguous(train.labels, train.groups, cfg.gap_frames)
+    imgs, states, labels = train.images[keep], train.states[keep], train.labels[keep]
     lo, hi = states.min(axis=0), states.max(axis=0)
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
@@ -215,7 +393,7 @@ def train_checker(
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=1e-4)
     pos_idx, neg_idx = np.flatnonzero(labels > 0.5), np.flatnonzero(labels <= 0.5)
     if len(pos_idx) == 0 or len(neg_idx) == 0:
-        raise ValueError("the training segments gave no positives or no negatives; segments may be too short")
+        raise ValueError("the training frames hold no done or no not-done examples; record more rollouts")
     net.train()
     loss_fn = nn.BCEWithLogitsLoss()
     for _ in range(cfg.steps):
@@ -227,22 +405,31 @@ def train_checker(
         loss.backward()
         opt.step()
     net.eval()
-    h_imgs, h_states, h_labels = label_segments(heldout_segments, cfg, camera_index)
-    threshold, bacc = best_threshold(checker.scores(h_imgs, h_states), h_labels)
+    scores = np.concatenate(
+        [checker.scores(heldout.images[i : i + 512], heldout.states[i : i + 512]) for i in range(0, len(heldout), 512)]
+    )
+    unclear = ambiguous(heldout.labels, heldout.groups, cfg.gap_frames)
+    clear_scores, clear_labels = scores[~unclear], heldout.labels[~unclear]
+    _, bacc = best_threshold(clear_scores, clear_labels)
+    threshold, false_done, recall = calibrate_threshold(
+        clear_scores, clear_labels, heldout.groups[~unclear], cfg.consecutive, cfg.min_threshold
+    )
     checker.threshold = threshold
-    report = CheckerReport(threshold, bacc, int(h_labels.sum()), int((h_labels <= 0.5).sum()), len(labels))
-    log.info("learned checker: threshold %.3f, held-out balanced accuracy %.3f", threshold, bacc)
+    report = CheckerReport(
+        threshold,
+        bacc,
+        int(clear_labels.sum()),
+        int((clear_labels <= 0.5).sum()),
+        int(len(labels)),
+        int(len(np.unique(heldout.groups))),
+        false_done,
+        recall,
+    )
+    log.info(
+        "learned checker: threshold %.3f (held-out balanced accuracy %.3f, recall %.2f, false done %d)",
+        threshold,
+        bacc,
+        recall,
+        false_done,
+    )
     return checker, report
-
-
-def split_by_episode(
-    segments: list[Segment], heldout_fraction: float, seed: int = 0
-) -> tuple[list[Segment], list[Segment]]:
-    """Hold out whole episodes (never frames of a training episode) for threshold selection."""
-    episodes = sorted({s.episode for s in segments})
-    if len(episodes) < 2:
-        raise ValueError(f"choosing a threshold on held-out episodes needs >= 2 episodes, got {len(episodes)}")
-    rng = np.random.default_rng(seed)
-    n_hold = min(len(episodes) - 1, max(1, round(heldout_fraction * len(episodes))))
-    hold = set(rng.choice(episodes, n_hold, replace=False).tolist())
-    return [s for s in segments if s.episode not in hold], [s for s in segments if s.episode in hold]

@@ -1,4 +1,4 @@
-"""The learned success checker: trained on subtask-split demonstrations, threshold on held-out episodes."""
+"""The learned success checker: trained on subtask-split demonstrations, threshold calibrated on held-out episodes."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from pvedp_support import observation_from, write_demo
 
 from hardware.episodes import EpisodeReader
 from skills.data import episode_paths, load_segments
-from skills.learned_checker import CheckerConfig, LearnedChecker, best_threshold, split_by_episode, train_checker
+from skills.learned_checker import CheckerConfig, LearnedChecker, best_threshold, label_segments, split_groups, train_checker
 
 torch.set_num_threads(1)
 
@@ -30,14 +30,17 @@ def test_learned_checker_separates_done_from_not_done(tmp_path: Path) -> None:
         write_demo(tmp_path / "eps", steps=40, seed=seed)
     paths = episode_paths(tmp_path / "eps")
     segs = load_segments(paths, ("cam_high",), (24, 32), subtask="reach")
-    train_segs, held = split_by_episode(segs, 0.25, seed=0)
-    assert len(held) == 1 and len(train_segs) == 3
-    assert not {s.episode for s in held} & {s.episode for s in train_segs}
-    cfg = CheckerConfig(image_size=(24, 32), positive_frames=3, gap_frames=4, steps=120, batch_size=32)
-    checker, report = train_checker(train_segs, held, cfg, seed=0)
+    cfg = CheckerConfig(image_size=(24, 32), positive_frames=3, gap_frames=4, steps=120, batch_size=32, consecutive=1)
+    frames = label_segments(segs, cfg)
+    train, held = split_groups(frames, 0.25, seed=0)
+    assert len(set(held.groups.tolist())) == 1 and len(set(train.groups.tolist())) == 3
+    assert not set(held.groups.tolist()) & set(train.groups.tolist())
+    checker, report = train_checker(train, held, cfg, seed=0)
     assert report.heldout_balanced_accuracy >= 0.95
-    assert report.heldout_positives == 3 and report.heldout_negatives == 13
-    held_path = next(p for p in paths if p.name == held[0].episode)
+    assert report.heldout_positives == 3 and report.heldout_negatives == 13  # 4 frames before the goal are unclear
+    assert report.heldout_false_done == 0 and report.heldout_recall == 1.0
+    held_episode = segs[int(held.groups[0])].episode
+    held_path = next(p for p in paths if p.name == held_episode)
     with EpisodeReader(held_path) as r:
         checker.reset()
         assert checker.check(observation_from(r, 19)).done  # the last step of "reach": done

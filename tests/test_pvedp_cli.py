@@ -83,7 +83,10 @@ def test_eval_runs_the_expert_prefix_then_the_policy(
     meta = json.loads((skill / "skill.json").read_text())
     meta.update({"name": "handover_cube", "subtask": "handover_cube", "task": "transfer_cube"})
     (skill / "skill.json").write_text(json.dumps(meta))
-    rc = main(["eval", "--skill", str(skill), "--task", "transfer_cube", "--seeds", "3", "--timeout", "0.2", "--json"])
+    rc = main(
+        ["eval", "--skill", str(skill), "--task", "transfer_cube", "--seeds", "3", "--timeout", "0.2", "--json"]
+        + ["--stop-on", "truth"]
+    )
     assert rc == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert result["seeds"] == [3] and result["prefix_failures"] == []  # the expert grasped the cube first

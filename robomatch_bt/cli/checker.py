@@ -1,0 +1,110 @@
+"""``robomatch checker``: train a skill's learned success checker from its own rollouts.
+
+The skill runs from the expert's prefix on the given seeds (and the scripted expert on
+``--expert-seeds``); every frame is labelled with the simulator's ground truth, so the policy's
+failures are the negatives. The threshold is calibrated on held-out rollouts so that no held-out
+failure says done. The checker is written into ``SKILL/checker`` and ``skill.json`` switched to
+it. Measure it afterwards on unseen seeds with ``robomatch eval --skill SKILL --stop-on checker``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+EPILOG = """examples:
+  robomatch checker --skill trained/grasp_cube --task transfer_cube --seeds 2000-2039 --expert-seeds 2100-2119
+  robomatch checker --skill trained/handover_cube --task transfer_cube --seeds 2000-2039 --camera cam_left_wrist
+"""
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "checker",
+        help="train a skill's learned success checker from its rollouts",
+        description=__doc__,
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--skill", required=True, help="trained skill directory (with skill.json)")
+    p.add_argument("--task", required=True, help="simulated task the skill belongs to")
+    p.add_argument("--seeds", required=True, help="policy rollout seeds, e.g. 2000-2039 (never the evaluation seeds)")
+    p.add_argument("--expert-seeds", default=None, help="scripted-expert rollout seeds for extra positives")
+    p.add_argument("--camera", default=None, help="camera the checker looks at (default: the policy's first)")
+    p.add_argument("--image-size", default="48x64", help="checker input HxW (default 48x64)")
+    p.add_argument("--steps", type=int, default=600, help="classifier training steps (default 600)")
+    p.add_argument("--consecutive", type=int, default=3, help="frames in a row above threshold to say done")
+    p.add_argument("--timeout", type=float, default=None, help="seconds per policy attempt (default: the subtask's)")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import torch
+
+    from skills.checker_rollouts import fit_checker, save_skill_checker
+    from skills.evaluate import parse_seeds
+    from skills.learned_checker import CheckerConfig
+    from skills.library import SkillLibrary
+    from skills.pvedp.skill import load_skill
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    try:
+        seeds = parse_seeds(args.seeds)
+        expert_seeds = parse_seeds(args.expert_seeds) if args.expert_seeds else []
+        h, w = (int(v) for v in args.image_size.lower().split("x"))
+        skill = load_skill(Path(args.skill))
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    cfg: Any = skill.policy.cfg  # type: ignore[attr-defined]
+    camera = args.camera or cfg.cameras[0]
+    ccfg = CheckerConfig(
+        camera=camera,
+        image_size=(h, w),
+        crop=cfg.crops.get(camera),
+        quat=cfg.quat,
+        steps=args.steps,
+        consecutive=args.consecutive,
+    )
+    size = tuple(skill.meta.get("source_image_size") or (240, 320))
+    subtask = skill.spec.subtask
+    expert = None
+    if expert_seeds:
+        expert = SkillLibrary.sim_experts([args.task]).get(subtask or skill.name)
+
+    def report(o: Any) -> None:
+        print(f"seed {o.seed}: {'reached' if o.reached else 'missed'} ({o.steps} steps)", file=sys.stderr)
+
+    try:
+        checker, rep, counts = fit_checker(
+            skill,
+            expert,
+            args.task,
+            seeds,
+            expert_seeds,
+            ccfg,
+            cameras=list(cfg.cameras),
+            image_size=(int(size[0]), int(size[1])),
+            timeout_s=args.timeout,
+            on_episode=report,
+        )
+    except (ValueError, KeyError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    save_skill_checker(args.skill, checker, rep, counts)
+    out = {"skill": args.skill, "checker": asdict(rep), "data": counts}
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(
+            f"checker for {args.skill}: threshold {rep.threshold:.3f}, held-out recall {rep.heldout_recall:.2f}, "
+            f"held-out false done {rep.heldout_false_done} of {rep.heldout_groups} rollouts; data {counts}"
+        )
+    return 0

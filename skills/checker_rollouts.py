@@ -1,0 +1,141 @@
+"""Learned checkers from rollouts: record labelled frames where a skill (and the expert) actually
+goes, train the checker on them and calibrate it on held-out rollouts.
+
+A checker trained only on demonstrations never sees what a failing policy sees (a gripper
+closed on air, a cube pushed aside); here every frame of a policy rollout is labelled with the
+simulator's predicate, so the failures are the negatives. After the goal first holds, each
+attempt runs ``confirm_steps`` more steps so that the positives include the moments the
+executive would ask about.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from collections.abc import Callable, Sequence
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+from skills.base import Skill
+from skills.evaluate import EpisodeOutcome, evaluate_skill
+from skills.learned_checker import (
+    CheckerConfig,
+    CheckerReport,
+    FrameRecorder,
+    LabelledFrames,
+    LearnedChecker,
+    split_groups,
+    train_checker,
+)
+
+log = logging.getLogger(__name__)
+
+EXPERT_GROUP_OFFSET = 1_000_000
+"""Expert rollouts' group ids start here, so they never share a group with a policy rollout."""
+
+
+def record_frames(
+    skill: Skill,
+    task: str,
+    seeds: Sequence[int],
+    cfg: CheckerConfig,
+    *,
+    cameras: Sequence[str],
+    image_size: tuple[int, int],
+    group_offset: int = 0,
+    confirm_steps: int = 25,
+    timeout_s: float | None = None,
+    on_episode: Callable[[EpisodeOutcome], None] | None = None,
+) -> tuple[LabelledFrames, list[EpisodeOutcome]]:
+    """Roll ``skill`` out on ``seeds`` (from the expert's prefix) and record every frame the checker
+    would see, labelled by the subtask's ground truth; one group per seed."""
+    rec = FrameRecorder(cfg)
+    cams = list(dict.fromkeys([*cameras, cfg.camera]))
+    result = evaluate_skill(
+        skill,
+        task,
+        seeds,
+        cameras=cams,
+        image_size=image_size,
+        timeout_s=timeout_s,
+        stop_on="truth",
+        confirm_steps=confirm_steps,
+        on_episode=on_episode,
+        on_step=lambda seed, obs, done: rec.add(group_offset + seed, obs, done),
+    )
+    return rec.frames(), result.outcomes
+
+
+def fit_checker(
+    policy_skill: Skill,
+    expert_skill: Skill | None,
+    task: str,
+    seeds: Sequence[int],
+    expert_seeds: Sequence[int],
+    cfg: CheckerConfig,
+    *,
+    cameras: Sequence[str],
+    image_size: tuple[int, int],
+    seed: int = 0,
+    timeout_s: float | None = None,
+    on_episode: Callable[[EpisodeOutcome], None] | None = None,
+) -> tuple[LearnedChecker, CheckerReport, dict[str, Any]]:
+    """Record frames from the policy's rollouts on ``seeds`` and the expert's on ``expert_seeds``,
+    train and calibrate a checker. Returns it, its report and the data counts."""
+    parts = []
+    frames, outcomes = record_frames(
+        policy_skill,
+        task,
+        seeds,
+        cfg,
+        cameras=cameras,
+        image_size=image_size,
+        timeout_s=timeout_s,
+        on_episode=on_episode,
+    )
+    parts.append(frames)
+    counts: dict[str, Any] = {
+        "policy_rollouts": len(outcomes),
+        "policy_reached": sum(o.reached for o in outcomes if o.prefix_ok),
+        "policy_frames": len(frames),
+    }
+    if expert_skill is not None and expert_seeds:
+        eframes, eout = record_frames(
+            expert_skill,
+            task,
+            expert_seeds,
+            cfg,
+            cameras=cameras,
+            image_size=image_size,
+            group_offset=EXPERT_GROUP_OFFSET,
+            on_episode=on_episode,
+        )
+        parts.append(eframes)
+        counts.update({"expert_rollouts": len(eout), "expert_frames": len(eframes)})
+    data = LabelledFrames.concat(parts)
+    counts["positive_frames"] = int(data.labels.sum())
+    counts["negative_frames"] = int((data.labels <= 0.5).sum())
+    train, held = split_groups(data, cfg.heldout_fraction, seed=seed)
+    checker, report = train_checker(train, held, cfg, seed=seed)
+    return checker, report, counts
+
+
+def save_skill_checker(
+    directory: str | Path, checker: LearnedChecker, report: CheckerReport, counts: dict[str, Any]
+) -> Path:
+    """Write the checker into ``<skill>/checker`` and make ``skill.json`` use it."""
+    from skills.pvedp.skill import CHECKER_DIR
+
+    d = Path(directory)
+    out = checker.save(d / CHECKER_DIR, report)
+    meta_path = out / "checker.json"
+    meta = json.loads(meta_path.read_text())
+    meta["data"] = counts
+    meta_path.write_text(json.dumps(meta, indent=1))
+    skill_json = d / "skill.json"
+    skill_meta = json.loads(skill_json.read_text())
+    skill_meta["checker"] = "learned"
+    skill_json.write_text(json.dumps(skill_meta, indent=1))
+    log.info("learned checker for %s: %s", d, asdict(report))
+    return out
