@@ -79,14 +79,17 @@ def make_planner(name: str, vlm_url: str | None = None, vlm_model: str | None = 
     raise PlanError(f"unknown planner {name!r}; valid planners: offline, vlm")
 
 
-def load_library(skills: str, task: str | None = None) -> SkillLibrary:
-    """``sim-experts`` for the scripted experts, or a directory of trained skills.
+def load_library(skills: str, task: str | None = None, sim_checkers: bool = False) -> SkillLibrary:
+    """``sim-experts`` for the scripted experts, or a directory of trained skills (``trained``
+    is the repository's committed skills).
 
     Trained skills replace the experts of the same name; skills no trained policy covers stay
-    the experts, so a partially trained library still runs the whole task in simulation. In
-    simulation a trained skill keeps the expert's success checker (the simulator's ground-truth
-    predicate), so a run measures the policy, not the policy and a learned checker together;
-    on a real robot (``task=None``) the trained skill's own checker decides.
+    the experts, so a partially trained library still runs the whole task in simulation. A
+    trained skill with a learned checker is ended by that checker, as on a real robot, so a
+    task whose skills are all trained runs with no scripted expert in the loop. With
+    ``sim_checkers`` (a diagnostic) every trained skill is ended by the simulator's
+    ground-truth predicate instead, which measures the policies alone; a trained skill
+    without a learned checker always is.
     """
     if skills == "sim-experts":
         return SkillLibrary.sim_experts([task] if task else None)
@@ -98,13 +101,27 @@ def load_library(skills: str, task: str | None = None) -> SkillLibrary:
         return trained
     library = SkillLibrary.sim_experts([task])
     for skill in trained:
-        if skill.name in library:
+        if skill.name in library and (sim_checkers or skill.meta.get("checker") != "learned"):
             expert = library.get(skill.name)
             skill = Skill(
                 spec=skill.spec, policy=skill.policy, checker=expert.checker, meta={**skill.meta, "checker": "sim"}
             )
         library.add(skill, replace=True)
     return library
+
+
+def cameras_needed(library: SkillLibrary, asked: tuple[str, ...] = ()) -> tuple[str, ...]:
+    """The cameras ``asked`` for plus every camera a learned policy or checker in ``library`` reads."""
+    cameras = list(asked)
+    for skill in library:
+        wanted = list(skill.meta.get("cameras", []) or [])
+        checker_cfg = getattr(skill.checker, "cfg", None)
+        if checker_cfg is not None and getattr(checker_cfg, "camera", None):
+            wanted.append(checker_cfg.camera)
+        for cam in wanted:
+            if cam not in cameras:
+                cameras.append(str(cam))
+    return tuple(cameras)
 
 
 def run_command(

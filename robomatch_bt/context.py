@@ -32,6 +32,12 @@ class SubtaskRecord(BaseModel):
     reason: str = ""
     node_path: str = ""
     args: dict[str, Any] = {}
+    policy: str = ""
+    """The policy's class (e.g. PVEDPPolicy, ExpertPolicy): which kind of controller ran."""
+    checker: str = ""
+    """The success checker's class (e.g. LearnedChecker, PredicateChecker)."""
+    source: str = ""
+    """Where a trained skill was loaded from (its directory); empty for built-in skills."""
 
 
 @dataclass

@@ -203,6 +203,9 @@ class SkillNode(py_trees.behaviour.Behaviour):
             reason=reason,
             node_path=ctx.path_of(self),
             args=self.args_dict,
+            policy=type(self.skill.policy).__name__,
+            checker=type(self.skill.checker).__name__,
+            source=str(self.skill.meta.get("directory", "")),
         )
         ctx.subtasks.append(record)
         if new_status is Status.FAILURE:

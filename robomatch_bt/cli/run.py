@@ -37,7 +37,12 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
     how.add_argument(
         "--skills",
         default="sim-experts",
-        help="'sim-experts' (scripted experts) or a directory of trained skills (default sim-experts)",
+        help="'sim-experts' (scripted experts) or a directory of trained skills, e.g. 'trained' (default sim-experts)",
+    )
+    how.add_argument(
+        "--sim-checkers",
+        action="store_true",
+        help="end trained skills by the simulator's ground truth instead of their learned checkers (diagnostic)",
     )
     how.add_argument("--max-replans", type=int, default=2, help="replans after a failure (default 2)")
     out = p.add_argument_group("output")
@@ -100,12 +105,9 @@ def _make_robot(args: argparse.Namespace, task: str | None, cameras: tuple[str, 
 
 def _cameras(args: argparse.Namespace, library: Any) -> tuple[str, ...]:
     """The cameras asked for plus every camera a learned skill in the library reads."""
-    cameras = [c.strip() for c in args.cameras.split(",") if c.strip()]
-    for skill in library:
-        for cam in skill.meta.get("cameras", []) or []:
-            if cam not in cameras:
-                cameras.append(str(cam))
-    return tuple(cameras)
+    from robomatch_bt.command import cameras_needed
+
+    return cameras_needed(library, tuple(c.strip() for c in args.cameras.split(",") if c.strip()))
 
 
 def run_cli(args: argparse.Namespace) -> int:
@@ -124,7 +126,7 @@ def run_cli(args: argparse.Namespace) -> int:
     try:
         task = _sim_task(args)
         # Learned skills load before the robot: their cameras decide what the robot renders.
-        library = load_library(args.skills, task)
+        library = load_library(args.skills, task, sim_checkers=args.sim_checkers)
         robot = _make_robot(args, task, _cameras(args, library))
     except (FileNotFoundError, ValueError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)

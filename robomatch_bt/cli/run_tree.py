@@ -1,5 +1,6 @@
 """``robomatch run-tree FILE.json --task T --seed S``: run a tree file in simulation with the
-simulated-expert skills and report how it went (``--json`` for one machine-readable object)."""
+simulated-expert skills (or trained ones, ``--skills trained``) and report how it went (``--json``
+for one machine-readable object)."""
 
 from __future__ import annotations
 
@@ -21,6 +22,16 @@ def register(subparsers: Any) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object with the result")
     p.add_argument("--max-seconds", type=float, default=None, help="simulated time limit (default: 1.5x the task's)")
     p.add_argument("--video", default=None, help="also record cam_high to this .mp4 file (slower)")
+    p.add_argument(
+        "--skills",
+        default="sim-experts",
+        help="'sim-experts' or a directory of trained skills, e.g. 'trained' (default sim-experts)",
+    )
+    p.add_argument(
+        "--sim-checkers",
+        action="store_true",
+        help="end trained skills by the simulator's ground truth instead of their learned checkers (diagnostic)",
+    )
     p.set_defaults(func=_run)
 
 
@@ -56,28 +67,31 @@ class _VideoRecorder(RobotWrapper):
 
 
 def _run(args: argparse.Namespace) -> int:
-    if args.video:
+    if args.video or args.skills != "sim-experts":
         from hardware.sim.render import ensure_gl_backend
 
         ensure_gl_backend()
     from hardware.sim.robot import SimRobot
     from hardware.sim.tasks import TaskUnavailableError, UnknownTaskError
     from planners.spec import TreeSpecError
+    from robomatch_bt.command import cameras_needed, load_library
     from robomatch_bt.compose import load_tree
     from robomatch_bt.executive import Executive
-    from skills.sim_experts import sim_expert_library
 
     try:
         tree = load_tree(args.file)
-        library = sim_expert_library([args.task])
+        # learned skills load before the robot: their cameras decide what it renders
+        library = load_library(args.skills, args.task, sim_checkers=args.sim_checkers)
     except TreeSpecError as exc:
         print(f"{args.file}: {exc}", file=sys.stderr)
         return 1
-    except (UnknownTaskError, TaskUnavailableError) as exc:
+    except (UnknownTaskError, TaskUnavailableError, FileNotFoundError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     video = Path(args.video) if args.video else None
-    robot = SimRobot(args.task, seed=args.seed, render=video is not None, cameras=("cam_high",))
+    cameras = cameras_needed(library, ("cam_high",))
+    learned = args.skills != "sim-experts"
+    robot = SimRobot(args.task, seed=args.seed, render=video is not None or learned, cameras=cameras)
     max_seconds = args.max_seconds
     if max_seconds is None:
         max_seconds = 1.5 * robot.task.max_steps * robot.spec.dt

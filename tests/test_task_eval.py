@@ -1,0 +1,53 @@
+"""Whole-task evaluation through the tree: per-stage success, intervals, table and plot, and which
+policy and checker ran each subtask."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from robomatch_bt.cli import main
+from robomatch_bt.command import load_library
+from robomatch_bt.task_eval import evaluate_task, markdown_table, summarise
+from skills.evaluate import wilson_interval
+
+
+def test_wilson_interval_matches_known_values() -> None:
+    lo, hi = wilson_interval(45, 50)
+    assert lo == pytest.approx(0.7864, abs=1e-3) and hi == pytest.approx(0.9565, abs=1e-3)
+    assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == 1.0
+    assert all(v != v for v in wilson_interval(0, 0))  # nan for no trials
+
+
+def test_eval_whole_task_reports_each_stage(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    report = tmp_path / "res" / "transfer_cube.json"
+    rc = main(["eval", "--skills", "sim-experts", "--task", "transfer_cube", "--seeds", "0-1", "--report", str(report)])
+    assert rc == 0
+    summary = json.loads(report.read_text())
+    assert [s["stage"] for s in summary["stages"]] == ["right_touch", "right_lift", "left_touch", "handover"]
+    assert summary["successes"] == 2 and summary["n"] == 2
+    assert summary["ran"] == [
+        {"skill": "grasp_cube", "policy": "ExpertPolicy", "checker": "PredicateChecker"},
+        {"skill": "handover_cube", "policy": "ExpertPolicy", "checker": "PredicateChecker"},
+    ]
+    assert report.with_suffix(".png").stat().st_size > 0
+    assert "| **whole task** | 2/2 | 100% |" in report.with_suffix(".md").read_text()
+    assert "right_lift" in capsys.readouterr().out
+
+
+def test_a_stage_after_a_missed_one_never_counts() -> None:
+    from robomatch_bt.compose import sequence, skill
+
+    library = load_library("sim-experts", "transfer_cube")
+    # the handover alone, without the grasp first: nothing is held, so no stage is reached in order
+    outcomes = evaluate_task(
+        library, "transfer_cube", [0], render=False, tree=sequence(skill("handover_cube")), max_seconds=1.0
+    )
+    (o,) = outcomes
+    assert not o.success and o.tree_status == "FAILURE"
+    assert o.stages == {"right_touch": False, "right_lift": False, "left_touch": False, "handover": False}
+    summary = summarise("transfer_cube", "sim-experts", outcomes)
+    assert summary["stages"][0]["successes"] == 0 and summary["success_rate"] == 0.0
+    assert "| handover | 0/1 | 0% |" in markdown_table(summary)
