@@ -37,6 +37,7 @@ from planners.spec import (
     validate,
 )
 from robomatch_bt.nodes import ConditionNode, FreeArgs, SkillNode
+from skills.base import Skill, SuccessChecker
 from skills.library import SkillLibrary
 
 Child = AnyNode | dict[str, Any]
@@ -112,32 +113,62 @@ def build(spec: AnyNode | py_trees.behaviour.Behaviour, library: SkillLibrary) -
     if isinstance(spec, py_trees.behaviour.Behaviour):
         return spec
     validate(spec, library)
-    return _build(spec, library, "root")
+    return _build(spec, _Owners(library), "root")
 
 
-def _build(spec: AnyNode, library: SkillLibrary, path: str) -> py_trees.behaviour.Behaviour:
+class _Owners:
+    """Hands out policies and checkers so that no two tree elements share one.
+
+    The first element that uses a library skill gets the library's own instances (so the object a
+    user put in the library is the one that runs and can be inspected); every further element
+    using it, and a condition on a checker already in use, gets a fresh instance
+    (``Skill.instantiate`` / ``SuccessChecker.fresh``). Shared state was a real false success:
+    ``parallel(open_gripper(left), open_gripper(right))`` reported both done from one checker."""
+
+    def __init__(self, library: SkillLibrary) -> None:
+        self.library = library
+        self._used: set[int] = set()
+
+    def skill(self, name: str) -> Skill:
+        skill = self.library.get(name)
+        if id(skill.policy) in self._used or id(skill.checker) in self._used:
+            skill = skill.instantiate()
+        self._used.update((id(skill.policy), id(skill.checker)))
+        return skill
+
+    def checker(self, name: str) -> SuccessChecker:
+        checker = self.library.checker(name)
+        if id(checker) in self._used:
+            checker = checker.fresh()
+        self._used.add(id(checker))
+        return checker
+
+
+def _build(spec: AnyNode, owners: _Owners, path: str) -> py_trees.behaviour.Behaviour:
+    library = owners.library
     if isinstance(spec, SkillNodeSpec):
-        return SkillNode(library.get(spec.name), spec.args, timeout_s=spec.timeout_s, name=spec.label or spec.name)
+        skill = owners.skill(spec.name)
+        return SkillNode(skill, spec.args, timeout_s=spec.timeout_s, name=spec.label or spec.name)
     if isinstance(spec, ConditionSpec):
         return ConditionNode(
-            library.checker(spec.checker),
+            owners.checker(spec.checker),
             _condition_args(spec, library, path),
             name=spec.label or f"{spec.checker}?",
             checker_name=spec.checker,
         )
     if isinstance(spec, SequenceSpec):
-        kids = [_build(c, library, f"{path}/{i}") for i, c in enumerate(spec.children)]
+        kids = [_build(c, owners, f"{path}/{i}") for i, c in enumerate(spec.children)]
         return py_trees.composites.Sequence(spec.label or "sequence", memory=True, children=kids)
     if isinstance(spec, FallbackSpec):
-        kids = [_build(c, library, f"{path}/{i}") for i, c in enumerate(spec.children)]
+        kids = [_build(c, owners, f"{path}/{i}") for i, c in enumerate(spec.children)]
         return py_trees.composites.Selector(spec.label or "fallback", memory=True, children=kids)
     if isinstance(spec, ParallelSpec):
-        kids = [_build(c, library, f"{path}/{i}") for i, c in enumerate(spec.children)]
+        kids = [_build(c, owners, f"{path}/{i}") for i, c in enumerate(spec.children)]
         policy: ParallelPolicy.Base = (
             ParallelPolicy.SuccessOnAll(synchronise=True) if spec.policy == "all" else ParallelPolicy.SuccessOnOne()
         )
         return py_trees.composites.Parallel(spec.label or f"parallel({spec.policy})", policy=policy, children=kids)
     if isinstance(spec, RetrySpec):
-        child = _build(spec.child, library, f"{path}/child")
+        child = _build(spec.child, owners, f"{path}/child")
         return py_trees.decorators.Retry(spec.label or f"retry(x{spec.attempts})", child, num_failures=spec.attempts)
     raise TypeError(f"at {path}: not a tree node: {type(spec).__name__}")

@@ -4,6 +4,7 @@ success checker (what says the subtask is done)."""
 from __future__ import annotations
 
 import abc
+import copy
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -69,6 +70,13 @@ class Policy(abc.ABC):
     def close(self) -> None:  # noqa: B027 - optional hook
         """Release threads or devices."""
 
+    def fresh(self) -> Policy:
+        """A new, independent instance for another tree element (its own queue and history).
+
+        The default deep-copies; policies with large read-only parts (network weights) override
+        it to share them."""
+        return copy.deepcopy(self)
+
 
 class SuccessChecker(abc.ABC):
     """Says whether a subtask is done."""
@@ -78,6 +86,10 @@ class SuccessChecker(abc.ABC):
 
     @abc.abstractmethod
     def check(self, obs: Observation) -> Check: ...
+
+    def fresh(self) -> SuccessChecker:
+        """A new, independent instance for another tree element or condition (default: a deep copy)."""
+        return copy.deepcopy(self)
 
 
 @dataclass
@@ -92,3 +104,8 @@ class Skill:
     @property
     def name(self) -> str:
         return self.spec.name
+
+    def instantiate(self) -> Skill:
+        """This skill with a fresh policy and checker: what each tree element gets, so two nodes of
+        one skill (e.g. ``open_gripper`` for each arm in a parallel) never share state."""
+        return Skill(spec=self.spec, policy=self.policy.fresh(), checker=self.checker.fresh(), meta=self.meta)

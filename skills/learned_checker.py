@@ -297,6 +297,11 @@ class LearnedChecker(SuccessChecker):
     def reset(self, args: BaseModel | None = None) -> None:
         self._streak = 0
 
+    def fresh(self) -> LearnedChecker:
+        """A new checker (its own streak) sharing this one's network."""
+        twin = LearnedChecker(self.net, self.cfg, self.threshold, self.state_lo, self.state_lo + 2 * self.state_half)
+        return twin
+
     def _norm(self, state: NDArray[Any]) -> NDArray[np.float32]:
         out: NDArray[np.float32] = ((state - self.state_lo) / self.state_half - 1.0).astype(np.float32)
         return out

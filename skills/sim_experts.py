@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+from collections.abc import Callable
 
 from pydantic import BaseModel
 
@@ -29,9 +30,21 @@ log = logging.getLogger(__name__)
 class ExpertPolicy(Policy):
     """A subtask's scripted controller as a policy: ``reset`` forgets its plan, ``act`` delegates."""
 
-    def __init__(self, controller: SubtaskController, skill_name: str) -> None:
+    def __init__(
+        self,
+        controller: SubtaskController,
+        skill_name: str,
+        make: Callable[[], SubtaskController] | None = None,
+    ) -> None:
         self.controller = controller
         self.skill_name = skill_name
+        self._make = make
+
+    def fresh(self) -> ExpertPolicy:
+        """A new controller of the same subtask (controllers hold kinematic copies; none is shared)."""
+        if self._make is None:
+            return super().fresh()  # type: ignore[return-value]
+        return ExpertPolicy(self._make(), self.skill_name, self._make)
 
     def reset(self, args: BaseModel) -> None:
         self.controller.reset()
@@ -43,6 +56,10 @@ class ExpertPolicy(Policy):
                 "on a real robot use a trained skill instead"
             )
         return self.controller.act(obs)
+
+
+def _controller_factory(task: Task, name: str) -> Callable[[], SubtaskController]:
+    return lambda: task.controllers()[name]
 
 
 def task_skills(task: Task) -> list[Skill]:
@@ -63,7 +80,7 @@ def task_skills(task: Task) -> list[Skill]:
         out.append(
             Skill(
                 spec=spec,
-                policy=ExpertPolicy(controllers[sub.name], sub.name),
+                policy=ExpertPolicy(controllers[sub.name], sub.name, make=_controller_factory(task, sub.name)),
                 checker=PredicateChecker(sub.done, sub.name),
                 meta={"kind": "sim_expert", "task": task.name},
             )

@@ -93,7 +93,21 @@ class PVEDPPolicy(Policy):
         """Wall time of every chunk computed since the last reset (encoding + DDIM), ms."""
         self.wait_ms: list[float] = []
         """How long ``act`` blocked on a chunk, per chunk (0 when prefetching hid it)."""
+        self._options = {
+            "device": device,
+            "background": background,
+            "prefetch_lead": prefetch_lead,
+            "num_inference_steps": num_inference_steps,
+            "seed": seed,
+        }
+        self._compiled = compile
         self.reset_seed(seed)
+
+    def fresh(self) -> PVEDPPolicy:
+        """A new policy sharing this one's network and normalisation (read-only at inference)."""
+        twin = PVEDPPolicy(self.model, self.normalizer, compile=False, **self._options)  # type: ignore[arg-type]
+        twin._unet = self._unet  # share a compiled U-Net too
+        return twin
 
     # -- Policy interface ----------------------------------------------------------------------
     def reset(self, args: BaseModel | None = None) -> None:
