@@ -11,7 +11,14 @@ from pvedp_support import observation_from, write_demo
 
 from hardware.episodes import EpisodeReader
 from skills.data import episode_paths, load_segments
-from skills.learned_checker import CheckerConfig, LearnedChecker, best_threshold, label_segments, split_groups, train_checker
+from skills.learned_checker import (
+    CheckerConfig,
+    LearnedChecker,
+    best_threshold,
+    label_segments,
+    split_groups,
+    train_checker,
+)
 
 torch.set_num_threads(1)
 

@@ -66,7 +66,7 @@ def test_an_aggregation_round_records_corrections_and_fine_tunes(tiny_grasp: tup
             assert sources[0] == "demo" or "policy" in sources  # grasp_cube is first: no prefix
             assert "correction" in sources
             # the subtask's trainable part is exactly the correction
-            (name, start, end), = r.segments(trainable=True)
+            ((name, start, end),) = r.segments(trainable=True)
             assert name == "grasp_cube" and set(sources[start:end]) == {"correction"}
             assert end == len(r)
             assert r.meta["version"] == 2
