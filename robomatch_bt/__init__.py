@@ -7,6 +7,8 @@ The public API, loaded on first use so that ``import robomatch_bt`` (and the CLI
 - running: ``Executive``, ``RunResult``, ``FailureContext``, ``SafetyFilter``
 - nodes: ``SkillNode``, ``ConditionNode``
 - logging: ``TransitionLog``, ``TransitionEvent``, ``read_transitions``
+- writing a skill (one import for a skill author): ``Skill``, ``SkillSpec``, ``Policy``,
+  ``SuccessChecker``, ``Check``, ``SkillLibrary``, ``Observation``, ``Action``, ``run_tree_in_sim``
 """
 
 from __future__ import annotations
@@ -34,6 +36,15 @@ _EXPORTS = {
     "TransitionLog": "robomatch_bt.transitions",
     "TransitionEvent": "robomatch_bt.transitions",
     "read_transitions": "robomatch_bt.transitions",
+    "Skill": "skills.base",
+    "SkillSpec": "skills.base",
+    "Policy": "skills.base",
+    "SuccessChecker": "skills.base",
+    "Check": "skills.base",
+    "SkillLibrary": "skills.library",
+    "Observation": "hardware.interface",
+    "Action": "hardware.interface",
+    "run_tree_in_sim": "robomatch_bt.testing",
 }
 
 __all__ = ["__version__", *_EXPORTS]

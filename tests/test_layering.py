@@ -55,3 +55,15 @@ def test_the_checker_itself_catches_a_violation(tmp_path: Path) -> None:
     bad.write_text("from robomatch_bt import compose\nimport skills.base\n")
     tops = {t for t, _ in imported_top_levels(bad)}
     assert tops == {"robomatch_bt", "skills"}
+
+
+def test_a_skill_author_needs_one_light_import() -> None:
+    code = (
+        "import sys; from robomatch_bt import Skill, SkillSpec, Policy, SuccessChecker, Check, SkillLibrary, "
+        "Observation, Action, run_tree_in_sim; "
+        "import skills.base as b, hardware.interface as h; "
+        "assert Skill is b.Skill and Action is h.Action; "
+        "print(','.join(m for m in ('torch', 'mujoco') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
+    assert out.stdout.strip() == ""
