@@ -72,6 +72,9 @@ class RoundResult:
         }
 
 
+HOLD_STEPS = 10
+"""Control steps in a row the subtask predicate must hold for the policy to count as done."""
+
 StepProbe = Callable[[int, Observation, bool], None]
 """Called after every policy and correction step: (seed, observation, ground truth of the subtask)."""
 
@@ -92,7 +95,7 @@ def collect_corrections(
 ) -> RoundResult:
     """Roll ``skill`` out on ``seeds`` of ``task``; where it fails, let the expert take over from a
     uniformly drawn step of the failed rollout and write the corrected rollout into ``out_dir``."""
-    from hardware.sim.robot import SimRobot
+    from hardware.sim.robot import SimRobot, SimulationDiverged
 
     if skill.spec.subtask is None:
         raise ValueError(f"skill {skill.name!r} has no subtask; aggregation corrects per-subtask skills")
@@ -104,9 +107,13 @@ def collect_corrections(
     result = RoundResult()
     try:
         for seed in seeds:
-            record = _corrected_rollout(
-                robot, skill, names.index(skill.spec.subtask), int(seed), rng, timeout_s, on_step
-            )
+            try:
+                record = _corrected_rollout(
+                    robot, skill, names.index(skill.spec.subtask), int(seed), rng, timeout_s, on_step
+                )
+            except SimulationDiverged as exc:  # this seed is lost, not the round
+                log.warning("seed %d: %s; no episode kept", seed, exc)
+                record = _Recorded(CorrectedRollout(int(seed), False, 0))
             if record.steps:
                 record.rollout.episode = str(
                     _write(out_dir, task, record.steps, record.marks, tuple(cameras), compress)
@@ -162,17 +169,19 @@ def _corrected_rollout(
     skill.policy.reset(NoArgs())
     snapshots = []
     own: list[tuple[Observation, Action]] = []
-    success = False
+    success, run = False, 0
     for _ in range(limit):
         snapshots.append(robot.snapshot())
         action = skill.policy.act(obs)
         own.append((obs, action))
         robot.act(action)
         obs = robot.observe()
-        success = bool(sub.done(obs.sim))
+        holds = bool(sub.done(obs.sim))
+        run = run + 1 if holds else 0
         if on_step is not None:
-            on_step(seed, obs, success)
-        if success:
+            on_step(seed, obs, holds)
+        if run >= HOLD_STEPS:  # held for 0.2 s: a flickering contact is not a success
+            success = True
             break
     rollout = CorrectedRollout(seed, success, len(own))
     if success:

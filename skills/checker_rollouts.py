@@ -80,9 +80,21 @@ def fit_checker(
     seed: int = 0,
     timeout_s: float | None = None,
     on_episode: Callable[[EpisodeOutcome], None] | None = None,
+    frames_file: str | Path | None = None,
 ) -> tuple[LearnedChecker, CheckerReport, dict[str, Any]]:
     """Record frames from the policy's rollouts on ``seeds`` and the expert's on ``expert_seeds``,
-    train and calibrate a checker. Returns it, its report and the data counts."""
+    train and calibrate a checker. Returns it, its report and the data counts.
+
+    With ``frames_file``, recorded frames are saved there (.npz) and, when it already exists,
+    read from it instead of rolling out again (retraining with other settings is then quick)."""
+    if frames_file is not None and Path(frames_file).is_file():
+        meta_file = Path(frames_file).with_suffix(".json")
+        saved: dict[str, Any] = json.loads(meta_file.read_text()) if meta_file.is_file() else {}
+        data = LabelledFrames.load(frames_file)
+        if data.images.shape[1:3] != tuple(cfg.image_size):
+            raise ValueError(f"{frames_file} holds {data.images.shape[1:3]} frames; the checker wants {cfg.image_size}")
+        log.info("checker frames read from %s (%d frames)", frames_file, len(data))
+        return _fit(data, cfg, seed, saved)
     parts = []
     frames, outcomes = record_frames(
         policy_skill,
@@ -116,6 +128,15 @@ def fit_checker(
     data = LabelledFrames.concat(parts)
     counts["positive_frames"] = int(data.labels.sum())
     counts["negative_frames"] = int((data.labels <= 0.5).sum())
+    if frames_file is not None:
+        data.save(frames_file)
+        Path(frames_file).with_suffix(".json").write_text(json.dumps(counts))
+    return _fit(data, cfg, seed, counts)
+
+
+def _fit(
+    data: LabelledFrames, cfg: CheckerConfig, seed: int, counts: dict[str, Any]
+) -> tuple[LearnedChecker, CheckerReport, dict[str, Any]]:
     train, held = split_groups(data, cfg.heldout_fraction, seed=seed)
     checker, report = train_checker(train, held, cfg, seed=seed)
     return checker, report, counts

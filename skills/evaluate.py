@@ -41,11 +41,13 @@ class EpisodeOutcome:
     """The skill's own checker said done during the attempt (None if it could not run)."""
     seconds: float = 0.0
     truth_step: int | None = None
-    """First step at which the ground-truth predicate held (None: never)."""
+    """First step at which the ground-truth predicate had held for ``hold_steps`` in a row (None: never)."""
     checker_step: int | None = None
     """First step at which the checker said done (None: never)."""
     checker_truth: bool | None = None
     """The ground truth at ``checker_step``: False is a false success."""
+    diverged: bool = False
+    """The physics blew up under the policy's actions (the attempt counts as a failure)."""
 
     @property
     def reached(self) -> bool:
@@ -209,6 +211,7 @@ def evaluate_skill(
     timeout_s: float | None = None,
     stop_on: str = "truth",
     confirm_steps: int = 25,
+    hold_steps: int = 10,
     on_episode: Callable[[EpisodeOutcome], None] | None = None,
     on_step: StepProbe | None = None,
 ) -> EvalResult:
@@ -218,8 +221,11 @@ def evaluate_skill(
     behaviour tree does (success = the ground truth held then); ``"truth"`` ends it
     ``confirm_steps`` after the simulator's predicate first holds (the checker may agree then).
     Every step the checker is asked too, so its agreement with the ground truth is measured.
+    The goal counts as reached only once the predicate has held for ``hold_steps`` control steps
+    in a row (0.2 s by default): contact predicates flicker, and a finger brushing the cube for one
+    step is not a handover.
     """
-    from hardware.sim.robot import SimRobot
+    from hardware.sim.robot import SimRobot, SimulationDiverged
 
     if stop_on not in ("truth", "checker"):
         raise ValueError(f"stop_on must be 'truth' or 'checker', got {stop_on!r}")
@@ -259,14 +265,21 @@ def evaluate_skill(
                     log.debug("checker could not reset: %s", exc)
                     checker_ok = False
                 steps = 0
+                run = 0
                 while steps < limit:
                     steps += 1
-                    robot.act(policy.act(obs))
+                    try:
+                        robot.act(policy.act(obs))
+                    except SimulationDiverged as exc:  # the attempt fails; the sweep goes on
+                        log.warning("seed %d: %s", seed, exc)
+                        outcome.diverged = True
+                        break
                     obs = robot.observe()
                     holds = truth(obs)
+                    run = run + 1 if holds else 0
                     if on_step is not None:
                         on_step(int(seed), obs, holds)
-                    if holds and outcome.truth_step is None:
+                    if run >= hold_steps and outcome.truth_step is None:
                         outcome.truth_step = steps
                     if checker_ok and outcome.checker_step is None:
                         try:

@@ -57,6 +57,8 @@ class CheckerConfig(BaseModel):
     """Frames in a row above the threshold before ``check`` says done (debounce)."""
     min_threshold: float = 0.5
     """The calibrated threshold is never below this probability."""
+    min_done_frames: int = 3
+    """Done stretches shorter than this are predicate flicker: left out of training and calibration."""
 
 
 class CheckerNet(nn.Module):
@@ -200,20 +202,30 @@ def label_segments(segments: list[Segment], cfg: CheckerConfig, camera_index: in
     )
 
 
-def ambiguous(labels: NDArray[np.float32], groups: NDArray[np.int64], gap: int) -> NDArray[np.bool_]:
-    """Not-done frames less than ``gap`` steps before a done frame of the same group: the goal
-    is all but reached there, so they teach nothing and must not set the threshold."""
+def ambiguous(
+    labels: NDArray[np.float32], groups: NDArray[np.int64], gap: int, min_run: int = 1
+) -> NDArray[np.bool_]:
+    """Not-done frames less than ``gap`` steps from a done frame of the same group: just before the
+    goal it is all but reached, and just after it contacts flicker (a finger loses and regains
+    touch) while the scene looks the same; likewise done stretches shorter than ``min_run`` (the
+    predicate flickering on). Such frames teach nothing and must not set the threshold."""
     out = np.zeros(len(labels), dtype=bool)
     for g in np.unique(groups):
         idx = np.flatnonzero(groups == g)
         pos = labels[idx] > 0.5
-        next_pos = np.full(len(idx), np.inf)
-        upcoming = np.inf
-        for k in range(len(idx) - 1, -1, -1):
-            if pos[k]:
-                upcoming = k
-            next_pos[k] = upcoming - k
-        out[idx] = (~pos) & (next_pos < gap + 1) & (next_pos > 0)
+        where = np.flatnonzero(pos)
+        if len(where) == 0:
+            continue
+        k = np.arange(len(idx))
+        # distance from every frame to the nearest done frame of its group
+        nearest = np.abs(k[:, None] - where[None, :]).min(axis=1)
+        amb = (~pos) & (nearest <= gap)
+        # a done stretch shorter than ``min_run`` is a flicker of the predicate, not a reached goal
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], pos.astype(np.int8), [0]])))
+        for a, b in zip(edges[::2], edges[1::2], strict=True):
+            if b - a < min_run:
+                amb[a:b] = True
+        out[idx] = amb
     return out
 
 
@@ -387,7 +399,7 @@ def train_checker(
             f"frames carry {train.states.shape[1]}-D proprioception but the checker config has quat={cfg.quat}; "
             "record them with the same quat setting"
         )
-    keep = ~ambiguous(train.labels, train.groups, cfg.gap_frames)
+    keep = ~ambiguous(train.labels, train.groups, cfg.gap_frames, cfg.min_done_frames)
     imgs, states, labels = train.images[keep], train.states[keep], train.labels[keep]
     lo, hi = states.min(axis=0), states.max(axis=0)
     torch.manual_seed(seed)
@@ -413,7 +425,7 @@ def train_checker(
     scores = np.concatenate(
         [checker.scores(heldout.images[i : i + 512], heldout.states[i : i + 512]) for i in range(0, len(heldout), 512)]
     )
-    unclear = ambiguous(heldout.labels, heldout.groups, cfg.gap_frames)
+    unclear = ambiguous(heldout.labels, heldout.groups, cfg.gap_frames, cfg.min_done_frames)
     clear_scores, clear_labels = scores[~unclear], heldout.labels[~unclear]
     _, bacc = best_threshold(clear_scores, clear_labels)
     threshold, false_done, recall = calibrate_threshold(

@@ -63,7 +63,8 @@ def test_round_trip_keeps_every_field_marks_and_segments(tmp_path: Path) -> None
         assert r.marks == [("grasp", 3), ("lift", 7)]
         assert r.segments() == [("grasp", 0, 4), ("lift", 4, 8)]
         assert r.meta["task"] == "transfer_cube" and r.meta["instruction"] == "move the cube"
-        assert r.meta["fps"] == 50.0 and r.meta["version"] == 1 and r.meta["compress"] == "none"
+        assert r.meta["fps"] == 50.0 and r.meta["version"] == 2 and r.meta["compress"] == "none"
+        assert r.step_source.tolist() == [0] * 10  # recorded steps default to demonstration
         assert r.meta["spec"] == spec
         assert r.meta["mean_rate_hz"] == pytest.approx(50.0)
         assert r.meta["low_rate"] is False

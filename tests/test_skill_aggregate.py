@@ -123,9 +123,11 @@ def test_calibration_keeps_every_held_out_failure_from_saying_done() -> None:
     # never below the floor, even when everything separates
     th2, _, _ = calibrate_threshold(np.array([0.0, 0.01, 0.02]), np.array([0, 0, 1.0]), np.zeros(3, int), 1)
     assert th2 == 0.5
-    # a not-done frame just before the goal is ambiguous; one long before is not
-    amb = ambiguous(np.array([0, 0, 0, 0, 1], dtype=np.float32), np.zeros(5, int), gap=2)
-    assert amb.tolist() == [False, False, True, True, False]
+    # not-done frames just before or after the goal are ambiguous, one long before is not; a done
+    # stretch shorter than the gap is a flicker of the predicate and ambiguous too
+    labels = np.array([0, 0, 0, 0, 1, 1, 1, 0, 0, 0, 1, 0], dtype=np.float32)
+    amb = ambiguous(labels, np.zeros(12, int), gap=2, min_run=2)
+    assert amb.tolist() == [False, False, True, True, False, False, False, True, True, True, True, True]
 
 
 def test_checker_cli_trains_on_rollouts_and_eval_reports_agreement(

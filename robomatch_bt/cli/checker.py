@@ -38,7 +38,19 @@ def register(subparsers: Any) -> None:
     p.add_argument("--image-size", default="48x64", help="checker input HxW (default 48x64)")
     p.add_argument("--steps", type=int, default=600, help="classifier training steps (default 600)")
     p.add_argument("--consecutive", type=int, default=3, help="frames in a row above threshold to say done")
+    p.add_argument(
+        "--min-done-frames",
+        type=int,
+        default=10,
+        help="done stretches shorter than this are predicate flicker and left out (default 10 = 0.2 s)",
+    )
     p.add_argument("--timeout", type=float, default=None, help="seconds per policy attempt (default: the subtask's)")
+    p.add_argument(
+        "--frames",
+        default=None,
+        metavar="FILE.npz",
+        help="save the recorded frames here; if it exists, train from it instead of rolling out again",
+    )
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=run)
@@ -72,6 +84,7 @@ def run(args: argparse.Namespace) -> int:
         quat=cfg.quat,
         steps=args.steps,
         consecutive=args.consecutive,
+        min_done_frames=args.min_done_frames,
     )
     size = tuple(skill.meta.get("source_image_size") or (240, 320))
     subtask = skill.spec.subtask
@@ -94,6 +107,7 @@ def run(args: argparse.Namespace) -> int:
             image_size=(int(size[0]), int(size[1])),
             timeout_s=args.timeout,
             on_episode=report,
+            frames_file=args.frames,
         )
     except (ValueError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
