@@ -37,7 +37,13 @@ def register(subparsers: Any) -> None:
     p.add_argument("--camera", default=None, help="camera the checker looks at (default: the policy's first)")
     p.add_argument("--image-size", default="48x64", help="checker input HxW (default 48x64)")
     p.add_argument("--steps", type=int, default=600, help="classifier training steps (default 600)")
-    p.add_argument("--consecutive", type=int, default=3, help="frames in a row above threshold to say done")
+    p.add_argument("--consecutive", type=int, default=5, help="frames in a row above threshold to say done")
+    p.add_argument(
+        "--gap-frames",
+        type=int,
+        default=20,
+        help="not-done frames this close to a done one are ambiguous and left out (default 20)",
+    )
     p.add_argument(
         "--min-done-frames",
         type=int,
@@ -85,6 +91,7 @@ def run(args: argparse.Namespace) -> int:
         steps=args.steps,
         consecutive=args.consecutive,
         min_done_frames=args.min_done_frames,
+        gap_frames=args.gap_frames,
     )
     size = tuple(skill.meta.get("source_image_size") or (240, 320))
     subtask = skill.spec.subtask
