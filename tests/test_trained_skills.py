@@ -1,0 +1,61 @@
+"""The committed trained skills (``trained/``): they load, carry their reports, and run
+transfer_cube from a sentence with no scripted expert anywhere in the loop (whether the task
+succeeds is measured in their eval reports, not asserted here)."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+from safetensors import safe_open
+
+from robomatch_bt.cli import main
+from skills.learned_checker import LearnedChecker
+from skills.library import SkillLibrary
+from skills.pvedp.policy import PVEDPPolicy
+
+ROOT = Path(__file__).resolve().parents[1]
+TRAINED = ROOT / "trained"
+TRANSFER_CUBE = ("grasp_cube", "handover_cube")
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+@pytest.mark.parametrize("name", TRANSFER_CUBE)
+def test_each_trained_skill_is_complete(name: str) -> None:
+    d = TRAINED / name
+    meta = json.loads((d / "skill.json").read_text())
+    assert meta["kind"] == "pvedp" and meta["subtask"] == name and meta["checker"] == "learned"
+    with safe_open(str(d / "model.safetensors"), "pt") as f:
+        dtypes = {str(f.get_slice(k).get_dtype()) for k in f.keys()}  # noqa: SIM118 - safe_open has no iterator
+    assert dtypes <= {"F16", "I64"}, dtypes
+    report = json.loads((d / "eval.json").read_text())
+    assert report["evaluated"] >= 50 and report["stop_on"] == "checker"
+    assert (d / "loss.png").stat().st_size > 0 and (d / "TRAINING.md").is_file()
+    checker = json.loads((d / "checker" / "checker.json").read_text())
+    assert checker["report"]["heldout_false_done"] == 0
+
+
+def test_the_library_loads_learned_policies_with_learned_checkers() -> None:
+    lib = SkillLibrary.from_directory(TRAINED)
+    for name in TRANSFER_CUBE:
+        skill = lib.get(name)
+        assert isinstance(skill.policy, PVEDPPolicy) and isinstance(skill.checker, LearnedChecker)
+
+
+def test_transfer_cube_from_a_sentence_on_learned_skills_only(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(ROOT)  # ``--skills trained`` is the repository's folder
+    rc = main(
+        ["run", "hand the cube over to the other arm", "--task", "transfer_cube", "--seed", "1234"]
+        + ["--skills", "trained", "--json", "--log-dir", str(tmp_path), "--max-replans", "0"]
+    )
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert rc == (0 if out["status"] == "SUCCESS" else 1)
+    ran = {(s["skill"], s["policy"], s["checker"]) for s in out["subtasks"]}
+    assert ("grasp_cube", "PVEDPPolicy", "LearnedChecker") in ran
+    assert all(p == "PVEDPPolicy" and c == "LearnedChecker" for _, p, c in ran), ran
+    assert all(s["source"].endswith(s["skill"]) for s in out["subtasks"])
