@@ -202,9 +202,7 @@ def label_segments(segments: list[Segment], cfg: CheckerConfig, camera_index: in
     )
 
 
-def ambiguous(
-    labels: NDArray[np.float32], groups: NDArray[np.int64], gap: int, min_run: int = 1
-) -> NDArray[np.bool_]:
+def ambiguous(labels: NDArray[np.float32], groups: NDArray[np.int64], gap: int, min_run: int = 1) -> NDArray[np.bool_]:
     """Not-done frames less than ``gap`` steps from a done frame of the same group: just before the
     goal it is all but reached, and just after it contacts flicker (a finger loses and regains
     touch) while the scene looks the same; likewise done stretches shorter than ``min_run`` (the
