@@ -49,6 +49,21 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=run)
 
 
+def _row(round_: int, skill: Path, seeds: list[int], successes: int, n: int) -> dict[str, Any]:
+    """One round's policy success on its rollout seeds, with its Wilson 95% interval."""
+    from skills.evaluate import wilson_interval
+
+    return {
+        "round": round_,
+        "skill": str(skill),
+        "seeds": [seeds[0], seeds[-1]],
+        "rollouts": n,
+        "successes": successes,
+        "success_rate": successes / n if n else float("nan"),
+        "ci95": list(wilson_interval(successes, n)),
+    }
+
+
 def _plot(out: Path, rows: list[dict[str, Any]]) -> None:
     import matplotlib
 
@@ -77,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
 
     from robomatch_bt.cli import main as cli_main
     from skills.aggregate import collect_corrections
-    from skills.evaluate import evaluate_skill, wilson_interval
+    from skills.evaluate import evaluate_skill
     from skills.pvedp.skill import load_skill
 
     if args.rounds < 1 or args.episodes < 1:
@@ -127,18 +142,9 @@ def run(args: argparse.Namespace) -> int:
         finally:
             bar.close()
         n = len(res.counted)
-        lo, hi = wilson_interval(res.successes, n)
-        row: dict[str, Any] = {
-            "round": k - 1,
-            "skill": str(current),
-            "seeds": [seeds[0], seeds[-1]],
-            "rollouts": n,
-            "successes": res.successes,
-            "success_rate": res.successes / n if n else float("nan"),
-            "ci95": [lo, hi],
-            "corrections_kept": len(res.episodes),
-            "rollout_seconds": round(time.perf_counter() - t0, 1),
-        }
+        row = _row(k - 1, current, seeds, res.successes, n)
+        row["corrections_kept"] = len(res.episodes)
+        row["rollout_seconds"] = round(time.perf_counter() - t0, 1)
         print(
             f"round {k}: policy {res.successes}/{n} on seeds {seeds[0]}-{seeds[-1]}; "
             f"{len(res.episodes)} corrected rollouts kept",
@@ -188,17 +194,7 @@ def run(args: argparse.Namespace) -> int:
         bar.close()
         n = len(result.counted)
         k_ok = sum(o.success for o in result.counted)
-        rows.append(
-            {
-                "round": args.rounds,
-                "skill": str(current),
-                "seeds": [seeds[0], seeds[-1]],
-                "rollouts": n,
-                "successes": k_ok,
-                "success_rate": k_ok / n if n else float("nan"),
-                "ci95": list(wilson_interval(k_ok, n)),
-            }
-        )
+        rows.append(_row(args.rounds, current, seeds, k_ok, n))
     report = {"task": args.task, "final_skill": str(current), "data": data, "rounds": rows}
     (out / "aggregate.json").write_text(json.dumps(report, indent=1))
     _plot(out, rows)

@@ -100,7 +100,6 @@ class PVEDPPolicy(Policy):
             "num_inference_steps": num_inference_steps,
             "seed": seed,
         }
-        self._compiled = compile
         self.reset_seed(seed)
 
     def fresh(self) -> PVEDPPolicy:
