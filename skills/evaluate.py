@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from hardware.interface import DT, Action, Observation
+from hardware.sim.sweep import SeedJob, SeedResult, run_sweep
 from skills.base import NoArgs, Skill
 
 if TYPE_CHECKING:
@@ -48,6 +49,8 @@ class EpisodeOutcome:
     """The ground truth at ``checker_step``: False is a false success."""
     diverged: bool = False
     """The physics blew up under the policy's actions (the attempt counts as a failure)."""
+    error: str | None = None
+    """Why the attempt could not run to its end (an exception, a dead worker); a failure."""
 
     @property
     def reached(self) -> bool:
@@ -201,6 +204,121 @@ StepProbe = Callable[[int, Observation, bool], None]
 """Called after every policy step of an attempt: (seed, observation, ground truth of the subtask)."""
 
 
+SkillSource = Skill | Callable[[], Skill]
+"""A skill, or a picklable function that loads one (what worker processes need)."""
+
+
+@dataclass
+class SkillEvalJob(SeedJob):
+    """One attempt of a skill on its subtask per seed (a sweep job: set up once per worker)."""
+
+    skill: SkillSource
+    task: str
+    cameras: tuple[str, ...]
+    image_size: tuple[int, int] = (240, 320)
+    timeout_s: float | None = None
+    stop_on: str = "truth"
+    confirm_steps: int = 25
+    hold_steps: int = 10
+    on_step: StepProbe | None = None
+
+    def setup(self) -> None:
+        from hardware.sim.robot import SimRobot
+
+        self._skill = self.skill if isinstance(self.skill, Skill) else self.skill()
+        robot = SimRobot(self.task, seed=0, cameras=self.cameras, image_size=self.image_size)
+        self._robot = robot
+        subtasks = robot.task.subtasks()
+        names = [s.name for s in subtasks]
+        sub_name = self._skill.spec.subtask
+        if sub_name is not None and sub_name not in names:
+            raise ValueError(f"task {self.task!r} has no subtask {sub_name!r}; its subtasks are {names}")
+        self._idx = names.index(sub_name) if sub_name is not None else 0
+        self._sub = subtasks[self._idx] if sub_name is not None else None
+        limit_s = (
+            self.timeout_s
+            if self.timeout_s is not None
+            else (self._sub.timeout_s if self._sub is not None else robot.task.max_steps * DT)
+        )
+        self._limit = int(round(limit_s / DT))
+
+    def close(self) -> None:
+        if getattr(self, "_skill", None) is not None:
+            self._skill.policy.close()
+        if getattr(self, "_robot", None) is not None:
+            self._robot.disconnect()
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {k: v for k, v in self.__dict__.items() if not k.startswith("_")}
+
+    def _truth(self, o: Observation) -> bool:
+        assert o.sim is not None
+        return bool(self._sub.done(o.sim) if self._sub is not None else self._robot.task.success(o.sim))
+
+    def run(self, seed: int) -> tuple[EpisodeOutcome, list[float]]:
+        """The attempt's outcome and the policy's chunk latencies (ms) during it."""
+        from hardware.sim.robot import SimulationDiverged
+
+        robot, skill, policy = self._robot, self._skill, self._skill.policy
+        t0 = time.perf_counter()
+        obs = robot.reset(int(seed))
+        prefix_ok = True
+        if self._sub is not None:
+            obs, prefix_ok = run_expert_prefix(robot, obs, self._idx)
+        outcome = EpisodeOutcome(int(seed), False, 0, prefix_ok)
+        chunk_ms: list[float] = []
+        if prefix_ok:
+            policy.reset(NoArgs())
+            checker_ok = True
+            try:
+                skill.checker.reset(NoArgs())
+            except Exception as exc:  # a checker that cannot even reset is reported, not fatal
+                log.debug("checker could not reset: %s", exc)
+                checker_ok = False
+            steps = 0
+            run = 0
+            while steps < self._limit:
+                steps += 1
+                try:
+                    robot.act(policy.act(obs))
+                except SimulationDiverged as exc:  # the attempt fails; the sweep goes on
+                    log.warning("seed %d: %s", seed, exc)
+                    outcome.diverged = True
+                    break
+                obs = robot.observe()
+                holds = self._truth(obs)
+                run = run + 1 if holds else 0
+                if self.on_step is not None:
+                    self.on_step(int(seed), obs, holds)
+                if run >= self.hold_steps and outcome.truth_step is None:
+                    outcome.truth_step = steps
+                if checker_ok and outcome.checker_step is None:
+                    try:
+                        if skill.checker.check(obs).done:
+                            outcome.checker_step, outcome.checker_truth = steps, holds
+                    except (RuntimeError, KeyError) as exc:
+                        log.debug("checker could not run: %s", exc)
+                        checker_ok = False
+                if self.stop_on == "checker" and outcome.checker_step is not None:
+                    break
+                if (
+                    self.stop_on == "truth"
+                    and outcome.truth_step is not None
+                    and steps - outcome.truth_step >= self.confirm_steps
+                ):
+                    break
+            outcome.steps = steps
+            outcome.checker_said_done = (outcome.checker_step is not None) if checker_ok else None
+            if self.stop_on == "checker":
+                outcome.success = bool(outcome.checker_step is not None and outcome.checker_truth)
+            else:
+                outcome.success = outcome.truth_step is not None
+            chunk_ms = list(getattr(policy, "chunk_ms", None) or [])
+        outcome.seconds = time.perf_counter() - t0
+        log.info("seed %d: %s after %d steps", seed, "success" if outcome.success else "failure", outcome.steps)
+        return outcome, chunk_ms
+
+
 def evaluate_skill(
     skill: Skill,
     task: str,
@@ -214,6 +332,10 @@ def evaluate_skill(
     hold_steps: int = 10,
     on_episode: Callable[[EpisodeOutcome], None] | None = None,
     on_step: StepProbe | None = None,
+    workers: int = 1,
+    ray: str | None = None,
+    threads: int = 1,
+    loader: Callable[[], Skill] | None = None,
 ) -> EvalResult:
     """Success rate of ``skill`` on ``task`` over ``seeds`` (see the module docstring).
 
@@ -224,92 +346,35 @@ def evaluate_skill(
     The goal counts as reached only once the predicate has held for ``hold_steps`` control steps
     in a row (0.2 s by default): contact predicates flicker, and a finger brushing the cube for one
     step is not a handover.
-    """
-    from hardware.sim.robot import SimRobot, SimulationDiverged
 
+    ``workers > 1`` or ``ray`` spread the seeds over worker processes, each loading its own copy
+    with ``loader`` (a picklable function such as ``functools.partial(load_skill, directory)``);
+    ``on_step``, which would run in the worker, is not allowed then. A seed whose attempt raised,
+    or whose worker died, counts as a failure with the reason in ``EpisodeOutcome.error``.
+    """
     if stop_on not in ("truth", "checker"):
         raise ValueError(f"stop_on must be 'truth' or 'checker', got {stop_on!r}")
-    robot = SimRobot(task, seed=int(seeds[0]), cameras=tuple(cameras), image_size=image_size)
-    subtasks = robot.task.subtasks()
-    names = [s.name for s in subtasks]
-    sub_name = skill.spec.subtask
-    if sub_name is not None and sub_name not in names:
-        raise ValueError(f"task {task!r} has no subtask {sub_name!r}; its subtasks are {names}")
-    idx = names.index(sub_name) if sub_name is not None else 0
-    limit_s = (
-        timeout_s if timeout_s is not None else (subtasks[idx].timeout_s if sub_name else robot.task.max_steps * DT)
-    )
-    limit = int(round(limit_s / DT))
-    result = EvalResult(skill.name, task, sub_name, stop_on)
-    policy = skill.policy
-    chunk_ms = getattr(policy, "chunk_ms", None)
+    parallel = workers > 1 or ray is not None
+    if parallel and on_step is not None:
+        raise ValueError("on_step runs in this process: use workers=1 with it")
+    if parallel and loader is None:
+        raise ValueError("parallel evaluation needs a loader that builds the skill in each worker")
+    source: SkillSource = loader if parallel and loader is not None else skill
+    job = SkillEvalJob(source, task, tuple(cameras), image_size, timeout_s, stop_on, confirm_steps, hold_steps, on_step)
+    result = EvalResult(skill.name, task, skill.spec.subtask, stop_on)
 
-    def truth(o: Observation) -> bool:
-        assert o.sim is not None
-        return bool(subtasks[idx].done(o.sim) if sub_name is not None else robot.task.success(o.sim))
+    def outcome_of(r: SeedResult) -> tuple[EpisodeOutcome, list[float]]:
+        if r.ok:
+            o: tuple[EpisodeOutcome, list[float]] = r.value
+            return o
+        return EpisodeOutcome(r.seed, False, 0, True, error=r.error), []
 
-    try:
-        for seed in seeds:
-            t0 = time.perf_counter()
-            obs = robot.reset(int(seed))
-            prefix_ok = True
-            if sub_name is not None:
-                obs, prefix_ok = run_expert_prefix(robot, obs, idx)
-            outcome = EpisodeOutcome(int(seed), False, 0, prefix_ok)
-            if prefix_ok:
-                policy.reset(NoArgs())
-                checker_ok = True
-                try:
-                    skill.checker.reset(NoArgs())
-                except Exception as exc:  # a checker that cannot even reset is reported, not fatal
-                    log.debug("checker could not reset: %s", exc)
-                    checker_ok = False
-                steps = 0
-                run = 0
-                while steps < limit:
-                    steps += 1
-                    try:
-                        robot.act(policy.act(obs))
-                    except SimulationDiverged as exc:  # the attempt fails; the sweep goes on
-                        log.warning("seed %d: %s", seed, exc)
-                        outcome.diverged = True
-                        break
-                    obs = robot.observe()
-                    holds = truth(obs)
-                    run = run + 1 if holds else 0
-                    if on_step is not None:
-                        on_step(int(seed), obs, holds)
-                    if run >= hold_steps and outcome.truth_step is None:
-                        outcome.truth_step = steps
-                    if checker_ok and outcome.checker_step is None:
-                        try:
-                            if skill.checker.check(obs).done:
-                                outcome.checker_step, outcome.checker_truth = steps, holds
-                        except (RuntimeError, KeyError) as exc:
-                            log.debug("checker could not run: %s", exc)
-                            checker_ok = False
-                    if stop_on == "checker" and outcome.checker_step is not None:
-                        break
-                    if (
-                        stop_on == "truth"
-                        and outcome.truth_step is not None
-                        and steps - outcome.truth_step >= confirm_steps
-                    ):
-                        break
-                outcome.steps = steps
-                outcome.checker_said_done = (outcome.checker_step is not None) if checker_ok else None
-                if stop_on == "checker":
-                    outcome.success = bool(outcome.checker_step is not None and outcome.checker_truth)
-                else:
-                    outcome.success = outcome.truth_step is not None
-                if chunk_ms is not None:
-                    result.chunk_ms.extend(chunk_ms)
-            outcome.seconds = time.perf_counter() - t0
-            result.outcomes.append(outcome)
-            log.info("seed %d: %s after %d steps", seed, "success" if outcome.success else "failure", outcome.steps)
-            if on_episode is not None:
-                on_episode(outcome)
-    finally:
-        policy.close()
-        robot.disconnect()
+    def report(r: SeedResult) -> None:
+        if on_episode is not None:
+            on_episode(outcome_of(r)[0])
+
+    for r in run_sweep(job, seeds, workers=workers, ray=ray, threads=threads, on_result=report):
+        o, ms = outcome_of(r)
+        result.outcomes.append(o)
+        result.chunk_ms.extend(ms)
     return result

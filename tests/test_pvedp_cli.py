@@ -95,3 +95,28 @@ def test_eval_runs_the_expert_prefix_then_the_policy(
     assert result["chunk_ms_median"] > 0
     rc = main(["eval", "--skill", str(skill), "--task", "transfer_cube", "--seeds", "9-3"])
     assert rc == 2
+
+
+def test_eval_of_one_skill_on_two_workers_repeats_the_serial_attempts(
+    trained: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import shutil
+
+    skill = tmp_path / "handover"
+    shutil.copytree(trained, skill)
+    meta = json.loads((skill / "skill.json").read_text())
+    meta.update({"name": "handover_cube", "subtask": "handover_cube", "task": "transfer_cube"})
+    (skill / "skill.json").write_text(json.dumps(meta))
+    runs = []
+    for workers in ("1", "2"):
+        rc = main(
+            ["eval", "--skill", str(skill), "--task", "transfer_cube", "--seeds", "3-4", "--timeout", "0.3"]
+            + ["--stop-on", "truth", "--json", "--workers", workers, "--report", str(tmp_path / f"r{workers}.json")]
+        )
+        assert rc == 0
+        runs.append(json.loads(capsys.readouterr().out.strip().splitlines()[-1]))
+    keys = ("seed", "success", "steps", "prefix_ok", "checker_step", "truth_step", "error")
+    serial, parallel = ([{k: o[k] for k in keys} for o in r["outcomes"]] for r in runs)
+    assert serial == parallel and [o["seed"] for o in parallel] == [3, 4]
+    assert runs[1]["chunk_ms_median"] > 0  # latencies come back from the workers
+    assert json.loads((tmp_path / "r2.json").read_text())["evaluated"] == 2

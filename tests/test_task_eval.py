@@ -33,7 +33,7 @@ def test_eval_whole_task_reports_each_stage(tmp_path: Path, capsys: pytest.Captu
         {"skill": "handover_cube", "policy": "ExpertPolicy", "checker": "PredicateChecker"},
     ]
     assert report.with_suffix(".png").stat().st_size > 0
-    assert "| **whole task** | 2/2 | 100% |" in report.with_suffix(".md").read_text()
+    assert "| **whole task** | | 2/2 | 100% |" in report.with_suffix(".md").read_text()
     assert "right_lift" in capsys.readouterr().out
 
 
@@ -50,4 +50,4 @@ def test_a_stage_after_a_missed_one_never_counts() -> None:
     assert o.stages == {"right_touch": False, "right_lift": False, "left_touch": False, "handover": False}
     summary = summarise("transfer_cube", "sim-experts", outcomes)
     assert summary["stages"][0]["successes"] == 0 and summary["success_rate"] == 0.0
-    assert "| handover | 0/1 | 0% |" in markdown_table(summary)
+    assert "| handover | handover_cube | 0/1 | 0% |" in markdown_table(summary)

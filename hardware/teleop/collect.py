@@ -16,6 +16,7 @@ from pathlib import Path
 
 from hardware.episodes import Compress, EpisodeWriter
 from hardware.interface import CAMERA_NAMES, Action, Observation
+from hardware.sim.sweep import SeedJob, SeedResult, run_sweep
 
 log = logging.getLogger(__name__)
 
@@ -54,6 +55,66 @@ class _Recorder:
             self.writer.mark_subtask_end(self.active)
 
 
+@dataclass
+class CollectJob(SeedJob):
+    """One seeded expert rollout recorded into ``out_dir`` (a sweep job: one simulator per worker).
+
+    Workers share the directory safely: each episode claims its index by creating its temporary
+    file exclusively, so two workers never write the same file."""
+
+    task: str
+    out_dir: str
+    cameras: tuple[str, ...] = CAMERA_NAMES
+    image_size: tuple[int, int] = (480, 640)
+    compress: Compress = "none"
+    max_steps: int | None = None
+
+    def setup(self) -> None:
+        from hardware.sim.robot import SimRobot
+
+        self._robot = SimRobot(
+            self.task, seed=0, cameras=self.cameras, image_size=self.image_size, render=bool(self.cameras)
+        )
+        self._robot.connect()
+
+    def run(self, seed: int) -> tuple[bool, int, str | None]:
+        """(expert succeeded, steps, path of the kept episode or None)."""
+        robot = self._robot
+        robot.reset(seed)
+        writer = EpisodeWriter(
+            self.out_dir,
+            task=self.task,
+            instruction=robot.task.instruction,
+            fps=1.0 / robot.spec.dt,
+            spec=robot.spec,
+            cameras=self.cameras,
+            compress=self.compress,
+            sim=True,
+        )
+        recorder = _Recorder(writer)
+        try:
+            result = robot.rollout_expert(max_steps=self.max_steps, on_step=recorder)
+        except BaseException:
+            writer.discard()
+            raise
+        if result.success and len(writer) > 0:
+            recorder.finish()
+            path = writer.close()
+            log.info("seed %d: success in %d steps -> %s", seed, result.steps, path.name)
+            return True, result.steps, str(path)
+        writer.discard()
+        log.info("seed %d: expert failed after %d steps; episode discarded", seed, result.steps)
+        return False, result.steps, None
+
+    def close(self) -> None:
+        robot = getattr(self, "_robot", None)
+        if robot is not None:
+            robot.disconnect()
+
+    def __getstate__(self) -> dict[str, object]:
+        return {k: v for k, v in self.__dict__.items() if not k.startswith("_")}
+
+
 def collect(
     task: str,
     episodes: int,
@@ -65,53 +126,46 @@ def collect(
     max_attempts: int | None = None,
     max_steps: int | None = None,
     on_episode: EpisodeCallback | None = None,
+    workers: int = 1,
+    ray: str | None = None,
 ) -> CollectSummary:
     """Record ``episodes`` successful expert demonstrations of ``task`` into ``out_dir``.
 
     Seeds ``seed, seed + 1, ...`` are tried until enough succeed or ``max_attempts`` (default
-    2 x episodes + 5) have been made.
+    2 x episodes + 5) have been made. With ``workers > 1`` (or ``ray``) the seeds run side by side
+    into the same directory; the episodes kept are those of the first ``episodes`` successful
+    seeds, as in a serial run (a worker that finished a later seed meanwhile has its surplus
+    episode removed).
     """
-    from hardware.sim.robot import SimRobot
-
     if episodes <= 0:
         raise ValueError(f"episodes must be positive, got {episodes}")
     limit = 2 * episodes + 5 if max_attempts is None else max_attempts
     summary = CollectSummary(task)
-    robot = SimRobot(task, seed=seed, cameras=tuple(cameras), image_size=image_size, render=bool(cameras))
-    instruction = robot.task.instruction
-    with robot:
-        for attempt in range(limit):
-            if len(summary.kept) >= episodes:
-                break
-            s = seed + attempt
-            robot.reset(s)
-            writer = EpisodeWriter(
-                out_dir,
-                task=task,
-                instruction=instruction,
-                fps=1.0 / robot.spec.dt,
-                spec=robot.spec,
-                cameras=tuple(cameras),
-                compress=compress,
-                sim=True,
-            )
-            recorder = _Recorder(writer)
-            try:
-                result = robot.rollout_expert(max_steps=max_steps, on_step=recorder)
-            except BaseException:
-                writer.discard()
-                raise
-            if result.success and len(writer) > 0:
-                recorder.finish()
-                summary.kept.append(writer.close())
-                log.info("seed %d: success in %d steps -> %s", s, result.steps, summary.kept[-1].name)
-            else:
-                writer.discard()
-                summary.failed_seeds.append(s)
-                log.info("seed %d: expert failed after %d steps; episode discarded", s, result.steps)
-            summary.steps.append(result.steps)
-            if on_episode is not None:
-                on_episode(s, result.success, result.steps)
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    job = CollectJob(task, str(out_dir), tuple(cameras), image_size, compress, max_steps)
+
+    def enough(done: list[SeedResult]) -> bool:
+        return sum(1 for r in done if r.ok and r.value[0]) >= episodes
+
+    def report(r: SeedResult) -> None:
+        if on_episode is not None:
+            on_episode(r.seed, bool(r.ok and r.value[0]), int(r.value[1]) if r.ok else 0)
+
+    results = run_sweep(job, range(seed, seed + limit), workers=workers, ray=ray, until=enough, on_result=report)
+    crashed = [r for r in results if not r.ok]
+    for r in results:
+        if r.ok and r.value[0] and len(summary.kept) < episodes:
+            summary.kept.append(Path(r.value[2]))
+        elif r.ok and r.value[0]:  # a later seed finished while the first N were still running
+            Path(r.value[2]).unlink(missing_ok=True)
+            continue
+        else:
+            summary.failed_seeds.append(r.seed)
+        summary.steps.append(int(r.value[1]) if r.ok else 0)
+    if crashed and len(crashed) == len(results):
+        raise RuntimeError(f"every collection attempt failed; the first: seed {crashed[0].seed}: {crashed[0].error}")
+    for r in crashed:
+        log.warning("seed %d could not be collected: %s", r.seed, r.error)
     if len(summary.kept) < episodes:
         log.warning("kept %d of %d episodes after %d attempts", len(summary.kept), episodes, limit)
     return summary

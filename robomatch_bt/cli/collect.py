@@ -11,10 +11,14 @@ import json
 import sys
 from typing import Any
 
+from robomatch_bt.cli._sweep import add_sweep_arguments
+
 EPILOG = """examples:
   robomatch collect --task clean_trash --episodes 5 --out data/clean_trash
   robomatch collect --task transfer_cube --episodes 50 --out data/cube --cameras cam_high --image-size 240x320
   robomatch collect --task clean_trash --episodes 20 --out data/ct --compress jpeg --lerobot data/ct_lerobot
+  robomatch collect --task transfer_cube --episodes 160 --out data/cube --image-size 240x320 --compress jpeg --workers 2
+  robomatch collect --task transfer_cube --episodes 1000 --out /shared/cube --ray auto
 """
 
 
@@ -64,6 +68,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--max-steps", type=int, default=None, help="step limit per rollout (default: the task's)")
     p.add_argument("--lerobot", default=None, metavar="DIR", help="also export the episodes as a LeRobot v3.0 dataset")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    add_sweep_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -71,9 +76,16 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from hardware.interface import CAMERA_NAMES
+    from hardware.sim.sweep import SweepError
     from hardware.sim.tasks import UnknownTaskError, available_task_names
     from hardware.teleop.collect import collect
+    from robomatch_bt.cli._sweep import workers_from
 
+    try:
+        workers = workers_from(args)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     if args.episodes <= 0:
         print(f"--episodes must be positive, got {args.episodes}", file=sys.stderr)
         return 2
@@ -85,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
     tries = {"failed": 0}
 
     def on_episode(seed: int, success: bool, steps: int) -> None:
-        if success:
+        if success and bar.n < args.episodes:
             bar.update(1)
         else:
             tries["failed"] += 1
@@ -103,9 +115,11 @@ def run(args: argparse.Namespace) -> int:
             max_attempts=args.max_attempts,
             max_steps=args.max_steps,
             on_episode=on_episode,
+            workers=workers,
+            ray=args.ray,
         )
-    except UnknownTaskError as exc:
-        print(str(exc), file=sys.stderr)
+    except (UnknownTaskError, SweepError, RuntimeError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
         return 2
     finally:
         bar.close()

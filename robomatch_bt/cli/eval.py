@@ -16,11 +16,15 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from robomatch_bt.cli._sweep import add_sweep_arguments
+
 EPILOG = """examples:
   robomatch eval --skill trained/grasp_cube --task transfer_cube --seeds 100-119
   robomatch eval --skill trained/grasp_cube --task transfer_cube --seeds 100-104 --background --json
   robomatch eval --skills trained --task transfer_cube --seeds 1000-1049 --report docs/results/transfer_cube.json
-  robomatch eval --skills sim-experts --task clean_trash --seeds 0-19
+  robomatch eval --skills sim-experts --task clean_trash --seeds 0-19 --workers 2 --json
+  robomatch eval --skills trained --task transfer_cube --seeds 1000-1049 --report r.json --resume
+  robomatch eval --skills trained --task transfer_cube --seeds 1000-1999 --ray auto --report r.json
 """
 
 
@@ -55,18 +59,31 @@ def register(subparsers: Any) -> None:
         help="end each attempt when the skill's own checker says done (as a tree does) or when the simulator's "
         "predicate holds (default: checker for a skill with a learned checker, else truth)",
     )
-    p.add_argument("--report", default=None, metavar="FILE", help="also write the JSON report to FILE")
+    p.add_argument(
+        "--report",
+        default=None,
+        metavar="FILE",
+        help="also write the JSON report to FILE (rewritten after every seed; whole-task mode adds FILE.md and FILE.png)",
+    )
+    p.add_argument(
+        "--resume", action="store_true", help="skip the seeds already in --report (an interrupted sweep goes on)"
+    )
+    add_sweep_arguments(p)
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=run)
 
 
-def run_task(args: argparse.Namespace, seeds: list[int]) -> int:
+def run_task(args: argparse.Namespace, seeds: list[int], workers: int) -> int:
+    from functools import partial
+
     from tqdm import tqdm
 
+    from hardware.sim.sweep import SweepError
+    from robomatch_bt.cli._sweep import load_resumable, write_json_atomic
     from robomatch_bt.command import cameras_needed, load_library
-    from robomatch_bt.task_eval import evaluate_task, markdown_table, plot_stages, summarise
+    from robomatch_bt.task_eval import TaskOutcome, evaluate_task, markdown_table, plot_stages, summarise
 
-    if args.threads:
+    if args.threads and workers == 1 and args.ray is None:
         import torch
 
         torch.set_num_threads(args.threads)
@@ -75,35 +92,54 @@ def run_task(args: argparse.Namespace, seeds: list[int]) -> int:
     except (FileNotFoundError, ValueError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    done: dict[int, TaskOutcome] = {}
+    if args.resume:
+        try:
+            for d in load_resumable(args.report):
+                if int(d["seed"]) in seeds:
+                    done[int(d["seed"])] = TaskOutcome(**d)
+        except (ValueError, TypeError, KeyError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+    todo = [s for s in seeds if s not in done]
     learned = args.skills != "sim-experts"
-    bar = tqdm(total=len(seeds), desc=f"eval {args.task}", unit="seed", file=sys.stderr)
-    done = {"ok": 0}
+    parallel = workers > 1 or args.ray is not None
+    bar = tqdm(total=len(seeds), initial=len(done), desc=f"eval {args.task}", unit="seed", file=sys.stderr)
+    tally = {"ok": sum(o.success for o in done.values())}
 
-    def tick(o: Any) -> None:
-        done["ok"] += int(o.success)
+    def ordered() -> list[TaskOutcome]:
+        return [done[s] for s in seeds if s in done]
+
+    def tick(o: TaskOutcome) -> None:
+        done[o.seed] = o
+        tally["ok"] += int(o.success)
         bar.update(1)
-        bar.set_postfix(success=f"{done['ok']}/{bar.n}")
+        bar.set_postfix(success=f"{tally['ok']}/{bar.n}")
+        if args.report:  # after every seed, so an interrupted sweep can --resume
+            write_json_atomic(args.report, summarise(args.task, args.skills, ordered()))
 
     try:
-        outcomes = evaluate_task(
-            library,
+        evaluate_task(
+            partial(load_library, args.skills, args.task, sim_checkers=args.sim_checkers) if parallel else library,
             args.task,
-            seeds,
+            todo,
             cameras=cameras_needed(library, ("cam_high",)),
             render=learned,
             on_episode=tick,
-        )
-    except (ValueError, KeyError) as exc:
+            workers=workers,
+            ray=args.ray,
+            threads=args.threads or 1,
+        ) if todo else []
+    except (ValueError, KeyError, SweepError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     finally:
         bar.close()
-    summary = summarise(args.task, args.skills, outcomes)
+    summary = summarise(args.task, args.skills, ordered())
     table = markdown_table(summary)
     if args.report:
         report = Path(args.report)
-        report.parent.mkdir(parents=True, exist_ok=True)
-        report.write_text(json.dumps(summary, indent=1))
+        write_json_atomic(report, summary)
         report.with_suffix(".md").write_text(table)
         plot_stages(summary, report.with_suffix(".png"))
     if args.json:
@@ -112,23 +148,45 @@ def run_task(args: argparse.Namespace, seeds: list[int]) -> int:
         print(table)
         for r in summary["ran"]:
             print(f"  {r['skill']}: policy {r['policy']}, checker {r['checker']}")
+        if args.report:
+            print(
+                f"report: {args.report} (table {Path(args.report).with_suffix('.md')}, plot {Path(args.report).with_suffix('.png')})"
+            )
     return 0
 
 
 def run(args: argparse.Namespace) -> int:
-    from skills.evaluate import evaluate_skill, parse_seeds
-    from skills.pvedp.skill import load_skill
+    from robomatch_bt.cli._sweep import workers_from
+    from skills.evaluate import parse_seeds
 
     try:
         seeds = parse_seeds(args.seeds)
+        workers = workers_from(args)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    if args.resume and not args.report:
+        print("error: --resume needs --report FILE (the report whose seeds are skipped)", file=sys.stderr)
+        return 2
     if args.skills:
-        return run_task(args, seeds)
+        return run_task(args, seeds, workers)
+    return run_skill(args, seeds, workers)
+
+
+def run_skill(args: argparse.Namespace, seeds: list[int], workers: int) -> int:
+    from dataclasses import fields
+    from functools import partial
+
+    from hardware.sim.sweep import SweepError
+    from robomatch_bt.cli._sweep import load_resumable, write_json_atomic
+    from skills.evaluate import EpisodeOutcome, EvalResult, evaluate_skill
+    from skills.pvedp.skill import load_skill
+
+    parallel = workers > 1 or args.ray is not None
     directory = Path(args.skill)
+    threads = args.threads or (1 if parallel else None)
     try:
-        skill = load_skill(directory, background=args.background, num_threads=args.threads)
+        skill = load_skill(directory, background=args.background, num_threads=None if parallel else threads)
     except (ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -142,32 +200,65 @@ def run(args: argparse.Namespace) -> int:
         size = (240, 320)
     policy_cfg: Any = getattr(skill.policy, "cfg", None)
     cams = meta.get("cameras") or (list(policy_cfg.cameras) if policy_cfg is not None else ["cam_high"])
+    stop_on = args.stop_on or ("checker" if meta.get("checker") == "learned" else "truth")
+    names = {f.name for f in fields(EpisodeOutcome)}
+    done: dict[int, EpisodeOutcome] = {}
+    if args.resume:
+        try:
+            for d in load_resumable(args.report):
+                if int(d["seed"]) in seeds:
+                    done[int(d["seed"])] = EpisodeOutcome(**{k: v for k, v in d.items() if k in names})
+        except (ValueError, TypeError, KeyError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+    todo = [s for s in seeds if s not in done]
 
-    def report(o: Any) -> None:
+    def partial_report() -> dict[str, Any]:
+        r = EvalResult(skill.name, args.task, skill.spec.subtask, stop_on, [done[s] for s in seeds if s in done])
+        return r.to_dict()
+
+    def report(o: EpisodeOutcome) -> None:
+        done[o.seed] = o
+        why = f": {o.error}" if o.error else ""
         print(
-            f"seed {o.seed}: {'success' if o.success else 'failure'} ({o.steps} steps, {o.seconds:.1f} s)",
+            f"seed {o.seed}: {'success' if o.success else 'failure'} ({o.steps} steps, {o.seconds:.1f} s){why}",
             file=sys.stderr,
         )
+        if args.report:
+            write_json_atomic(args.report, partial_report())
 
-    stop_on = args.stop_on or ("checker" if meta.get("checker") == "learned" else "truth")
     try:
-        result = evaluate_skill(
-            skill,
-            args.task,
-            seeds,
-            cameras=cams,
-            image_size=size,
-            timeout_s=args.timeout,
-            stop_on=stop_on,
-            on_episode=report,
+        result = (
+            evaluate_skill(
+                skill,
+                args.task,
+                todo,
+                cameras=cams,
+                image_size=size,
+                timeout_s=args.timeout,
+                stop_on=stop_on,
+                on_episode=report,
+                workers=workers,
+                ray=args.ray,
+                threads=threads or 1,
+                loader=partial(load_skill, directory, background=args.background, num_threads=threads),
+            )
+            if todo
+            else EvalResult(skill.name, args.task, skill.spec.subtask, stop_on)
         )
-    except ValueError as exc:
+    except (ValueError, SweepError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    finally:
+        skill.policy.close()
+    chunk_ms = result.chunk_ms
+    for o in result.outcomes:
+        done[o.seed] = o
+    result = EvalResult(skill.name, args.task, skill.spec.subtask, stop_on, [done[s] for s in seeds], chunk_ms)
     d = result.to_dict()
     d["checker_kind"] = meta.get("checker", "sim")
     if args.report:
-        Path(args.report).write_text(json.dumps(d, indent=1))
+        write_json_atomic(args.report, d)
     if args.json:
         print(json.dumps(d))
     else:
@@ -185,4 +276,10 @@ def run(args: argparse.Namespace) -> int:
         )
         if d["prefix_failures"]:
             print(f"expert prefix failed on seeds {d['prefix_failures']} (not counted)")
+        errors = [o for o in result.outcomes if o.error]
+        if errors:
+            print(
+                f"{len(errors)} seeds could not run (counted as failures): "
+                + ", ".join(f"{o.seed} ({o.error})" for o in errors)
+            )
     return 0

@@ -26,6 +26,8 @@ class Stage:
 
     name: str
     predicate: Callable[[SimState], bool]
+    subtask: str | None = None
+    """The subtask whose goal this stage marks, where there is one (shown beside the stage)."""
 
 
 @dataclass(frozen=True)

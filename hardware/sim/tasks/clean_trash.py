@@ -116,10 +116,10 @@ class CleanTrash(Task):
 
     def stages(self) -> list[Stage]:
         return [
-            Stage("Grasp", grasp_done),
-            Stage("Move", move_done),
-            Stage("Throw", in_bin),
-            Stage("Back", back_done),
+            Stage("Grasp", grasp_done, "grasp_trash"),
+            Stage("Move", move_done, "move_to_bin"),
+            Stage("Throw", in_bin, "throw_trash"),
+            Stage("Back", back_done, "return_to_start"),
         ]
 
     def subtasks(self) -> list[Subtask]:

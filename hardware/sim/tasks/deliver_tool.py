@@ -206,12 +206,12 @@ class DeliverTool(Task):
 
     def stages(self) -> list[Stage]:
         return [
-            Stage("Move", at_tool_table),
-            Stage("Grasp (screw)", screw_grasped),
-            Stage("Grasp (pouch)", pouch_grasped),
-            Stage("Move (workbench)", at_workbench),
-            Stage("Put", tools_put),
-            Stage("Back", back_done),
+            Stage("Move", at_tool_table, "move_to_tool_table"),
+            Stage("Grasp (screw)", screw_grasped, "grasp_screw"),
+            Stage("Grasp (pouch)", pouch_grasped, "grasp_pouch"),
+            Stage("Move (workbench)", at_workbench, "move_to_workbench"),
+            Stage("Put", tools_put, "put_tools"),
+            Stage("Back", back_done, "return_to_start"),
         ]
 
     def subtasks(self) -> list[Subtask]:

@@ -278,8 +278,8 @@ class Insertion(Task):
     def stages(self) -> list[Stage]:
         return [
             Stage("touch_both", touch_both),
-            Stage("lift_both", lift_both),
-            Stage("peg_in_socket", peg_in_socket),
+            Stage("lift_both", lift_both, "grasp_peg_and_socket"),
+            Stage("peg_in_socket", peg_in_socket, "insert_peg"),
             Stage("pin_touched", pin_touched),
         ]
 

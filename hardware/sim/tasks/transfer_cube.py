@@ -204,9 +204,9 @@ class TransferCube(Task):
     def stages(self) -> list[Stage]:
         return [
             Stage("right_touch", right_touch),
-            Stage("right_lift", right_lift),
+            Stage("right_lift", right_lift, "grasp_cube"),
             Stage("left_touch", left_touch),
-            Stage("handover", handover),
+            Stage("handover", handover, "handover_cube"),
         ]
 
     def subtasks(self) -> list[Subtask]:

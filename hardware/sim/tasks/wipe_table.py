@@ -154,9 +154,9 @@ class WipeTable(Task):
 
     def stages(self) -> list[Stage]:
         return [
-            Stage("grasp_sponge", sponge_grasped),
-            Stage("wipe_patch", patch_clean),
-            Stage("place_sponge", sponge_home),
+            Stage("grasp_sponge", sponge_grasped, "grasp_sponge"),
+            Stage("wipe_patch", patch_clean, "wipe_patch"),
+            Stage("place_sponge", sponge_home, "place_sponge"),
         ]
 
     def success(self, state: SimState) -> bool:
