@@ -25,10 +25,14 @@ def _per_seed(summary: dict) -> list[tuple]:
 
 
 def test_two_workers_give_the_serial_per_seed_outcomes_and_a_per_stage_table(
-    capsys: pytest.CaptureFixture[str],
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    monkeypatch.chdir(tmp_path)
     serial = _eval(capsys, "--seeds", "0-3", "--workers", "1")
     parallel = _eval(capsys, "--seeds", "0-3", "--workers", "2")
+    # without --report the table and the plot land in runs/eval/
+    assert (tmp_path / "runs/eval/clean_trash-sim-experts.png").stat().st_size > 0
+    assert "| Back | return_to_start | 4/4 | 100% |" in (tmp_path / "runs/eval/clean_trash-sim-experts.md").read_text()
     assert _per_seed(parallel) == _per_seed(serial)
     assert [o["seed"] for o in parallel["outcomes"]] == [0, 1, 2, 3]
     assert [(s["stage"], s["subtask"]) for s in parallel["stages"]] == [
@@ -88,7 +92,10 @@ def test_collect_with_two_workers_writes_distinct_readable_episodes(
 
 
 @pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray is not installed (pip install ray)")
-def test_a_local_ray_cluster_gives_the_same_outcomes(capsys: pytest.CaptureFixture[str]) -> None:
+def test_a_local_ray_cluster_gives_the_same_outcomes(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)
     serial = _eval(capsys, "--seeds", "0-1", "--workers", "1")
     on_ray = _eval(capsys, "--seeds", "0-1", "--workers", "2", "--ray", "local")
     assert _per_seed(on_ray) == _per_seed(serial)

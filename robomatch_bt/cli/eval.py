@@ -63,7 +63,8 @@ def register(subparsers: Any) -> None:
         "--report",
         default=None,
         metavar="FILE",
-        help="also write the JSON report to FILE (rewritten after every seed; whole-task mode adds FILE.md and FILE.png)",
+        help="also write the JSON report to FILE, rewritten after every seed; whole-task mode adds FILE.md (table) "
+        "and FILE.png (plot) and writes them to runs/eval/TASK-SKILLS.json by default",
     )
     p.add_argument(
         "--resume", action="store_true", help="skip the seeds already in --report (an interrupted sweep goes on)"
@@ -115,8 +116,8 @@ def run_task(args: argparse.Namespace, seeds: list[int], workers: int) -> int:
         tally["ok"] += int(o.success)
         bar.update(1)
         bar.set_postfix(success=f"{tally['ok']}/{bar.n}")
-        if args.report:  # after every seed, so an interrupted sweep can --resume
-            write_json_atomic(args.report, summarise(args.task, args.skills, ordered()))
+        # after every seed, so an interrupted sweep can --resume
+        write_json_atomic(args.report, summarise(args.task, args.skills, ordered()))
 
     try:
         evaluate_task(
@@ -137,21 +138,19 @@ def run_task(args: argparse.Namespace, seeds: list[int], workers: int) -> int:
         bar.close()
     summary = summarise(args.task, args.skills, ordered())
     table = markdown_table(summary)
-    if args.report:
-        report = Path(args.report)
-        write_json_atomic(report, summary)
-        report.with_suffix(".md").write_text(table)
-        plot_stages(summary, report.with_suffix(".png"))
+    report = Path(args.report)
+    write_json_atomic(report, summary)
+    report.with_suffix(".md").write_text(table)
+    plot_stages(summary, report.with_suffix(".png"))
+    where = f"report: {report} (table {report.with_suffix('.md')}, plot {report.with_suffix('.png')})"
     if args.json:
         print(json.dumps(summary))
+        print(where, file=sys.stderr)
     else:
         print(table)
         for r in summary["ran"]:
             print(f"  {r['skill']}: policy {r['policy']}, checker {r['checker']}")
-        if args.report:
-            print(
-                f"report: {args.report} (table {Path(args.report).with_suffix('.md')}, plot {Path(args.report).with_suffix('.png')})"
-            )
+        print(where)
     return 0
 
 
@@ -169,6 +168,9 @@ def run(args: argparse.Namespace) -> int:
         print("error: --resume needs --report FILE (the report whose seeds are skipped)", file=sys.stderr)
         return 2
     if args.skills:
+        if args.report is None:  # whole-task mode always leaves its table and plot behind
+            label = Path(args.skills).name if args.skills != "sim-experts" else "sim-experts"
+            args.report = str(Path("runs") / "eval" / f"{args.task}-{label}.json")
         return run_task(args, seeds, workers)
     return run_skill(args, seeds, workers)
 
