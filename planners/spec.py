@@ -38,7 +38,9 @@ class SkillNodeSpec(_Node):
     type: Literal["skill"] = "skill"
     name: str = Field(description="A skill name from the library.")
     args: dict[str, Any] = Field(default_factory=dict, description="Arguments of the skill.")
-    timeout_s: float | None = Field(default=None, gt=0, description="Overrides the skill's timeout.")
+    timeout_s: float | None = Field(
+        default=None, gt=0, allow_inf_nan=False, description="Overrides the skill's timeout (finite seconds)."
+    )
 
 
 class SequenceSpec(_Node):
@@ -92,18 +94,71 @@ _ADAPTER: TypeAdapter[Any] = TypeAdapter(TreeSpec)
 AnyNode = SkillNodeSpec | SequenceSpec | FallbackSpec | ParallelSpec | RetrySpec | ConditionSpec
 
 
+def _no_duplicate_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    seen: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in seen:
+            raise TreeSpecError([f"duplicate key {key!r} in one JSON object (which one is meant?)"])
+        seen[key] = value
+    return seen
+
+
+def _no_special_numbers(name: str) -> float:
+    raise TreeSpecError([f"{name} is not a number JSON allows (use a finite value)"])
+
+
+def _depth(raw: Any) -> int:
+    """Nesting depth of JSON containers, without recursion (a hostile file cannot overflow it)."""
+    deepest, stack = 0, [(raw, 1)]
+    while stack:
+        item, d = stack.pop()
+        if isinstance(item, dict):
+            deepest = max(deepest, d)
+            stack.extend((v, d + 1) for v in item.values())
+        elif isinstance(item, list):
+            deepest = max(deepest, d)
+            stack.extend((v, d + 1) for v in item)
+    return deepest
+
+
+MAX_JSON_DEPTH = 4 * MAX_DEPTH + 8
+"""Containers a tree of ``MAX_DEPTH`` levels needs at most (a node, its children list, args)."""
+
+
 def tree_from_json(text: str | bytes) -> AnyNode:
-    """Parse a tree from JSON text; raise ``TreeSpecError`` naming every schema problem."""
+    """Parse a tree from JSON text; raise ``TreeSpecError`` naming every problem.
+
+    Refused with a one-line reason: bytes that are not UTF-8, invalid JSON, duplicate keys,
+    NaN / Infinity, nesting deeper than any valid tree, and an unknown file format version."""
+    if isinstance(text, bytes | bytearray):
+        try:
+            text = bytes(text).decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise TreeSpecError([f"not UTF-8 text: byte 0x{exc.object[exc.start]:02x} at offset {exc.start}"]) from None
     try:
-        raw = json.loads(text)
+        raw = json.loads(text, object_pairs_hook=_no_duplicate_keys, parse_constant=_no_special_numbers)
     except json.JSONDecodeError as exc:
         raise TreeSpecError([f"not valid JSON: {exc}"]) from exc
+    except RecursionError:
+        raise TreeSpecError([f"nested too deeply (a tree has at most {MAX_DEPTH} levels)"]) from None
     return tree_from_dict(raw)
 
 
 def tree_from_dict(raw: Any) -> AnyNode:
+    depth = _depth(raw)
+    if depth > MAX_JSON_DEPTH:
+        raise TreeSpecError([f"nested {depth} levels deep; a tree has at most {MAX_DEPTH} levels"])
     if isinstance(raw, dict) and "tree" in raw and "type" not in raw:
-        raw = raw["tree"]  # accept {"version": 1, "tree": {...}} files too
+        # a tree file: {"version": 1, "tree": {...}}
+        extra = sorted(set(raw) - {"version", "tree", "instruction", "reasoning"})
+        if extra:
+            raise TreeSpecError([f"unknown key(s) {extra} in the tree file (expected version and tree)"])
+        version = raw.get("version", TREE_FORMAT_VERSION)
+        if version != TREE_FORMAT_VERSION:
+            raise TreeSpecError(
+                [f"tree file format version {version!r}; this library reads version {TREE_FORMAT_VERSION}"]
+            )
+        raw = raw["tree"]
     try:
         node: AnyNode = _ADAPTER.validate_python(raw)
     except ValidationError as exc:

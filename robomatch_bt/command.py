@@ -43,6 +43,10 @@ class CommandResult:
     def status(self) -> str:
         return self.run.status
 
+    def exit_code(self) -> int:
+        """The command's exit status: 0 success, 1 failure, 130 SIGINT, 143 SIGTERM."""
+        return self.run.exit_code()
+
     def summary(self) -> dict[str, Any]:
         """The JSON object ``robomatch run --json`` prints."""
         run = self.run.summary()

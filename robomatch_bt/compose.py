@@ -37,6 +37,7 @@ from planners.spec import (
     validate,
 )
 from robomatch_bt.nodes import ConditionNode, FreeArgs, SkillNode
+from robomatch_bt.retry import Retry
 from skills.base import Skill, SuccessChecker
 from skills.library import SkillLibrary
 
@@ -88,10 +89,10 @@ def load_tree(path: str | Path) -> AnyNode:
     """Read a tree JSON file (a bare tree or ``{"version": 1, "tree": {...}}``)."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        data = p.read_bytes()  # decoded by tree_from_json, which names a bad byte instead of raising
     except OSError as exc:
-        raise TreeSpecError([f"cannot read tree file {p}: {exc}"]) from exc
-    return tree_from_json(text)
+        raise TreeSpecError([f"cannot read tree file {p}: {exc.strerror or exc}"]) from exc
+    return tree_from_json(data)
 
 
 def _condition_args(spec: ConditionSpec, library: SkillLibrary, path: str) -> BaseModel:
@@ -170,5 +171,5 @@ def _build(spec: AnyNode, owners: _Owners, path: str) -> py_trees.behaviour.Beha
         return py_trees.composites.Parallel(spec.label or f"parallel({spec.policy})", policy=policy, children=kids)
     if isinstance(spec, RetrySpec):
         child = _build(spec.child, owners, f"{path}/child")
-        return py_trees.decorators.Retry(spec.label or f"retry(x{spec.attempts})", child, num_failures=spec.attempts)
+        return Retry(spec.label or f"retry(x{spec.attempts})", child, num_failures=spec.attempts)
     raise TypeError(f"at {path}: not a tree node: {type(spec).__name__}")

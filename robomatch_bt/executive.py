@@ -29,6 +29,7 @@ from robomatch_bt.compose import build
 from robomatch_bt.context import SubtaskRecord, TickContext, assign_paths
 from robomatch_bt.nodes import SkillNode
 from robomatch_bt.safety import SafetyFilter
+from robomatch_bt.stall_guard import StallGuard
 from robomatch_bt.transitions import Listener, TransitionEvent, TransitionLog
 from skills.library import SkillLibrary
 
@@ -104,11 +105,19 @@ class RunResult(BaseModel):
     missed_deadlines: int = 0
     """Real-time mode: control steps that overran the period."""
     safety_clamped_steps: int = 0
+    interrupted_by: str | None = None
+    """For an INTERRUPTED run: the signal, "SIGINT" (Ctrl-C) or "SIGTERM"."""
     transitions: list[TransitionEvent] = Field(default_factory=list, exclude=True)
 
     def summary(self) -> dict[str, Any]:
         """The JSON the CLI prints."""
         return self.model_dump(mode="json")
+
+    def exit_code(self) -> int:
+        """0 success, 1 failure, 130 interrupted by SIGINT, 143 by SIGTERM (the shell's 128 + N)."""
+        if self.status == "INTERRUPTED":
+            return 143 if self.interrupted_by == "SIGTERM" else 130
+        return 0 if self.status == "SUCCESS" else 1
 
 
 class _Watch:
@@ -187,12 +196,17 @@ class Executive:
         root: py_trees.behaviour.Behaviour | None = None
         status, reason = "FAILURE", ""
         clamped_before = self.safety.clamped_steps
+        watch = _Watch()
+        guard = StallGuard(self._safe_stop, self.watchdog_s) if self.watchdog_s and not self.lockstep else None
         try:
             root = build(tree, self.library)
-            status, reason, root = self._loop(root, spec, ctx, instruction, max_seconds, tick_s, result)
-        except KeyboardInterrupt:
-            status, reason = "INTERRUPTED", "interrupted (KeyboardInterrupt)"
-            log.warning("run %s interrupted; stopping the robot", run_id)
+            if guard is not None:
+                guard.start()
+            status, reason, root = self._loop(root, spec, ctx, instruction, max_seconds, tick_s, result, watch, guard)
+        except KeyboardInterrupt as exc:
+            result.interrupted_by = getattr(exc, "signal_name", "SIGINT")
+            status, reason = "INTERRUPTED", f"interrupted by {result.interrupted_by}"
+            log.warning("run %s interrupted by %s; stopping the robot", run_id, result.interrupted_by)
         except WatchdogTrip as exc:
             status, reason = "FAILURE", f"watchdog: {exc}"
             log.error("run %s: %s; robot stopped", run_id, reason)
@@ -202,14 +216,18 @@ class Executive:
             status, reason = "FAILURE", f"{type(exc).__name__}: {exc}"
             log.exception("run %s failed with an exception; robot stopped", run_id)
         finally:
+            if guard is not None:
+                guard.close()
+            self._safe_stop()
             running = ctx.root if ctx.root is not None else root
             if running is not None and running.status is Status.RUNNING:
                 ctx.stop_reason = f"run ended: {reason or 'interrupted'}"
                 try:
                     running.stop(Status.INVALID)
+                    # composites report by status change: give each one its final event too
+                    self._report_changes(ctx, watch, f"run ended: {reason or 'interrupted'}")
                 except Exception:
                     log.exception("stopping the tree raised")
-            self._safe_stop()
             for listener in self.listeners:
                 tlog.remove_listener(listener)
             self._finish_log(tlog, own_log)
@@ -268,10 +286,11 @@ class Executive:
         max_seconds: float | None,
         tick_s: list[float],
         result: RunResult,
+        watch: _Watch,
+        guard: StallGuard | None,
     ) -> tuple[str, str, py_trees.behaviour.Behaviour]:
         robot = self.robot
         safety = self.safety
-        watch = _Watch()
         self._bind(root, ctx, watch)
         current_spec = spec
         wd = self.watchdog_s
@@ -287,6 +306,8 @@ class Executive:
         tree_start_tick = 0
         while True:
             t0 = perf()
+            if guard is not None:
+                guard.kick()
             obs = robot.observe()
             observe_s = perf() - t0
             now = ctx.tick * dt if lockstep else ctx.wall_time()
@@ -335,7 +356,12 @@ class Executive:
                         observation=obs,
                         tree_start_tick=tree_start_tick,
                     )
-                    new_tree = self.replan(fc)
+                    if guard is not None:  # planning takes seconds: hold the robot, not the guard
+                        self._safe_stop()
+                        with guard.paused():
+                            new_tree = self.replan(fc)
+                    else:
+                        new_tree = self.replan(fc)
                     replans += 1
                     result.replans = replans
                     log.info("replan %d/%d after %s: %s", replans, self.max_replans, reason, new_tree is not None)
@@ -349,6 +375,8 @@ class Executive:
                 continue
             self._merge(ctx, target, cmd)
             action = safety.filter_vector(cmd)
+            if guard is not None and guard.tripped is not None:
+                raise WatchdogTrip(guard.tripped)  # the guard stopped the robot: never command it again
             robot.act(action)
             target = action.qpos
             ctx.tick += 1
@@ -366,16 +394,25 @@ class Executive:
 
     def _tick(self, root: py_trees.behaviour.Behaviour, ctx: TickContext, watch: _Watch) -> None:
         _drain(root.tick())
+        self._report_changes(ctx, watch)
+
+    def _report_changes(self, ctx: TickContext, watch: _Watch, reason: str | None = None) -> None:
         last = watch.last
         for k, node in enumerate(watch.nodes):
             cur = node.status
             prev = last[k]
             if cur is not prev:
                 last[k] = cur
-                self._report(node, prev, cur, ctx, watch)
+                self._report(node, prev, cur, ctx, watch, reason)
 
     def _report(
-        self, node: py_trees.behaviour.Behaviour, prev: Status, cur: Status, ctx: TickContext, watch: _Watch
+        self,
+        node: py_trees.behaviour.Behaviour,
+        prev: Status,
+        cur: Status,
+        ctx: TickContext,
+        watch: _Watch,
+        reason: str | None = None,
     ) -> None:
         i = id(node)
         now = ctx.now()
@@ -387,7 +424,7 @@ class Executive:
             duration = now - start if start is not None else None
         if cur is Status.INVALID and prev is not Status.RUNNING:
             return  # reset of a finished node: nothing to report
-        ctx.transition(node, prev, cur, reason=node.feedback_message, duration_s=duration)
+        ctx.transition(node, prev, cur, reason=reason or node.feedback_message, duration_s=duration)
 
     def _merge(self, ctx: TickContext, target: FloatArray, cmd: FloatArray) -> None:
         """Write into ``cmd`` (16,) one command from the actions the running skills posted this tick.

@@ -38,10 +38,29 @@ def _arms_for(skill: Skill, args: BaseModel) -> str:
 
 
 def _as_action(out: Any) -> Action:
+    """The policy's output as a validated ``Action``; ``ActionError`` saying what was wrong.
+
+    An ``Action`` is validated again here: its arrays are numpy arrays a policy can still write
+    NaN into after construction. Anything else must be a 16-vector of numbers."""
     if isinstance(out, Action):
-        return out
-    arr = np.asarray(out, dtype=np.float64)
+        return Action(np.array(out.qpos, dtype=np.float64), np.array(out.base_vel, dtype=np.float64))
+    if isinstance(out, (str, bytes, dict)) or not hasattr(out, "__len__"):
+        raise ActionError(f"a policy must return an Action or a 16-vector, got {type(out).__name__}")
+    try:
+        arr = np.asarray(out, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ActionError(f"a policy must return an Action or a 16-vector of numbers: {exc}") from None
     return Action.from_vector(arr)
+
+
+def _as_check(out: Any, owner: str) -> Check:
+    """A checker's verdict, refused (``TypeError``) when it is not a ``Check``."""
+    if not isinstance(out, Check):
+        raise TypeError(
+            f"checker of {owner!r} returned {type(out).__name__} {out!r:.40}, not a Check; "
+            "return Check(done=..., score=..., reason=...)"
+        )
+    return out
 
 
 class SkillNode(py_trees.behaviour.Behaviour):
@@ -144,7 +163,9 @@ class SkillNode(py_trees.behaviour.Behaviour):
         if obs is None:
             return self._fail("no observation in the tick context")
         try:
-            check = self.skill.checker.check(obs)
+            check = _as_check(self.skill.checker.check(obs), self.skill.name)
+        except TypeError as exc:
+            return self._fail(str(exc))
         except Exception as exc:
             return self._fail(f"checker of {self.skill.name!r} raised {type(exc).__name__}: {exc}")
         if check.done:
@@ -270,9 +291,11 @@ class ConditionNode(py_trees.behaviour.Behaviour):
             status, reason = Status.FAILURE, "no observation in the tick context"
         else:
             try:
-                check = self.checker.check(ctx.obs)
+                check = _as_check(self.checker.check(ctx.obs), self.checker_name)
                 status = Status.SUCCESS if check.done else Status.FAILURE
                 reason = check.reason
+            except TypeError as exc:
+                check, status, reason = None, Status.FAILURE, str(exc)
             except Exception as exc:
                 status, reason = Status.FAILURE, f"checker {self.checker_name!r} raised {type(exc).__name__}: {exc}"
         self.feedback_message = reason

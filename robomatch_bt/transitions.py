@@ -17,7 +17,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any, Literal
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 log = logging.getLogger(__name__)
 
@@ -26,32 +26,60 @@ TRANSITION_FORMAT_VERSION = 1
 Listener = Callable[["TransitionEvent"], None]
 
 
+_NUMBERS = ConfigDict(ser_json_inf_nan="strings")
+"""NaN and infinities are written as "NaN" / "Infinity" strings (JSON has no such numbers) and read
+back as floats: a NaN score or joint reading survives the round trip."""
+
+
+def _null_as_nan(value: Any) -> Any:
+    """Logs written before NaN was kept hold null where a number was NaN: read it as NaN."""
+    if value is None:
+        return float("nan")
+    if isinstance(value, list):
+        return [_null_as_nan(v) for v in value]
+    return value
+
+
 class CheckRecord(BaseModel):
     """A checker verdict as logged."""
+
+    model_config = _NUMBERS
 
     done: bool
     score: float = 0.0
     reason: str = ""
 
+    _score = field_validator("score", mode="before")(_null_as_nan)
+
 
 class StateRecord(BaseModel):
     """The state s_t at a subtask boundary (the paper's step-wise saving)."""
+
+    model_config = _NUMBERS
 
     t: float
     qpos: list[float]
     ee_quat: list[list[float]]
     base_pose: list[float]
 
+    _numbers = field_validator("t", "qpos", "ee_quat", "base_pose", mode="before")(_null_as_nan)
+
 
 class ActionRecord(BaseModel):
     """The action a_t at a subtask boundary: the last command the skill produced."""
 
+    model_config = _NUMBERS
+
     qpos: list[float]
     base_vel: list[float]
+
+    _numbers = field_validator("qpos", "base_vel", mode="before")(_null_as_nan)
 
 
 class TransitionEvent(BaseModel):
     """One status change of one tree node."""
+
+    model_config = _NUMBERS
 
     version: int = TRANSITION_FORMAT_VERSION
     run_id: str

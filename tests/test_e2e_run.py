@@ -115,7 +115,9 @@ def test_sigint_to_the_cli_process_leaves_complete_logs(tmp_path: Path) -> None:
     logs = tmp_path / "logs"
     cmd = [sys.executable, "-m", "robomatch_bt", "run", "clean up the trash", "--task", "clean_trash"]
     cmd += ["--rerun", str(rrd), "--log-dir", str(logs), "--json"]
-    proc = subprocess.Popen(cmd, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # a background job (CI, nohup) starts with SIGINT ignored; a terminal gives the default
+    restore = lambda: signal.signal(signal.SIGINT, signal.SIG_DFL)  # noqa: E731
+    proc = subprocess.Popen(cmd, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=restore)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:  # wait until the run is under way
         files = list(logs.glob("*.jsonl"))

@@ -92,7 +92,8 @@ def test_watchdog_trips_on_slow_observe_in_real_time() -> None:
     robot = FakeRobot(observe_delay_s=0.06)
     ex = Executive(robot, SkillLibrary([make_skill("s")]), lockstep=False, watchdog_s=0.04)
     res = ex.run(skill("s"))
-    assert res.status == "FAILURE" and "observe() took" in res.reason and robot.stop_calls == 1
+    # stopped on the way out (and, load permitting, by the stall guard while observe() hung)
+    assert res.status == "FAILURE" and "observe() took" in res.reason and robot.stop_calls >= 1
 
 
 def test_real_time_mode_paces_and_counts_missed_deadlines() -> None:

@@ -14,6 +14,7 @@ from planners.spec import MAX_DEPTH, TreeSpecError, tree_from_json, tree_to_json
 from robomatch_bt.compose import build, condition, fallback, load_tree, parallel, retry, sequence, skill
 from robomatch_bt.executive import Executive
 from robomatch_bt.nodes import ConditionNode, SkillNode
+from robomatch_bt.retry import Retry
 from robomatch_bt.testing import FakeRobot, make_skill
 from skills.library import SkillLibrary
 
@@ -59,7 +60,7 @@ def test_builders_round_trip_through_json_and_build_the_right_behaviours() -> No
     assert isinstance(sel, py_trees.composites.Selector)
     assert isinstance(sel.children[0], ConditionNode)
     rt = sel.children[1]
-    assert isinstance(rt, py_trees.decorators.Retry) and rt.num_failures == 3
+    assert isinstance(rt, Retry) and rt.num_failures == 3
     leaf = rt.decorated
     assert isinstance(leaf, SkillNode) and leaf.args_dict == {"arm": "right", "force": 1.0} and leaf.arms == "right"
     par = root.children[1]

@@ -150,8 +150,10 @@ def _worker_main(conn: Connection, job: SeedJob, threads: int) -> None:
     """A worker process: set up once, then answer seeds until told to stop (``None``)."""
     import signal
 
-    # The parent owns Ctrl-C: it stops the sweep and then the workers.
+    # The parent owns Ctrl-C: it stops the sweep and then the workers. SIGTERM (the parent
+    # stopping us) unwinds through the job's own clean-up (a half-written episode is discarded).
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     # Read by torch and OpenMP when the job first imports them (importing torch here would cost
     # every worker a second and a half even for jobs that never use it).
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
@@ -297,6 +299,7 @@ def _run_processes(
                 w.process.terminate()
         for w in workers:
             w.process.join(5)
+            log.debug("worker %d exited with %s", w.process.pid, w.process.exitcode)
             if w.process.is_alive():  # pragma: no cover - a worker ignoring SIGTERM
                 w.process.kill()
                 w.process.join()

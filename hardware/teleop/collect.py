@@ -81,27 +81,29 @@ class CollectJob(SeedJob):
         """(expert succeeded, steps, path of the kept episode or None)."""
         robot = self._robot
         robot.reset(seed)
-        writer = EpisodeWriter(
-            self.out_dir,
-            task=self.task,
-            instruction=robot.task.instruction,
-            fps=1.0 / robot.spec.dt,
-            spec=robot.spec,
-            cameras=self.cameras,
-            compress=self.compress,
-            sim=True,
-        )
-        recorder = _Recorder(writer)
-        try:
+        writer: EpisodeWriter | None = None
+        try:  # an interrupt (SIGTERM from the sweep) anywhere in here drops the half episode
+            writer = EpisodeWriter(
+                self.out_dir,
+                task=self.task,
+                instruction=robot.task.instruction,
+                fps=1.0 / robot.spec.dt,
+                spec=robot.spec,
+                cameras=self.cameras,
+                compress=self.compress,
+                sim=True,
+            )
+            recorder = _Recorder(writer)
             result = robot.rollout_expert(max_steps=self.max_steps, on_step=recorder)
+            if result.success and len(writer) > 0:
+                recorder.finish()
+                path = writer.close()
+                log.info("seed %d: success in %d steps -> %s", seed, result.steps, path.name)
+                return True, result.steps, str(path)
         except BaseException:
-            writer.discard()
+            if writer is not None and not writer.path.exists():
+                writer.discard()
             raise
-        if result.success and len(writer) > 0:
-            recorder.finish()
-            path = writer.close()
-            log.info("seed %d: success in %d steps -> %s", seed, result.steps, path.name)
-            return True, result.steps, str(path)
         writer.discard()
         log.info("seed %d: expert failed after %d steps; episode discarded", seed, result.steps)
         return False, result.steps, None

@@ -44,11 +44,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     if func is None:
         parser.print_help()
         return 2
+    from robomatch_bt.cli._signals import exit_code, interrupt_on_sigterm, signal_name
+
     try:
-        code: int = func(args)
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+        with interrupt_on_sigterm():  # SIGTERM unwinds like Ctrl-C: robots stopped, logs closed
+            code: int = func(args)
+    except KeyboardInterrupt as exc:
+        print(f"interrupted by {signal_name(exc)}", file=sys.stderr)
+        return exit_code(exc)
     return code
 
 

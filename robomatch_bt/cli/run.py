@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
 from pathlib import Path
 from typing import Any
@@ -151,8 +150,6 @@ def run_cli(args: argparse.Namespace) -> int:
     max_seconds = args.max_seconds
     if max_seconds is None and task is not None:
         max_seconds = 2.0 * robot.task.max_steps * robot.spec.dt
-    # SIGTERM behaves like Ctrl-C: the executive stops the robot and the logs are completed.
-    previous = signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:
         with driven:
             result = run_command(
@@ -170,7 +167,6 @@ def run_cli(args: argparse.Namespace) -> int:
         print(f"planning failed: {exc}", file=sys.stderr)
         return 1
     finally:
-        signal.signal(signal.SIGTERM, previous)
         if sink is not None:
             sink.close()
     summary = result.summary()
@@ -185,7 +181,7 @@ def run_cli(args: argparse.Namespace) -> int:
         print(json.dumps(summary))
     else:
         _print_report(summary)
-    return {"SUCCESS": 0, "FAILURE": 1, "INTERRUPTED": 130}.get(result.status, 1)
+    return result.exit_code()
 
 
 def _print_report(s: dict[str, Any]) -> None:

@@ -73,7 +73,7 @@ def _run(args: argparse.Namespace) -> int:
         ensure_gl_backend()
     from hardware.sim.robot import SimRobot
     from hardware.sim.tasks import TaskUnavailableError, UnknownTaskError
-    from planners.spec import TreeSpecError
+    from planners.spec import TreeSpecError, validate
     from robomatch_bt.command import cameras_needed, load_library
     from robomatch_bt.compose import load_tree
     from robomatch_bt.executive import Executive
@@ -82,8 +82,10 @@ def _run(args: argparse.Namespace) -> int:
         tree = load_tree(args.file)
         # learned skills load before the robot: their cameras decide what it renders
         library = load_library(args.skills, args.task, sim_checkers=args.sim_checkers)
+        # every problem against the library is found before a robot or a log file exists
+        validate(tree, library)
     except TreeSpecError as exc:
-        print(f"{args.file}: {exc}", file=sys.stderr)
+        print(f"{args.file}: invalid tree: {'; '.join(exc.problems)}", file=sys.stderr)
         return 1
     except (UnknownTaskError, TaskUnavailableError, FileNotFoundError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -101,7 +103,7 @@ def _run(args: argparse.Namespace) -> int:
             ex = Executive(recorder or robot, library, dt=robot.spec.dt, lockstep=True, log_dir=args.log_dir)
             result = ex.run(tree, instruction=robot.task.instruction, max_seconds=max_seconds)
     except TreeSpecError as exc:
-        print(f"{args.file}: {exc}", file=sys.stderr)
+        print(f"{args.file}: invalid tree: {'; '.join(exc.problems)}", file=sys.stderr)
         return 1
     finally:
         if recorder is not None:
@@ -119,4 +121,4 @@ def _run(args: argparse.Namespace) -> int:
         print(f"  transitions: {result.transitions_file}")
         if video is not None:
             print(f"  video: {video}")
-    return {"SUCCESS": 0, "FAILURE": 1, "INTERRUPTED": 130}[result.status]
+    return result.exit_code()
