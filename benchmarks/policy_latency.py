@@ -9,7 +9,7 @@ control step for the whole chunk; with the background thread the next chunk is c
 Every chunk encodes fresh frames (as on a robot: each frame is encoded exactly once) for all
 cameras and observation steps. Weights are random: latency does not depend on their values.
 
-    .venv/bin/python benchmarks/policy_latency.py [--presets paper,cpu-small] [--threads 2] [--repeats 5] [--compile] [--json]
+    .venv/bin/python benchmarks/policy_latency.py [--presets paper,cpu-small] [--backends eager,openvino] [--threads 2] [--json]
 
 A preset name with ``:dp`` (``paper:dp``) is that preset with FE-EMA and the quaternions off:
 plain Diffusion Policy from the same code, the exact match for LeRobot's policy. LeRobot's
@@ -75,18 +75,17 @@ def lerobot_chunk_ms(cfg: object, threads: int, repeats: int) -> dict[str, objec
     return result
 
 
-def bench(name: str, repeats: int, compile: bool) -> dict[str, float | int | str]:
-    base, _, variant = name.partition(":")
-    cfg = preset(base)
-    if variant == "dp":
-        cfg = cfg.model_copy(update={"fe_ema": False, "quat": False})
+def bench(name: str, repeats: int, backend: str, reference: PVEDPPolicy | None = None) -> tuple[dict, PVEDPPolicy]:
+    """One preset on one backend; with ``reference`` (the eager policy of the same weights) also
+    the largest difference of a chunk from it, in normalised units (the normaliser is [-1, 1])."""
+    cfg = _cfg_of(name)
     torch.manual_seed(0)
-    model = PVEDPModel(cfg)
+    model = reference.model if reference is not None else PVEDPModel(cfg)  # type: ignore[arg-type]
     stats = {
         "state": {"min": [-1.0] * cfg.state_dim, "max": [1.0] * cfg.state_dim},
         "action": {"min": [-1.0] * cfg.action_dim, "max": [1.0] * cfg.action_dim},
     }
-    policy = PVEDPPolicy(model, MinMaxNormalizer(stats), compile=compile)
+    policy = PVEDPPolicy(model, MinMaxNormalizer(stats), backend=backend)
     rng = np.random.default_rng(0)
 
     def fresh_history() -> list:
@@ -105,12 +104,25 @@ def bench(name: str, repeats: int, compile: bool) -> dict[str, float | int | str
         t0 = time.perf_counter()
         policy.predict_chunk(frames)
         total_ms.append((time.perf_counter() - t0) * 1e3)
+    diff = None
+    if reference is not None:
+        diffs = []
+        for k in range(3):
+            obs = _obs(cfg.cameras, cfg.image_size, np.random.default_rng(100 + k))
+            reference.reset_seed(k)
+            policy.reset_seed(k)
+            a = reference.predict_chunk([reference._frame(obs)] * cfg.n_obs_steps)
+            b = policy.predict_chunk([policy._frame(obs)] * cfg.n_obs_steps)
+            diffs.append(float(np.abs(a - b).max()))
+        diff = max(diffs)
     total = statistics.median(total_ms)
     enc = statistics.median(enc_ms)
     budget = cfg.n_action_steps * DT * 1e3
     lead = policy.prefetch_lead
-    return {
+    row = {
         "preset": name,
+        "backend": policy.engine.name,
+        "precision": policy.engine.precision,
         "params": count_parameters(model),
         "cameras": len(cfg.cameras),
         "image": f"{cfg.image_size[0]}x{cfg.image_size[1]}",
@@ -124,7 +136,9 @@ def bench(name: str, repeats: int, compile: bool) -> dict[str, float | int | str
         "background_budget_ms": (lead + 1) * DT * 1e3,
         "background_ok": bool(total <= (lead + 1) * DT * 1e3),
         "actions_per_s": round(cfg.n_action_steps / (total / 1e3), 1),
+        "max_abs_diff_vs_eager": None if diff is None else round(diff, 5),
     }
+    return row, policy
 
 
 def _cfg_of(name: str) -> object:
@@ -134,33 +148,50 @@ def _cfg_of(name: str) -> object:
 
 
 def main() -> int:
+    import importlib.util
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--presets", default="paper,paper:dp,cpu-small")
+    ap.add_argument("--presets", default="paper,paper:dp,cpu-small,cpu-crop")
+    default_backends = "eager,openvino" if importlib.util.find_spec("openvino") else "eager"
+    ap.add_argument("--backends", default=default_backends, help=f"comma-separated (default {default_backends})")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--compile", action="store_true", help="torch.compile the U-Net (needs a C compiler)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    rows = [bench(p.strip(), args.repeats, args.compile) for p in args.presets.split(",") if p.strip()]
+    backends = [b.strip() for b in args.backends.split(",") if b.strip()]
+    rows = []
+    for p in (p.strip() for p in args.presets.split(",") if p.strip()):
+        eager_row, eager = bench(p, args.repeats, "eager")
+        group = [eager_row] if "eager" in backends else []
+        for b in backends:
+            if b != "eager":
+                row, _ = bench(p, args.repeats, b, reference=eager)
+                row["speedup_vs_eager"] = round(eager_row["chunk_ms"] / row["chunk_ms"], 2)
+                group.append(row)
+        rows.extend(group)
     if args.json:
         print(json.dumps(rows))
         return 0
     print(f"PVE-DP chunk latency, {args.threads} threads, median of {args.repeats} (torch {torch.__version__})")
     for r in rows:
+        extra = ""
+        if "speedup_vs_eager" in r:
+            extra = f"  {r['speedup_vs_eager']:.2f}x eager, max |diff| {r['max_abs_diff_vs_eager']:.1e} (normalised)"
         print(
-            f"  {r['preset']:<10} {int(r['params']) / 1e6:7.2f} M  {r['cameras']} cam {r['image']:>7} "
-            f"n_obs {r['n_obs_steps']}  chunk {r['chunk_ms']:7.1f} ms (encode {r['encode_ms']:.1f}, "
-            f"DDIM x{r['ddim_steps']} {r['ddim_ms']:.1f})  50 Hz budget {r['chunk_budget_ms']:.0f} ms -> "
-            f"headroom x{r['headroom']:.2f}; background fits {r['background_budget_ms']:.0f} ms: {r['background_ok']}"
+            f"  {r['preset']:<10} {r['backend']:<8} {r['precision']:<4} {int(r['params']) / 1e6:7.2f} M  "
+            f"{r['cameras']} cam {r['image']:>7} n_obs {r['n_obs_steps']}  chunk {r['chunk_ms']:7.1f} ms "
+            f"(encode {r['encode_ms']:.1f}, DDIM x{r['ddim_steps']} {r['ddim_ms']:.1f})  50 Hz budget "
+            f"{r['chunk_budget_ms']:.0f} ms -> headroom x{r['headroom']:.2f}; background fits "
+            f"{r['background_budget_ms']:.0f} ms: {r['background_ok']}{extra}"
         )
-        if r["preset"] == "paper:dp":
+        if r["preset"] == "paper:dp" and r["backend"] == "eager":
             lr = lerobot_chunk_ms(_cfg_of(str(r["preset"])), args.threads, args.repeats)
             if lr is not None:
                 ms = float(lr["lerobot_chunk_ms"])  # type: ignore[arg-type]
                 print(
                     f"             LeRobot DP, same size, measured now ({lr['params']:,} params, torch {lr['torch']}): "
-                    f"{ms:.1f} ms -> ours is {ms / float(r['chunk_ms']):.2f}x as fast"
+                    f"{ms:.1f} ms -> ours (eager) is {ms / float(r['chunk_ms']):.2f}x as fast"
                 )
             else:
                 ref = LEROBOT_REFERENCE_MS["paper"]

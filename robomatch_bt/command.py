@@ -83,7 +83,9 @@ def make_planner(name: str, vlm_url: str | None = None, vlm_model: str | None = 
     raise PlanError(f"unknown planner {name!r}; valid planners: offline, vlm")
 
 
-def load_library(skills: str, task: str | None = None, sim_checkers: bool = False) -> SkillLibrary:
+def load_library(
+    skills: str, task: str | None = None, sim_checkers: bool = False, backend: str | None = None
+) -> SkillLibrary:
     """``sim-experts`` for the scripted experts, or a directory of trained skills (``trained``
     is the repository's committed skills).
 
@@ -93,14 +95,15 @@ def load_library(skills: str, task: str | None = None, sim_checkers: bool = Fals
     task whose skills are all trained runs with no scripted expert in the loop. With
     ``sim_checkers`` (a diagnostic) every trained skill is ended by the simulator's
     ground-truth predicate instead, which measures the policies alone; a trained skill
-    without a learned checker always is.
+    without a learned checker always is. ``backend`` is the learned policies' inference engine
+    (``eager``, ``openvino``, ``compile``; default: each skill's own choice).
     """
     if skills == "sim-experts":
         return SkillLibrary.sim_experts([task] if task else None)
     path = Path(skills)
     if not path.is_dir():
         raise FileNotFoundError(f"--skills must be 'sim-experts' or a directory of trained skills; {path} is neither")
-    trained = SkillLibrary.from_directory(path)
+    trained = SkillLibrary.from_directory(path, **({"backend": backend} if backend else {}))
     if task is None:
         return trained
     library = SkillLibrary.sim_experts([task])

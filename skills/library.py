@@ -126,8 +126,9 @@ class SkillLibrary:
         return sim_expert_library(tasks)
 
     @classmethod
-    def from_directory(cls, root: str | Path) -> SkillLibrary:
-        """Load every trained skill below ``root`` (each a folder with ``skill.json``)."""
+    def from_directory(cls, root: str | Path, **options: Any) -> SkillLibrary:
+        """Load every trained skill below ``root`` (each a folder with ``skill.json``); ``options``
+        go to each kind's loader (e.g. ``backend="openvino"`` for PVE-DP)."""
         root = Path(root)
         if not root.is_dir():
             raise FileNotFoundError(f"skill directory {root} does not exist")
@@ -136,12 +137,13 @@ class SkillLibrary:
         if not dirs:
             raise FileNotFoundError(f"no trained skills under {root} (expected folders with {SKILL_FILE})")
         for d in dirs:
-            lib.add(load_skill_dir(d), replace=True)
+            lib.add(load_skill_dir(d, **options), replace=True)
         return lib
 
 
-def load_skill_dir(directory: Path) -> Skill:
-    """Load one trained skill directory through the loader registered for its kind."""
+def load_skill_dir(directory: Path, **options: Any) -> Skill:
+    """Load one trained skill directory through the loader registered for its kind (``options``
+    are passed to it; a loader ignores none it does not know: it raises ``TypeError``)."""
     meta_path = directory / SKILL_FILE
     try:
         meta = json.loads(meta_path.read_text())
@@ -153,5 +155,5 @@ def load_skill_dir(directory: Path) -> Skill:
     module, func = _LOADERS[kind].split(":")
     loader = getattr(importlib.import_module(module), func)
     log.info("loading skill %s (%s) from %s", meta.get("name"), kind, directory)
-    skill: Skill = loader(directory)
+    skill: Skill = loader(directory, **options)
     return skill

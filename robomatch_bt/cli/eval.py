@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from robomatch_bt.cli._backend import add_backend_argument
 from robomatch_bt.cli._sweep import add_sweep_arguments
 
 EPILOG = """examples:
@@ -71,6 +72,7 @@ def register(subparsers: Any) -> None:
     )
     add_sweep_arguments(p)
     p.add_argument("--json", action="store_true", help="print the result as JSON")
+    add_backend_argument(p)
     p.set_defaults(func=run)
 
 
@@ -89,7 +91,7 @@ def run_task(args: argparse.Namespace, seeds: list[int], workers: int) -> int:
 
         torch.set_num_threads(args.threads)
     try:
-        library = load_library(args.skills, args.task, sim_checkers=args.sim_checkers)
+        library = load_library(args.skills, args.task, sim_checkers=args.sim_checkers, backend=args.backend)
     except (FileNotFoundError, ValueError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -121,7 +123,9 @@ def run_task(args: argparse.Namespace, seeds: list[int], workers: int) -> int:
 
     try:
         evaluate_task(
-            partial(load_library, args.skills, args.task, sim_checkers=args.sim_checkers) if parallel else library,
+            partial(load_library, args.skills, args.task, sim_checkers=args.sim_checkers, backend=args.backend)
+            if parallel
+            else library,
             args.task,
             todo,
             cameras=cameras_needed(library, ("cam_high",)),
@@ -188,7 +192,9 @@ def run_skill(args: argparse.Namespace, seeds: list[int], workers: int) -> int:
     directory = Path(args.skill)
     threads = args.threads or (1 if parallel else None)
     try:
-        skill = load_skill(directory, background=args.background, num_threads=None if parallel else threads)
+        skill = load_skill(
+            directory, background=args.background, num_threads=None if parallel else threads, backend=args.backend
+        )
     except (ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -243,7 +249,9 @@ def run_skill(args: argparse.Namespace, seeds: list[int], workers: int) -> int:
                 workers=workers,
                 ray=args.ray,
                 threads=threads or 1,
-                loader=partial(load_skill, directory, background=args.background, num_threads=threads),
+                loader=partial(
+                    load_skill, directory, background=args.background, num_threads=threads, backend=args.backend
+                ),
             )
             if todo
             else EvalResult(skill.name, args.task, skill.spec.subtask, stop_on)

@@ -12,6 +12,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from robomatch_bt.cli._backend import add_backend_argument
+
 EPILOG = """examples:
   robomatch run "please clean up the trash" --task clean_trash --seed 3 --rerun run.rrd
   robomatch run "hand the cube over" --task transfer_cube --json
@@ -64,6 +66,7 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("instruction", help='what to do, e.g. "please clean up the trash"')
     add_run_arguments(p)
+    add_backend_argument(p)
     p.set_defaults(func=run_cli)
 
 
@@ -125,7 +128,7 @@ def run_cli(args: argparse.Namespace) -> int:
     try:
         task = _sim_task(args)
         # Learned skills load before the robot: their cameras decide what the robot renders.
-        library = load_library(args.skills, task, sim_checkers=args.sim_checkers)
+        library = load_library(args.skills, task, sim_checkers=args.sim_checkers, backend=args.backend)
         robot = _make_robot(args, task, _cameras(args, library))
     except (FileNotFoundError, ValueError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)

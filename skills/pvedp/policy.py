@@ -20,7 +20,6 @@ import logging
 import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
-from typing import Any
 
 import numpy as np
 import torch
@@ -30,6 +29,7 @@ from pydantic import BaseModel
 from hardware.interface import Action, Observation
 from skills.base import Policy
 from skills.pvedp.config import PVEDPConfig
+from skills.pvedp.engine import Engine, make_engine
 from skills.pvedp.model import PVEDPModel
 from skills.pvedp.normalize import MinMaxNormalizer
 
@@ -48,7 +48,8 @@ class _Frame:
 
 
 class PVEDPPolicy(Policy):
-    """Chunked diffusion policy with an action queue, optional prefetching and torch.compile."""
+    """Chunked diffusion policy with an action queue, optional prefetching, on an inference engine
+    (``backend``: eager torch, OpenVINO or torch.compile; see ``skills.pvedp.engine``)."""
 
     def __init__(
         self,
@@ -58,6 +59,8 @@ class PVEDPPolicy(Policy):
         device: str | torch.device = "cpu",
         num_threads: int | None = None,
         compile: bool = False,
+        backend: str = "eager",
+        precision: str = "auto",
         background: bool = False,
         prefetch_lead: int | None = None,
         num_inference_steps: int | None = None,
@@ -71,7 +74,12 @@ class PVEDPPolicy(Policy):
         self.normalizer = normalizer
         if num_inference_steps is not None:
             self.model.schedule.set_inference_steps(num_inference_steps)
-        self._unet: Any = torch.compile(self.model.unet, dynamic=False) if compile else self.model.unet
+        self.engine: Engine = make_engine(
+            self.model,
+            "compile" if compile else backend,
+            precision=precision,
+            threads=num_threads,  # type: ignore[arg-type]
+        )
         cfg = self.cfg
         room = cfg.horizon - cfg.n_obs_steps - cfg.n_action_steps
         lead = cfg.n_action_steps // 2 if prefetch_lead is None else int(prefetch_lead)
@@ -104,8 +112,8 @@ class PVEDPPolicy(Policy):
 
     def fresh(self) -> PVEDPPolicy:
         """A new policy sharing this one's network and normalisation (read-only at inference)."""
-        twin = PVEDPPolicy(self.model, self.normalizer, compile=False, **self._options)  # type: ignore[arg-type]
-        twin._unet = self._unet  # share a compiled U-Net too
+        twin = PVEDPPolicy(self.model, self.normalizer, **self._options)  # type: ignore[arg-type]
+        twin.engine = self.engine  # share the compiled engine too
         return twin
 
     # -- Policy interface ----------------------------------------------------------------------
@@ -171,7 +179,7 @@ class PVEDPPolicy(Policy):
         unencoded = [f for f in dict.fromkeys(frames) if f.features is None]
         if unencoded:
             imgs = torch.from_numpy(np.stack([f.images for f in unencoded])).to(self.device)
-            feats = self.model.encode_frames(imgs.movedim(-1, -3).float())
+            feats = self.engine.encode(imgs.movedim(-1, -3).float())
             for f, x in zip(unencoded, feats):
                 f.features = x
         return torch.stack([f.features for f in frames if f.features is not None]).unsqueeze(0)
@@ -185,7 +193,7 @@ class PVEDPPolicy(Policy):
             cond = self.model.global_cond(state, self._features(frames))
             shape = (1, self.cfg.horizon, self.cfg.action_dim)
             noise = torch.randn(shape, generator=self._gen, device=self.device)
-            chunk = self.model.schedule.sample(lambda x, t: self._unet(x, t, cond), noise)
+            chunk = self.model.schedule.sample(lambda x, t: self.engine.denoise(x, t, cond), noise)
             out = self.normalizer.unnormalize("action", chunk[0].cpu().numpy().astype(np.float64))
             self.chunk_ms.append((time.perf_counter() - t0) * 1e3)
             return out

@@ -88,8 +88,13 @@ def load_skill(
     num_threads: int | None = None,
     compile: bool = False,
     seed: int = 0,
+    backend: str | None = None,
+    precision: str = "auto",
 ) -> Skill:
-    """Load a trained PVE-DP skill directory (the ``pvedp`` loader of ``SkillLibrary``)."""
+    """Load a trained PVE-DP skill directory (the ``pvedp`` loader of ``SkillLibrary``).
+
+    ``backend`` picks the inference engine (``eager``, ``openvino``, ``compile``; default: the
+    skill.json's ``backend``, else eager)."""
     from skills.pvedp.checkpoint import load_checkpoint
     from skills.pvedp.policy import PVEDPPolicy
 
@@ -111,6 +116,8 @@ def load_skill(
         background=background,
         num_threads=num_threads,
         compile=compile,
+        backend=backend or str(meta.get("backend", "eager")),
+        precision=precision,
         seed=seed,
     )
     name = str(meta["name"])

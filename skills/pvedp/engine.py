@@ -1,0 +1,162 @@
+"""Inference engines for a PVE-DP network: the two calls a chunk makes, on the engine that runs
+them fastest here.
+
+A chunk is one ``encode`` of the frames not encoded before and ``num_inference_steps`` calls of
+``denoise`` (the U-Net) inside the DDIM loop. Three engines run them:
+
+- ``eager``: the torch modules as they are (the reference).
+- ``openvino``: both networks converted once to OpenVINO and compiled for this CPU, in bf16 where
+  the CPU has bf16 matrix units (AMX / AVX512-BF16), else fp32. Eager torch pays per-op overhead
+  that dominates small networks; OpenVINO fuses the graph and uses those units.
+- ``compile``: ``torch.compile`` of the U-Net (slow first call; wins only on some shapes).
+
+``make_engine`` falls back to eager, with a log line saying why, when an engine is missing or
+fails to build. Numbers are checked against eager fp32 in ``tests/test_pvedp_engine.py`` and
+``benchmarks/policy_latency.py``.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import threading
+import warnings
+from functools import lru_cache
+from typing import Any, Literal, Protocol
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from skills.pvedp.model import PVEDPModel
+
+log = logging.getLogger(__name__)
+
+Backend = Literal["eager", "openvino", "compile"]
+BACKENDS: tuple[str, ...] = ("eager", "openvino", "compile")
+Precision = Literal["auto", "fp32", "bf16"]
+
+
+class Engine(Protocol):
+    """What a policy needs from its network at inference."""
+
+    name: str
+    precision: str
+
+    def encode(self, images: Tensor) -> Tensor:
+        """(N, n_cams, 3, H, W) float in [0, 255] -> (N, n_cams * feature_dim)."""
+        ...
+
+    def denoise(self, x: Tensor, t: Tensor, cond: Tensor) -> Tensor:
+        """Predicted noise for (B, horizon, action_dim) at timesteps t (B,) given cond (B, C)."""
+        ...
+
+
+@lru_cache(maxsize=1)
+def cpu_has_bf16() -> bool:
+    """True when this CPU has bf16 matrix units (AMX-BF16 or AVX512-BF16)."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            flags = next((line for line in f if line.startswith("flags")), "")
+    except OSError:
+        return False
+    return " amx_bf16" in flags or " avx512_bf16" in flags
+
+
+class EagerEngine:
+    """The torch modules themselves."""
+
+    precision = "fp32"
+
+    def __init__(self, model: PVEDPModel, unet: nn.Module | None = None, name: str = "eager") -> None:
+        self.model = model
+        self.unet = unet if unet is not None else model.unet
+        self.name = name
+
+    def encode(self, images: Tensor) -> Tensor:
+        return self.model.encode_frames(images)
+
+    def denoise(self, x: Tensor, t: Tensor, cond: Tensor) -> Tensor:
+        out: Tensor = self.unet(x, t, cond)
+        return out
+
+
+class _Encoder(nn.Module):
+    """``encode_frames`` as a module, so it converts as one graph."""
+
+    def __init__(self, model: PVEDPModel) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(self, images: Tensor) -> Tensor:
+        return self.model.encode_frames(images)
+
+
+class OpenVINOEngine:
+    """Both networks compiled by OpenVINO for this CPU (see the module docstring)."""
+
+    name = "openvino"
+
+    def __init__(self, model: PVEDPModel, precision: Precision = "auto", threads: int | None = None) -> None:
+        import openvino as ov
+
+        cfg = model.cfg
+        h, w = cfg.image_size
+        n_cams = len(cfg.cameras)
+        self.precision = ("bf16" if cpu_has_bf16() else "fp32") if precision == "auto" else precision
+        options: dict[str, Any] = {
+            "PERFORMANCE_HINT": "LATENCY",
+            "INFERENCE_PRECISION_HINT": "bf16" if self.precision == "bf16" else "f32",
+            "INFERENCE_NUM_THREADS": int(threads if threads is not None else torch.get_num_threads()),
+        }
+        core = ov.Core()
+        model = model.eval()
+        with torch.no_grad(), warnings.catch_warnings():
+            # tracing sees the image size as a constant: it is one (fixed by the config)
+            warnings.simplefilter("ignore", torch.jit.TracerWarning)
+            images = torch.zeros(1, n_cams, 3, h, w)
+            enc = ov.convert_model(
+                _Encoder(model), example_input=(images,), input=[ov.PartialShape([-1, n_cams, 3, h, w])]
+            )
+            x = torch.zeros(1, cfg.horizon, cfg.action_dim)
+            t = torch.zeros(1, dtype=torch.long)
+            cond = torch.zeros(1, cfg.global_cond_dim)
+            unet = ov.convert_model(model.unet, example_input=(x, t, cond))
+        self._lock = threading.Lock()  # one infer request per network; twins of a policy share them
+        self._encoder = core.compile_model(enc, "CPU", options).create_infer_request()
+        self._unet = core.compile_model(unet, "CPU", options).create_infer_request()
+        log.info(
+            "PVE-DP on OpenVINO %s, %s, %d threads", ov.__version__, self.precision, options["INFERENCE_NUM_THREADS"]
+        )
+
+    def encode(self, images: Tensor) -> Tensor:
+        with self._lock:
+            out = self._encoder.infer([np.ascontiguousarray(images.numpy(), dtype=np.float32)])
+            return torch.from_numpy(np.array(out[0]))
+
+    def denoise(self, x: Tensor, t: Tensor, cond: Tensor) -> Tensor:
+        with self._lock:
+            out = self._unet.infer([x.numpy(), t.numpy(), cond.numpy()])
+            return torch.from_numpy(np.array(out[0]))
+
+
+def make_engine(
+    model: PVEDPModel, backend: str = "eager", precision: Precision = "auto", threads: int | None = None
+) -> Engine:
+    """The engine ``backend`` for ``model``; eager (with a log line saying why) when it cannot be built."""
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown PVE-DP backend {backend!r}; choose one of {', '.join(BACKENDS)}")
+    if backend == "openvino":
+        try:
+            return OpenVINOEngine(model, precision, threads)
+        except ImportError:
+            log.warning("backend openvino: the openvino package is not installed (pip install openvino); using eager")
+        except Exception as exc:  # a conversion the engine cannot do must not stop the robot from running
+            log.warning("backend openvino could not build this model (%s: %s); using eager", type(exc).__name__, exc)
+        return EagerEngine(model)
+    if backend == "compile":
+        if os.environ.get("TORCHDYNAMO_DISABLE") == "1":
+            log.warning("backend compile: torch.compile is disabled by TORCHDYNAMO_DISABLE; using eager")
+            return EagerEngine(model)
+        return EagerEngine(model, torch.compile(model.unet, dynamic=False), name="compile")
+    return EagerEngine(model)
