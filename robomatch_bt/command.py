@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -84,7 +85,11 @@ def make_planner(name: str, vlm_url: str | None = None, vlm_model: str | None = 
 
 
 def load_library(
-    skills: str, task: str | None = None, sim_checkers: bool = False, backend: str | None = None
+    skills: str,
+    task: str | None = None,
+    sim_checkers: bool = False,
+    backend: str | None = None,
+    plugins: Sequence[str] = (),
 ) -> SkillLibrary:
     """``sim-experts`` for the scripted experts, or a directory of trained skills (``trained``
     is the repository's committed skills).
@@ -96,8 +101,17 @@ def load_library(
     ``sim_checkers`` (a diagnostic) every trained skill is ended by the simulator's
     ground-truth predicate instead, which measures the policies alone; a trained skill
     without a learned checker always is. ``backend`` is the learned policies' inference engine
-    (``eager``, ``openvino``, ``compile``; default: each skill's own choice).
+    (``eager``, ``openvino``, ``compile``; default: each skill's own choice). The skills of
+    ``plugins`` (``MODULE:CALLABLE``) and of installed ``robomatch.skills`` entry points are
+    added last; a name clash is a ``PluginError`` naming both sources.
     """
+    from skills.plugins import add_plugins
+
+    library = _base_library(skills, task, sim_checkers, backend)
+    return add_plugins(library, plugins, base=f"--skills {skills}")
+
+
+def _base_library(skills: str, task: str | None, sim_checkers: bool, backend: str | None) -> SkillLibrary:
     if skills == "sim-experts":
         return SkillLibrary.sim_experts([task] if task else None)
     path = Path(skills)

@@ -37,7 +37,7 @@ from planners.spec import (
     validate,
 )
 from robomatch_bt.nodes import ConditionNode, FreeArgs, SkillNode
-from robomatch_bt.retry import Retry
+from robomatch_bt.retry_decorator import Retry
 from skills.base import Skill, SuccessChecker
 from skills.library import SkillLibrary
 

@@ -14,7 +14,7 @@ from planners.spec import MAX_DEPTH, TreeSpecError, tree_from_json, tree_to_json
 from robomatch_bt.compose import build, condition, fallback, load_tree, parallel, retry, sequence, skill
 from robomatch_bt.executive import Executive
 from robomatch_bt.nodes import ConditionNode, SkillNode
-from robomatch_bt.retry import Retry
+from robomatch_bt.retry_decorator import Retry
 from robomatch_bt.testing import FakeRobot, make_skill
 from skills.library import SkillLibrary
 

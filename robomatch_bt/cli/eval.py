@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from robomatch_bt.cli._backend import add_backend_argument
+from robomatch_bt.cli._skill_flags import add_backend_argument, add_plugin_argument
 from robomatch_bt.cli._sweep import add_sweep_arguments
 
 EPILOG = """examples:
@@ -73,6 +73,7 @@ def register(subparsers: Any) -> None:
     add_sweep_arguments(p)
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     add_backend_argument(p)
+    add_plugin_argument(p)
     p.set_defaults(func=run)
 
 
@@ -91,7 +92,9 @@ def run_task(args: argparse.Namespace, seeds: list[int], workers: int) -> int:
 
         torch.set_num_threads(args.threads)
     try:
-        library = load_library(args.skills, args.task, sim_checkers=args.sim_checkers, backend=args.backend)
+        library = load_library(
+            args.skills, args.task, sim_checkers=args.sim_checkers, backend=args.backend, plugins=args.plugin
+        )
     except (FileNotFoundError, ValueError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -123,7 +126,14 @@ def run_task(args: argparse.Namespace, seeds: list[int], workers: int) -> int:
 
     try:
         evaluate_task(
-            partial(load_library, args.skills, args.task, sim_checkers=args.sim_checkers, backend=args.backend)
+            partial(
+                load_library,
+                args.skills,
+                args.task,
+                sim_checkers=args.sim_checkers,
+                backend=args.backend,
+                plugins=args.plugin,
+            )
             if parallel
             else library,
             args.task,

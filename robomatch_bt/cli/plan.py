@@ -16,6 +16,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from robomatch_bt.cli._skill_flags import add_plugin_argument
+
 
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser("plan", help="plan a behaviour tree for an instruction (offline grammar or a VLM)")
@@ -40,19 +42,15 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("--out", default=None, help="also write the tree JSON to this file (for robomatch run-tree)")
     p.add_argument("--json", action="store_true", help='print {"reasoning": ..., "tree": ...} as JSON')
+    add_plugin_argument(p)
     p.set_defaults(func=_run)
 
 
-def _library(spec: str, task: str | None) -> Any:
-    """The skill library; with ``--task``, only that task's experts (the library ``run-tree`` uses)."""
-    from skills.library import SkillLibrary
+def _library(spec: str, task: str | None, plugins: list[str] | None = None) -> Any:
+    """The skill library ``run`` and ``run-tree`` would have (one factory for every command)."""
+    from robomatch_bt.command import load_library
 
-    if spec == "sim-experts":
-        return SkillLibrary.sim_experts([task] if task else None)
-    path = Path(spec)
-    if not path.is_dir():
-        raise ValueError(f"--skills must be 'sim-experts' or a directory of trained skills; {spec!r} is neither")
-    return SkillLibrary.from_directory(path)
+    return load_library(spec, task, plugins=plugins or ())
 
 
 def _image(args: argparse.Namespace) -> Any:
@@ -79,7 +77,7 @@ def _run(args: argparse.Namespace) -> int:
     from planners.spec import tree_to_json
 
     try:
-        library = _library(args.skills, args.task)
+        library = _library(args.skills, args.task, args.plugin)
         image = _image(args)
         if args.planner == "vlm":
             from planners.vlm import VLMPlanner

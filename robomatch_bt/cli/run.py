@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from robomatch_bt.cli._backend import add_backend_argument
+from robomatch_bt.cli._skill_flags import add_backend_argument, add_plugin_argument
 
 EPILOG = """examples:
   robomatch run "please clean up the trash" --task clean_trash --seed 3 --rerun run.rrd
@@ -67,6 +67,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("instruction", help='what to do, e.g. "please clean up the trash"')
     add_run_arguments(p)
     add_backend_argument(p)
+    add_plugin_argument(p)
     p.set_defaults(func=run_cli)
 
 
@@ -128,7 +129,9 @@ def run_cli(args: argparse.Namespace) -> int:
     try:
         task = _sim_task(args)
         # Learned skills load before the robot: their cameras decide what the robot renders.
-        library = load_library(args.skills, task, sim_checkers=args.sim_checkers, backend=args.backend)
+        library = load_library(
+            args.skills, task, sim_checkers=args.sim_checkers, backend=args.backend, plugins=args.plugin
+        )
         robot = _make_robot(args, task, _cameras(args, library))
     except (FileNotFoundError, ValueError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from hardware.interface import Observation, RobotWrapper
-from robomatch_bt.cli._backend import add_backend_argument
+from robomatch_bt.cli._skill_flags import add_backend_argument, add_plugin_argument
 
 
 def register(subparsers: Any) -> None:
@@ -34,6 +34,7 @@ def register(subparsers: Any) -> None:
         help="end trained skills by the simulator's ground truth instead of their learned checkers (diagnostic)",
     )
     add_backend_argument(p)
+    add_plugin_argument(p)
     p.set_defaults(func=_run)
 
 
@@ -83,7 +84,9 @@ def _run(args: argparse.Namespace) -> int:
     try:
         tree = load_tree(args.file)
         # learned skills load before the robot: their cameras decide what it renders
-        library = load_library(args.skills, args.task, sim_checkers=args.sim_checkers, backend=args.backend)
+        library = load_library(
+            args.skills, args.task, sim_checkers=args.sim_checkers, backend=args.backend, plugins=args.plugin
+        )
         # every problem against the library is found before a robot or a log file exists
         validate(tree, library)
     except TreeSpecError as exc:

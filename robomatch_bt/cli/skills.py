@@ -8,13 +8,19 @@ import json
 import sys
 from typing import Any
 
+from robomatch_bt.cli._skill_flags import add_plugin_argument
+
 
 def register(subparsers: Any) -> None:
     parser = subparsers.add_parser("skills", help="list the available skills, or show policy compute cost")
     actions = parser.add_subparsers(dest="skills_action", metavar="ACTION")
-    lst = actions.add_parser("list", help="list the simulated-expert and classical skills")
+    lst = actions.add_parser("list", help="list the skills a command would have (experts, classical, trained, plugins)")
     lst.add_argument("--json", action="store_true", help="print the planner catalogue as JSON")
     lst.add_argument("--task", default=None, help="only this simulated task's skills (plus the classical ones)")
+    lst.add_argument(
+        "--skills", default="sim-experts", help="'sim-experts' or a directory of trained skills (default sim-experts)"
+    )
+    add_plugin_argument(lst)
     lst.set_defaults(func=_list)
     cost = actions.add_parser("cost", help="parameters and GFLOPs of the PVE-DP variants of a config preset")
     cost.add_argument("--config", required=True, help="a PVE-DP config preset name")
@@ -28,11 +34,11 @@ def _usage(parser: argparse.ArgumentParser) -> int:
 
 
 def _list(args: argparse.Namespace) -> int:
-    from skills.sim_experts import sim_expert_library
+    from robomatch_bt.command import load_library
 
     try:
-        library = sim_expert_library([args.task] if args.task else None)
-    except (KeyError, ImportError) as exc:
+        library = load_library(args.skills, args.task, plugins=args.plugin)
+    except (KeyError, ImportError, ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     catalogue = library.describe()

@@ -68,7 +68,7 @@ class EagerEngine:
 
     precision = "fp32"
 
-    def __init__(self, model: PVEDPModel, unet: nn.Module | None = None, name: str = "eager") -> None:
+    def __init__(self, model: PVEDPModel, unet: Any = None, name: str = "eager") -> None:
         self.model = model
         self.unet = unet if unet is not None else model.unet
         self.name = name
@@ -103,7 +103,7 @@ class OpenVINOEngine:
         cfg = model.cfg
         h, w = cfg.image_size
         n_cams = len(cfg.cameras)
-        self.precision = ("bf16" if cpu_has_bf16() else "fp32") if precision == "auto" else precision
+        self.precision: str = ("bf16" if cpu_has_bf16() else "fp32") if precision == "auto" else precision
         options: dict[str, Any] = {
             "PERFORMANCE_HINT": "LATENCY",
             "INFERENCE_PRECISION_HINT": "bf16" if self.precision == "bf16" else "f32",
@@ -141,14 +141,16 @@ class OpenVINOEngine:
 
 
 def make_engine(
-    model: PVEDPModel, backend: str = "eager", precision: Precision = "auto", threads: int | None = None
+    model: PVEDPModel, backend: str = "eager", precision: str = "auto", threads: int | None = None
 ) -> Engine:
     """The engine ``backend`` for ``model``; eager (with a log line saying why) when it cannot be built."""
     if backend not in BACKENDS:
         raise ValueError(f"unknown PVE-DP backend {backend!r}; choose one of {', '.join(BACKENDS)}")
+    if precision not in ("auto", "fp32", "bf16"):
+        raise ValueError(f"precision must be auto, fp32 or bf16, got {precision!r}")
     if backend == "openvino":
         try:
-            return OpenVINOEngine(model, precision, threads)
+            return OpenVINOEngine(model, precision, threads)  # type: ignore[arg-type]
         except ImportError:
             log.warning("backend openvino: the openvino package is not installed (pip install openvino); using eager")
         except Exception as exc:  # a conversion the engine cannot do must not stop the robot from running
