@@ -16,9 +16,9 @@ import py_trees
 from py_trees.common import Status
 from pydantic import BaseModel, ConfigDict
 
-from hardware.interface import Action, ActionError
+from hardware.interface import DT, Action, ActionError
 from robomatch_bt.context import SubtaskRecord, TickContext
-from skills.base import Check, Skill, SuccessChecker
+from skills.base import Check, Skill, SuccessChecker, reset_checker
 
 log = logging.getLogger(__name__)
 
@@ -137,8 +137,9 @@ class SkillNode(py_trees.behaviour.Behaviour):
         self._outcome_check = None
         self._last_action = None
         try:
+            self.skill.policy.dt = ctx.dt
             self.skill.policy.reset(self.args)
-            self.skill.checker.reset(self.args)
+            reset_checker(self.skill.checker, self.args, ctx.obs, ctx.dt)
         except Exception as exc:
             self._init_error = f"reset of skill {self.skill.name!r} raised {type(exc).__name__}: {exc}"
             log.warning("%s", self._init_error)
@@ -276,7 +277,8 @@ class ConditionNode(py_trees.behaviour.Behaviour):
     def initialise(self) -> None:
         self._reset_error = None
         try:
-            self.checker.reset(self.args)
+            ctx = self.ctx
+            reset_checker(self.checker, self.args, ctx.obs if ctx is not None else None, ctx.dt if ctx else DT)
         except Exception as exc:
             self._reset_error = f"reset of checker {self.checker_name!r} raised {type(exc).__name__}: {exc}"
 

@@ -10,7 +10,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict
 
-from hardware.interface import Action, Observation
+from hardware.interface import DT, Action, Observation
 
 Arms = Literal["left", "right", "both", "base"]
 
@@ -58,7 +58,12 @@ class Check:
 
 
 class Policy(abc.ABC):
-    """Acts on observations. Keeps its own state (action-chunk queue, history)."""
+    """Acts on observations. Keeps its own state (action-chunk queue, history).
+
+    ``dt`` is the control period (s): the executive sets it before ``reset``, so a policy that
+    integrates or rate-limits knows how long one ``act`` lasts."""
+
+    dt: float = DT
 
     @abc.abstractmethod
     def reset(self, args: BaseModel) -> None:
@@ -79,7 +84,13 @@ class Policy(abc.ABC):
 
 
 class SuccessChecker(abc.ABC):
-    """Says whether a subtask is done."""
+    """Says whether a subtask is done.
+
+    ``reset`` may also take the attempt's first observation, ``reset(self, args, obs)``, to fix a
+    goal relative to where the attempt starts (the executive passes it when the signature has a
+    second parameter). ``dt`` is the control period (s), set before ``reset``."""
+
+    dt: float = DT
 
     def reset(self, args: BaseModel) -> None:  # noqa: B027 - optional hook
         """Start checking a new attempt."""
@@ -109,3 +120,24 @@ class Skill:
         """This skill with a fresh policy and checker: what each tree element gets, so two nodes of
         one skill (e.g. ``open_gripper`` for each arm in a parallel) never share state."""
         return Skill(spec=self.spec, policy=self.policy.fresh(), checker=self.checker.fresh(), meta=self.meta)
+
+
+def reset_checker(checker: SuccessChecker, args: BaseModel, obs: Observation | None, dt: float) -> None:
+    """Reset ``checker`` for a new attempt: set ``dt``, and pass the first observation when its
+    ``reset`` takes one (``reset(args, obs)``); older ``reset(args)`` checkers work unchanged."""
+    checker.dt = dt
+    if obs is not None and _takes_observation(type(checker).reset):
+        checker.reset(args, obs)  # type: ignore[call-arg]
+    else:
+        checker.reset(args)
+
+
+def _takes_observation(reset: Any) -> bool:
+    import inspect
+
+    try:
+        params = list(inspect.signature(reset).parameters.values())
+    except (TypeError, ValueError):
+        return False
+    positional = [p for p in params if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]
+    return len(positional) >= 3 or any(p.kind is p.VAR_POSITIONAL for p in params)  # self, args, obs

@@ -14,7 +14,7 @@ import numpy as np
 from pydantic import BaseModel
 
 from hardware.interface import GRIPPER_INDICES, FloatArray, Observation, SimState
-from skills.base import Check, SuccessChecker
+from skills.base import Check, SuccessChecker, reset_checker
 
 _GRIPPER = {"left": GRIPPER_INDICES[0], "right": GRIPPER_INDICES[1]}
 
@@ -143,9 +143,9 @@ class AllOf(SuccessChecker):
             raise ValueError("AllOf needs at least one checker")
         self.checkers = checkers
 
-    def reset(self, args: BaseModel) -> None:
+    def reset(self, args: BaseModel, obs: Observation | None = None) -> None:
         for c in self.checkers:
-            c.reset(args)
+            reset_checker(c, args, obs, self.dt)
 
     def check(self, obs: Observation) -> Check:
         results = [c.check(obs) for c in self.checkers]
@@ -161,9 +161,9 @@ class AnyOf(SuccessChecker):
             raise ValueError("AnyOf needs at least one checker")
         self.checkers = checkers
 
-    def reset(self, args: BaseModel) -> None:
+    def reset(self, args: BaseModel, obs: Observation | None = None) -> None:
         for c in self.checkers:
-            c.reset(args)
+            reset_checker(c, args, obs, self.dt)
 
     def check(self, obs: Observation) -> Check:
         results = [c.check(obs) for c in self.checkers]
@@ -177,8 +177,8 @@ class Not(SuccessChecker):
     def __init__(self, checker: SuccessChecker) -> None:
         self.checker = checker
 
-    def reset(self, args: BaseModel) -> None:
-        self.checker.reset(args)
+    def reset(self, args: BaseModel, obs: Observation | None = None) -> None:
+        reset_checker(self.checker, args, obs, self.dt)
 
     def check(self, obs: Observation) -> Check:
         r = self.checker.check(obs)

@@ -20,7 +20,7 @@ import numpy as np
 
 from hardware.interface import DT, Action, Observation
 from hardware.sim.sweep import SeedJob, SeedResult, run_sweep
-from skills.base import NoArgs, Skill
+from skills.base import NoArgs, Skill, reset_checker
 
 if TYPE_CHECKING:
     from hardware.sim.robot import SimRobot
@@ -268,10 +268,11 @@ class SkillEvalJob(SeedJob):
         outcome = EpisodeOutcome(int(seed), False, 0, prefix_ok)
         chunk_ms: list[float] = []
         if prefix_ok:
+            policy.dt = DT
             policy.reset(NoArgs())
             checker_ok = True
             try:
-                skill.checker.reset(NoArgs())
+                reset_checker(skill.checker, NoArgs(), obs, DT)
             except Exception as exc:  # a checker that cannot even reset is reported, not fatal
                 log.debug("checker could not reset: %s", exc)
                 checker_ok = False

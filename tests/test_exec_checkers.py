@@ -66,3 +66,41 @@ def test_joint_pose_checker_and_combinators() -> None:
     assert not any_of(far, not_(near)).check(obs).done
     with pytest.raises(ValueError, match="joint indices"):
         JointPoseChecker([0.1, 0.2], indices=[0])
+
+
+def test_a_checker_reset_with_the_first_observation_fixes_a_relative_goal_and_knows_dt() -> None:
+    from pydantic import BaseModel
+
+    from hardware.interface import Action, Observation
+    from robomatch_bt.compose import sequence, skill
+    from robomatch_bt.executive import Executive
+    from robomatch_bt.testing import FakeRobot, FunctionPolicy
+    from skills.base import Check, Skill, SkillSpec, SuccessChecker
+    from skills.checkers import AllOf
+    from skills.library import SkillLibrary
+
+    class MovedForward(SuccessChecker):
+        """Done 0.1 m ahead of where the attempt started (fixed in reset from the first observation)."""
+
+        def reset(self, args: BaseModel, obs: Observation | None = None) -> None:
+            assert obs is not None, "the executive passes the first observation"
+            self.start = float(obs.base_pose[0])
+            self.seen_dt = self.dt
+
+        def check(self, obs: Observation) -> Check:
+            return Check(done=obs.base_pose[0] >= self.start + 0.1)
+
+    def forward(obs: Observation) -> Action:
+        return Action(qpos=obs.qpos.copy(), base_vel=np.array([0.2, 0.0]))
+
+    policy = FunctionPolicy(forward)
+    checker = MovedForward()
+    lib = SkillLibrary([Skill(SkillSpec("ahead", "drive 0.1 m", arms="base"), policy, AllOf(checker))])
+    robot = FakeRobot(base_pose=(1.0, 0.0, 0.0))
+    ex = Executive(robot, lib, dt=0.04)
+    res = ex.run(sequence(skill("ahead"), skill("ahead")))
+    assert res.status == "SUCCESS"
+    # each attempt is relative to its own start: two attempts drive 0.2 m, not 0.1
+    assert robot.base_pose[0] == pytest.approx(1.2, abs=0.02)
+    first = ex.library.get("ahead").checker.checkers[0]  # the first node runs the library's own instance
+    assert first.start == pytest.approx(1.0) and first.seen_dt == pytest.approx(0.04)
