@@ -1,6 +1,11 @@
-"""Synthetic observations and actions shared by the hardware tests (deterministic from a seed)."""
+"""Shared by the hardware tests: synthetic observations and actions (deterministic from a seed), polling, a control loop."""
 
 from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -35,3 +40,54 @@ def make_obs(
 
 def make_action(rng: np.random.Generator) -> Action:
     return Action(qpos=rng.normal(size=14), base_vel=rng.normal(size=2))
+
+
+def wait_for(cond: Callable[[], bool], timeout: float = 2.0, poll_s: float = 0.005) -> bool:
+    """Poll ``cond`` until it holds or ``timeout`` passes (generous bounds for a loaded machine)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if cond():
+            return True
+        time.sleep(poll_s)
+    return cond()
+
+
+class ControlLoop:
+    """A control loop in a thread: calls ``step()`` every ``period_s`` (50 Hz) until ``silence()`` or an error."""
+
+    def __init__(self, step: Callable[[], object], period_s: float = 0.02) -> None:
+        self.step = step
+        self.period_s = period_s
+        self.calls = 0
+        self.last_call_t = -math.inf
+        """Monotonic time at which the last successful ``step()`` returned."""
+        self.errors: list[BaseException] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="test control loop", daemon=True)
+
+    def start(self) -> ControlLoop:
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        next_t = time.monotonic()
+        while not self._stop.is_set():
+            try:
+                self.step()
+            except Exception as exc:
+                self.errors.append(exc)
+                return
+            self.calls += 1
+            self.last_call_t = time.monotonic()
+            next_t += self.period_s
+            self._stop.wait(max(0.0, next_t - time.monotonic()))
+
+    def silence(self) -> float:
+        """Stop calling (the loop goes silent, as a hung or crashed executive would); returns ``last_call_t``."""
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        return self.last_call_t
+
+    @property
+    def running(self) -> bool:
+        return self._thread.is_alive()

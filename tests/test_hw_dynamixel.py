@@ -34,7 +34,8 @@ def arm_emulator() -> Iterator[DynamixelChainEmulator]:
 
 @pytest.fixture
 def bus(arm_emulator: DynamixelChainEmulator) -> Iterator[DynamixelBus]:
-    with DynamixelBus(arm_emulator.port, retries=1, latency_ms=LATENCY_MS) as b:
+    # a generous cycle budget too: these tests are about the protocol, not about fitting retries into 20 ms
+    with DynamixelBus(arm_emulator.port, retries=1, latency_ms=LATENCY_MS, cycle_budget_s=1.0) as b:
         yield b
 
 

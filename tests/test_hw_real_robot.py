@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
+from hw_fixtures import wait_for
 
 from hardware.interface import Action, Robot
 from hardware.real.config import ConfigError, load_config
@@ -20,7 +21,7 @@ from hardware.real.emulators.camera import FakeCameraSource
 from hardware.real.emulators.dynamixel import DynamixelChainEmulator, EmulatedServo
 from hardware.real.emulators.imu import Wt901Emulator
 from hardware.real.emulators.tracer import TracerEmulator
-from hardware.real.robot import RealRobot
+from hardware.real.robot import RealRobot, RobotFaultError
 from hardware.real.tracer import TracerError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -72,8 +73,10 @@ def test_robot_observes_acts_and_stops(tmp_path: Path, rig: dict[str, Any]) -> N
         target = obs.qpos.copy()
         target[0] += 0.05  # within one step's limit
         target[13] = 0.0  # close the right gripper
-        robot.act(Action(qpos=target, base_vel=np.array([0.2, 0.0])))
-        time.sleep(0.15)
+        deadline = time.monotonic() + 0.15
+        while time.monotonic() < deadline:  # a control loop: the base moves only while it is commanded
+            robot.act(Action(qpos=target, base_vel=np.array([0.2, 0.0])))
+            time.sleep(0.02)
         obs2 = robot.observe()
         assert obs2.qpos[0] == pytest.approx(target[0], abs=0.003)
         assert obs2.qpos[13] == pytest.approx(0.0, abs=0.003)
@@ -97,6 +100,14 @@ def test_estop_surfaces_from_act_and_the_robot_stops(tmp_path: Path, rig: dict[s
         with pytest.raises(TracerError, match="emergency stop"):
             robot.act(Action(qpos=robot.observe().qpos, base_vel=np.array([0.3, 0.0])))
         assert robot.base is not None and robot.base.command == (0.0, 0.0)
+        assert isinstance(robot.fault, TracerError)
+        rig["base"].set_estop(False)
+        assert wait_for(lambda: robot.base is not None and robot.base.fault is None)
+        with pytest.raises(RobotFaultError, match="emergency stop.*clear_fault"):
+            robot.act(Action(qpos=robot.observe().qpos, base_vel=np.array([0.3, 0.0])))  # latched until told
+        robot.clear_fault()
+        robot.act(Action(qpos=robot.observe().qpos, base_vel=np.array([0.1, 0.0])))
+        assert robot.fault is None and robot.base.command == (0.1, 0.0)
 
 
 def test_missing_port_fails_at_connect_naming_it(tmp_path: Path, rig: dict[str, Any]) -> None:
@@ -188,7 +199,8 @@ def test_teleop_cli_on_the_emulated_robot_and_cockpit(tmp_path: Path) -> None:
                 proc.kill()
                 proc.wait()
         assert proc.returncode == 0, stderr
-        [row] = json.loads(stdout.strip().splitlines()[-1])
+        # the JSON line; a loaded machine may add the CLI's "fell below 42 Hz" note after it
+        [row] = json.loads(next(line for line in stdout.splitlines() if line.startswith("[")))
         assert row["stopped_by"] == "operator" and [m[0] for m in row["marks"]] == ["reach"]
         [path] = list_episodes(out)
         with EpisodeReader(path) as r:

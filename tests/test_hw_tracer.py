@@ -7,6 +7,7 @@ import time
 from collections.abc import Callable, Iterator
 
 import pytest
+from hw_fixtures import ControlLoop
 
 from hardware.real import tracer_frames as tf
 from hardware.real.emulators.tracer import TracerEmulator
@@ -52,31 +53,45 @@ def test_frames_round_trip() -> None:
     assert tf.decode_odometry(tf.encode_odometry(-1234, 5678)) == (-1234, 5678)
 
 
-def test_connect_sets_can_mode_and_commands_stream_at_50_hz(pair: tuple[TracerEmulator, TracerBase]) -> None:
+def test_connect_sets_can_mode_and_a_commanding_loop_drives_the_base(pair: tuple[TracerEmulator, TracerBase]) -> None:
     emu, base = pair
     assert emu.mode == tf.MODE_CAN
+    t0 = time.monotonic()
     n0 = emu.commands_received
     time.sleep(0.5)
     rate = (emu.commands_received - n0) / 0.5
-    assert 30 <= rate <= 60  # 50 Hz, with slack for a loaded machine
+    assert 30 <= rate <= 60  # an idle driver streams zero at 50 Hz, with slack for a loaded machine
+    assert all(c.v == 0.0 and c.omega == 0.0 for c in emu.commands_since(t0))  # zero only: nobody commanded
     assert base.set_velocity(2.0, -3.0) == (0.5, -1.0)  # clamped to the operating limits
-    assert wait_for(lambda: abs(base.state().v - 0.5) < 1e-3 and abs(base.state().omega + 1.0) < 1e-3)
-    base.set_velocity(0.3, 0.0)
-    assert wait_for(lambda: abs(base.state().omega) < 1e-3)
-    x0 = base.state().pose[0]
-    time.sleep(0.4)
-    st = base.state()
+    cmd = [2.0, -3.0]
+    loop = ControlLoop(lambda: base.set_velocity(cmd[0], cmd[1])).start()  # the base moves while commanded
+    try:
+        assert wait_for(lambda: abs(base.state().v - 0.5) < 1e-3 and abs(base.state().omega + 1.0) < 1e-3)
+        cmd[:] = [0.3, 0.0]
+        assert wait_for(lambda: abs(base.state().omega) < 1e-3)
+        x0 = base.state().pose[0]
+        time.sleep(0.4)
+        st = base.state()
+    finally:
+        loop.silence()
+    assert not loop.errors
     assert st.pose[0] - x0 == pytest.approx(0.3 * 0.4, abs=0.05)  # odometry from 0x311
     assert abs(st.pose[1]) < 0.05 and st.battery_v == pytest.approx(26.4)
 
 
 def test_stop_zeroes_at_once(pair: tuple[TracerEmulator, TracerBase]) -> None:
     emu, base = pair
-    base.set_velocity(0.4, 0.2)
+    base.command_timeout_s = 10.0  # keep the silence watchdog out of it: any zero frame must come from stop()
+    loop = ControlLoop(lambda: base.set_velocity(0.4, 0.2)).start()
     assert wait_for(lambda: emu.v == pytest.approx(0.4))
+    loop.silence()
+    n_moving = loop.calls
     base.stop()
     assert base.command == (0.0, 0.0)
     assert wait_for(lambda: emu.v == 0.0 and emu.omega == 0.0, timeout=0.3)  # well before its own 0.5 s stop
+    log = list(emu.command_log)
+    moving = [k for k, c in enumerate(log) if (c.v, c.omega) != (0.0, 0.0)]
+    assert len(moving) == n_moving and (log[moving[-1] + 1].v, log[moving[-1] + 1].omega) == (0.0, 0.0)
 
 
 def test_estop_surfaces_as_an_error_and_zeroes_the_command(pair: tuple[TracerEmulator, TracerBase]) -> None:
@@ -103,17 +118,20 @@ def test_base_that_goes_silent_zeroes_and_errors(pair: tuple[TracerEmulator, Tra
     assert base.command == (0.0, 0.0)
 
 
-def test_emulated_base_stops_without_commands() -> None:
+def test_emulated_base_honours_its_500_ms_command_timeout() -> None:
     channel = f"tracer-test-{next(_channels)}"
     with TracerEmulator(channel=channel) as emu:
         base = TracerBase(channel=channel, interface="virtual")
         base.connect()
-        base.set_velocity(0.3, 0.0)
-        assert wait_for(lambda: emu.v == pytest.approx(0.3))
-        base._stop_evt.set()  # the driver's stream dies without a stop (a crashed process)
+        base._stop_evt.set()  # the driver's watchdog dies without a stop (a crashed process) ...
         assert base._thread is not None
         base._thread.join()
+        base.set_velocity(0.3, 0.0)  # ... right after one last command
+        assert wait_for(lambda: emu.v == pytest.approx(0.3))
         assert wait_for(lambda: emu.v == 0.0 and emu.timed_out, timeout=1.5)
+        last = emu.command_log[-1]
+        assert last.v == pytest.approx(0.3) and emu.timed_out_at is not None
+        assert 0.5 <= emu.timed_out_at - last.t <= 0.5 + 0.1  # the base stopped itself, on its own 500 ms timer
         base.disconnect()
 
 

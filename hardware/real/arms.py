@@ -95,9 +95,30 @@ class InterbotixArm(abc.ABC):
         self.connected = True
         log.info("%s arm %s connected on %s", self.role, self.name, self.bus.port_name)
 
+    def reconnect(self) -> None:
+        """Reopen a lost bus (the U2D2 was unplugged and is back) and make the arm whole again.
+
+        Unlike ``connect()`` this does not switch every servo's torque off first: servos that kept their
+        power still hold their goal and are left holding; shadows and modes are rewritten only where they
+        differ, and a servo that lost power comes back holding where it now is.
+        """
+        self.connected = False
+        self.bus.reopen()
+        self._verify_ids()
+        for shadow, master in SHADOWS.items():
+            self.bus.set_shadow(shadow, master)
+            self.bus.set_drive_mode_reverse(shadow, True)
+        self._reconfigure()
+        self.connected = True
+        log.info("%s arm %s reconnected on %s", self.role, self.name, self.bus.port_name)
+
     @abc.abstractmethod
     def _configure(self) -> None:
         """Set modes and torque for this arm's role."""
+
+    def _reconfigure(self) -> None:
+        """Restore modes and torque after ``reconnect()``; by default the same as at connect."""
+        self._configure()
 
     def read_raw(self) -> MotorState:
         """The 7 joints' servo readings (gripper as its joint angle)."""
@@ -128,6 +149,15 @@ class ViperX300Follower(InterbotixArm):
     def _configure(self) -> None:
         for dxl_id in ALL_IDS:
             self.bus.set_operating_mode(dxl_id, MODE_CURRENT_POSITION if dxl_id == 9 else MODE_POSITION)
+        self.bus.set_torque(ALL_IDS, True)
+        self.last_target = self.read().qpos
+
+    def _reconfigure(self) -> None:
+        for dxl_id in ALL_IDS:
+            self.bus.set_operating_mode(dxl_id, MODE_CURRENT_POSITION if dxl_id == 9 else MODE_POSITION)
+        s = self.read_raw()
+        # goal = present before torque comes back, so a servo that lost power does not jump to an old goal
+        self.bus.write_positions({dxl_id: float(s.position[k]) for k, dxl_id in enumerate(JOINT_IDS)})
         self.bus.set_torque(ALL_IDS, True)
         self.last_target = self.read().qpos
 

@@ -3,6 +3,12 @@
 Built from a YAML file (``RealRobot.from_config``); nothing touches hardware until ``connect()``,
 which opens every device and fails with a message that names the port, channel, source or servo
 ID that was wrong, after releasing whatever it had already opened.
+
+When any part fails in ``observe()`` or ``act()`` (a servo lost, a serial port gone, the base in
+e-stop or dropped to standby, a stale IMU or camera), the robot stops itself at once (base to zero,
+arms hold where they are: the ``stop()`` policy) and latches the fault: the failing call raises the
+part's own error, and every later ``act()`` raises :class:`RobotFaultError` until the caller calls
+``clear_fault()``. ``observe()`` keeps working while it can, so the caller can look at the robot.
 """
 
 from __future__ import annotations
@@ -29,12 +35,20 @@ from hardware.real.cameras import CaptureFactory, OpenCVCamera
 from hardware.real.config import ImuConfig, RealRobotConfig, load_config
 from hardware.real.dynamixel import DynamixelBus
 from hardware.real.imu import Bno055, Bno055Uart, ImuSample, Wt901Reader
-from hardware.real.tracer import TracerBase
+from hardware.real.tracer import TracerBase, TracerStandbyError
 
 log = logging.getLogger(__name__)
 
 VX300S_LOWER = (-3.14158, -1.85005, -1.76278, -3.14158, -1.8675, -3.14158, 0.0)
 VX300S_UPPER = (3.14158, 1.25664, 1.6057, 3.14158, 2.23402, 3.14158, 1.0)
+
+
+class RobotFaultError(RuntimeError):
+    """The robot stopped itself after a part failed and refuses to move until ``clear_fault()``."""
+
+    def __init__(self, message: str, cause: BaseException) -> None:
+        super().__init__(message)
+        self.cause = cause
 
 
 class Imu(Protocol):
@@ -83,7 +97,18 @@ def make_imu(cfg: ImuConfig, name: str) -> Imu:
 
 
 class RealRobot(RobotBase):
-    """The physical RoboMatch behind the ``Robot`` interface."""
+    """The physical RoboMatch behind the ``Robot`` interface.
+
+    Fault policy: a failure of any part in ``observe()`` or ``act()`` stops the whole robot (what
+    ``stop()`` does: base command zero, both arms hold where they are, torque stays on so nothing
+    falls) and latches it in ``fault``. From then on ``act()`` refuses with :class:`RobotFaultError`
+    until ``clear_fault()`` succeeds (or a fresh ``connect()``). The latch is deliberate: a loop that
+    catches the exception and carries on (a replanning executive, a teleop session, a user script)
+    must not drive a robot it can no longer see; a servo that answers again or a released e-stop is
+    not proof that the robot is where the loop thinks. ``stop()`` does not clear it, because every
+    exit path calls ``stop()`` and that says nothing about the cause being fixed; ``clear_fault()``
+    is the explicit acknowledgement, and it checks every part before the robot may move again.
+    """
 
     def __init__(self, config: RealRobotConfig, capture_factory: CaptureFactory | None = None) -> None:
         self.config = config
@@ -125,6 +150,9 @@ class RealRobot(RobotBase):
         )
         self._connected: list[Any] = []
         self._last_pose = np.zeros(3)
+        self._fault: BaseException | None = None
+        self.fault_reason: str | None = None
+        """What stopped the robot (None while it may move)."""
 
     @classmethod
     def from_config(cls, path: str | os.PathLike[str], capture_factory: CaptureFactory | None = None) -> RealRobot:
@@ -153,8 +181,58 @@ class RealRobot(RobotBase):
         except Exception:
             self.disconnect()
             raise
+        self._fault, self.fault_reason = None, None
+
+    # faults --------------------------------------------------------------------------------
+
+    @property
+    def fault(self) -> BaseException | None:
+        """The failure that stopped the robot, or None while it may move."""
+        return self._fault
+
+    def _trip(self, where: str, exc: BaseException) -> None:
+        """Latch the first failure and stop the whole robot."""
+        if self._fault is not None:
+            return  # already stopped; the first cause is the one to fix
+        self._fault = exc
+        self.fault_reason = f"{where}() failed: {type(exc).__name__}: {exc}"
+        log.error("robot stopped: %s. It refuses to move until clear_fault()", self.fault_reason)
+        self.stop()
+
+    def clear_fault(self) -> None:
+        """Acknowledge the fault after fixing its cause, and let the robot move again.
+
+        Reopens arm buses whose port was lost (``arm.reconnect()``), asks a base that dropped to
+        standby for CAN command mode again, then reads every part once; any part still failing raises
+        its error and the robot stays stopped. On success both arms hold where they now are (so the
+        per-step limit starts from there) and the base command stays zero until the next ``act()``.
+        """
+        if self._fault is None:
+            return
+        for arm in self.arms.values():
+            if not arm.bus.is_open:
+                arm.reconnect()
+        if self.base is not None:
+            if isinstance(self.base.fault, TracerStandbyError):
+                self.base.enable_command_mode()
+            self.base.check()
+        self._observe()
+        for arm in self.arms.values():
+            arm.hold()
+        log.warning("robot fault cleared (was: %s)", self.fault_reason)
+        self._fault, self.fault_reason = None, None
+
+    # the control step ----------------------------------------------------------------------
 
     def observe(self) -> Observation:
+        """One observation of every part; a failing part stops the robot (see the class docstring)."""
+        try:
+            return self._observe()
+        except Exception as exc:
+            self._trip("observe", exc)
+            raise
+
+    def _observe(self) -> Observation:
         qpos, qvel, effort = np.zeros(14), np.zeros(14), np.zeros(14)
         for k, side in enumerate(("left", "right")):
             s = self.arms[side].read()
@@ -188,16 +266,25 @@ class RealRobot(RobotBase):
         )
 
     def act(self, action: Action) -> None:
-        """Send the arm targets (step-limited by each arm) and the base velocity (clamped by the base)."""
+        """Send the arm targets (step-limited by each arm) and the base velocity (clamped by the base).
+
+        Raises :class:`RobotFaultError` while a fault is latched; a failing part stops the robot.
+        """
         if not isinstance(action, Action):
             raise TypeError(f"act() takes an Action, got {type(action).__name__}")
+        if self._fault is not None:
+            raise RobotFaultError(
+                f"the robot stopped itself ({self.fault_reason}) and refuses to move: fix the cause, then call "
+                "clear_fault()",
+                self._fault,
+            ) from self._fault
         try:
             self.arms["left"].command(action.qpos[:7])
             self.arms["right"].command(action.qpos[7:])
             if self.base is not None:
                 self.base.set_velocity(float(action.base_vel[0]), float(action.base_vel[1]))
-        except Exception:
-            self.stop()
+        except Exception as exc:
+            self._trip("act", exc)
             raise
 
     def stop(self) -> None:

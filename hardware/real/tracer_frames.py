@@ -16,7 +16,9 @@ ID_CONTROL_MODE = 0x421
 ID_ERROR_CLEAR = 0x441
 
 MODE_STANDBY = 0x00
+"""Standby / remote control: what the base reports after power-on or while the RC transmitter has control."""
 MODE_CAN = 0x01
+CONTROL_MODES = {MODE_STANDBY: "standby (power-on default, or the RC transmitter in control)", MODE_CAN: "CAN command"}
 
 STATE_NORMAL = 0
 STATE_ESTOP = 1

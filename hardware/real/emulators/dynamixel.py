@@ -5,7 +5,9 @@ reads real instruction packets from the master side and answers with real status
 (CRC-16, byte stuffing). It implements ping, read, write, reboot, sync read and sync write, the
 control-table registers the drivers use, torque and EEPROM locking, Secondary_ID shadow motors,
 Drive_Mode reverse, hardware errors (alert bit until reboot), and fault injection: a servo that
-stops answering, corrupted status CRCs.
+stops answering, corrupted status CRCs, lost status packets, status packets with a wrong ID, and
+the adapter being unplugged and plugged back in (``unplug()`` / ``replug()``; give ``link`` a
+path and the driver can open that stable name, like a udev symlink, across replugs).
 
 Run one for a manual session with ``python -m hardware.real.emulators.dynamixel --ids 1 2 3``.
 """
@@ -181,7 +183,7 @@ class EmulatedServo:
 class DynamixelChainEmulator:
     """Servos on one bus, served on a pty from a background thread (``port`` is the slave path)."""
 
-    def __init__(self, servos: Iterable[EmulatedServo], tick_s: float = 0.02) -> None:
+    def __init__(self, servos: Iterable[EmulatedServo], tick_s: float = 0.02, link: str | None = None) -> None:
         self.servos: dict[int, EmulatedServo] = {}
         for s in servos:
             if s.dxl_id in self.servos:
@@ -190,21 +192,37 @@ class DynamixelChainEmulator:
         self.tick_s = tick_s
         self.corrupt_next = 0
         """Number of upcoming status packets to send with a wrong CRC."""
+        self.drop_next = 0
+        """Number of upcoming status packets lost on the wire (never sent)."""
+        self.wrong_id_next = 0
+        """Number of upcoming status packets sent with the ID ``stray_id`` instead of the servo's."""
+        self.stray_id = 200
+        self.plugged = True
         self.received: list[p2.Packet] = []
         self.bad_crc_received = 0
         self.faults: list[str] = []
         """Packets the emulator could not handle (ignored, as a servo would)."""
         self.lock = threading.RLock()
-        self._master, self._slave = os.openpty()
-        tty.setraw(self._slave)
-        self.port = os.ttyname(self._slave)
+        self.link = link
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._parser = p2.PacketParser()
         self._last = time.monotonic()
+        self._open_pty()
+        self.port = link if link is not None else self.pty_path
+        """The path the driver opens: ``link`` if given, else the pty's slave device."""
+
+    def _open_pty(self) -> None:
+        self._master, self._slave = os.openpty()
+        tty.setraw(self._slave)
+        self.pty_path = os.ttyname(self._slave)
+        self._parser = p2.PacketParser()
+        if self.link is not None:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(self.link)
+            os.symlink(self.pty_path, self.link)
 
     @classmethod
-    def interbotix_arm(cls, role: str = "follower") -> DynamixelChainEmulator:
+    def interbotix_arm(cls, role: str = "follower", link: str | None = None) -> DynamixelChainEmulator:
         """Nine servos with the Interbotix IDs and models of a ViperX-300 follower or WidowX-250 leader."""
         if role == "follower":
             models = ["XM540-W270"] * 7 + ["XM430-W350"] * 2
@@ -212,20 +230,59 @@ class DynamixelChainEmulator:
             models = ["XM430-W350"] * 7 + ["XL430-W250", "XC430-W150"]
         else:
             raise ValueError(f"role must be 'follower' or 'leader', got {role!r}")
-        return cls(EmulatedServo(i + 1, m) for i, m in enumerate(models))
+        return cls((EmulatedServo(i + 1, m) for i, m in enumerate(models)), link=link)
 
     def start(self) -> DynamixelChainEmulator:
-        self._thread = threading.Thread(target=self._run, name=f"dxl-emulator {self.port}", daemon=True)
+        self._stop = threading.Event()  # each serving thread has its own, so an old one can never be revived
+        self._thread = threading.Thread(
+            target=self._run, args=(self._stop,), name=f"dxl-emulator {self.port}", daemon=True
+        )
         self._thread.start()
         return self
 
-    def close(self) -> None:
+    def _shutdown(self) -> None:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
-        for fd in (self._master, self._slave):
-            with contextlib.suppress(OSError):
-                os.close(fd)
+            self._thread = None
+        with self.lock:
+            self._close_fds()
+        if self.link is not None:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(self.link)
+
+    def _close_fds(self) -> None:
+        fds, self._master, self._slave = (self._master, self._slave), -1, -1  # never closed twice
+        for fd in fds:
+            if fd >= 0:
+                with contextlib.suppress(OSError):
+                    os.close(fd)
+
+    def close(self) -> None:
+        self._shutdown()
+
+    def unplug(self) -> None:
+        """The USB adapter is pulled out: the pty goes away (its master closed, ``link`` unlinked).
+
+        The master is closed first, at once, as a vanishing adapter would: an open driver then fails on
+        its next transfer (or the one in flight) with an I/O error, never with a mere missing reply.
+        The servos keep their state (they have their own supply).
+        """
+        with self.lock:  # not in the middle of answering a packet; the serving thread sees the stop before the fd
+            self._stop.set()
+            self._close_fds()
+        self._shutdown()
+        self.plugged = False
+
+    def replug(self) -> None:
+        """The adapter is plugged back in: a new pty (``link`` points at it again) served by a new thread."""
+        if self.plugged:
+            raise RuntimeError("replug() without unplug()")
+        self._open_pty()
+        if self.link is None:
+            self.port = self.pty_path
+        self.plugged = True
+        self.start()
 
     def __enter__(self) -> DynamixelChainEmulator:
         return self.start()
@@ -233,28 +290,32 @@ class DynamixelChainEmulator:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def _run(self) -> None:
-        while not self._stop.is_set():
+    def _run(self, stop: threading.Event) -> None:
+        while not stop.is_set():
             try:
                 ready, _, _ = select.select([self._master], [], [], self.tick_s)
             except (OSError, ValueError):
                 return
-            self._step_all()
-            if not ready:
-                continue
-            try:
-                data = os.read(self._master, 4096)
-            except OSError:
-                time.sleep(self.tick_s)
-                continue
-            for pkt in self._parser.feed(data):
+            with self.lock:  # unplug() closes the pty under this lock: past the check below, the fd is still ours
+                if stop.is_set():
+                    return
+                self._step_all()
+                if not ready:
+                    continue
                 try:
-                    reply = self.handle(pkt)
-                    if reply:
-                        os.write(self._master, reply)
-                except Exception as exc:  # a malformed packet must not kill the bus: real servos ignore it
-                    self.faults.append(f"{type(exc).__name__}: {exc} (packet {pkt})")
-                    log.warning("emulator on %s ignored a packet: %s", self.port, exc)
+                    data = os.read(self._master, 4096)
+                except OSError:
+                    data = b""
+                for pkt in self._parser.feed(data):
+                    try:
+                        reply = self.handle(pkt)
+                        if reply:
+                            os.write(self._master, reply)
+                    except Exception as exc:  # a malformed packet must not kill the bus: real servos ignore it
+                        self.faults.append(f"{type(exc).__name__}: {exc} (packet {pkt})")
+                        log.warning("emulator on %s ignored a packet: %s", self.port, exc)
+            if not data:
+                time.sleep(self.tick_s)
 
     def _step_all(self) -> None:
         with self.lock:
@@ -264,10 +325,17 @@ class DynamixelChainEmulator:
             self._last = now
 
     def _status(self, servo: EmulatedServo, error: int, params: bytes = b"") -> bytes:
+        if self.drop_next > 0:
+            self.drop_next -= 1
+            return b""
+        dxl_id = servo.dxl_id
+        if self.wrong_id_next > 0:
+            self.wrong_id_next -= 1
+            dxl_id = self.stray_id
         corrupt = self.corrupt_next > 0
         if corrupt:
             self.corrupt_next -= 1
-        return p2.build_status(servo.dxl_id, error, params, corrupt=corrupt)
+        return p2.build_status(dxl_id, error, params, corrupt=corrupt)
 
     def _targets(self, dxl_id: int) -> list[EmulatedServo]:
         """Servos that act on a write to ``dxl_id``: itself and those with it as Secondary_ID."""

@@ -2,7 +2,11 @@
 
 It answers 0x421 (control mode) and 0x111 (motion command), emits 0x211 (system state), 0x221
 (motion state) and 0x311 (wheel odometry) every 20 ms, drives as a differential base, stops by
-itself when no command has come for 500 ms, and can be put in e-stop or exception state.
+itself when no command has come for 500 ms, and can be put in e-stop or exception state, be
+power-cycled (back in standby, wheel counters at zero) or be taken over by the RC transmitter
+(standby while the transmitter has control; CAN mode requests are ignored until it lets go).
+Every motion command it receives is logged with its own monotonic receive time, so tests can
+measure what the base was told and when.
 """
 
 from __future__ import annotations
@@ -11,11 +15,21 @@ import logging
 import math
 import threading
 import time
-from typing import Any
+from collections import deque
+from typing import Any, NamedTuple
 
 from hardware.real import tracer_frames as tf
 
 log = logging.getLogger(__name__)
+
+
+class ReceivedCommand(NamedTuple):
+    """One 0x111 frame as the emulated base received it."""
+
+    t: float
+    """time.monotonic() when the base handled it"""
+    v: float
+    omega: float
 
 
 class TracerEmulator:
@@ -50,8 +64,14 @@ class TracerEmulator:
         self.left_m = 0.0
         self.right_m = 0.0
         self.commands_received = 0
+        self.command_log: deque[ReceivedCommand] = deque(maxlen=5000)
+        """The latest motion commands received, oldest first, with their receive times."""
+        self.rc_control = False
+        """True while the RC transmitter has control: the base is in standby and ignores 0x421."""
         self.timed_out = False
         """True while the base has stopped itself for lack of commands."""
+        self.timed_out_at: float | None = None
+        """Monotonic time at which the base last stopped itself for lack of commands (while moving)."""
         self.silent = False
         """When set, the base neither answers nor emits (a base that was switched off)."""
         self._counter = 0
@@ -90,20 +110,47 @@ class TracerEmulator:
             self.vehicle_state = tf.STATE_EXCEPTION
             self.error_code = error_code
 
+    def power_cycle(self) -> None:
+        """The base was switched off and on: standby mode, no command, wheel counters back at zero."""
+        with self.lock:
+            self.mode = tf.MODE_STANDBY
+            self.cmd, self.last_cmd_t = (0.0, 0.0), -math.inf
+            self.v = self.omega = 0.0
+            self.left_m = self.right_m = 0.0
+            self.vehicle_state, self.error_code = tf.STATE_NORMAL, 0
+
+    def set_rc_control(self, on: bool) -> None:
+        """The RC transmitter takes control (the base drops to standby) or lets go (it stays in standby)."""
+        with self.lock:
+            self.rc_control = on
+            if on:
+                self.mode = tf.MODE_STANDBY
+
+    def commands_since(self, t: float) -> list[ReceivedCommand]:
+        """Motion commands received at or after monotonic time ``t``."""
+        with self.lock:
+            return [c for c in self.command_log if c.t >= t]
+
     def _handle(self, arbitration_id: int, data: bytes) -> None:
         with self.lock:
+            now = time.monotonic()
             if arbitration_id == tf.ID_CONTROL_MODE and data:
-                self.mode = data[0]
+                if not self.rc_control:
+                    self.mode = data[0]
             elif arbitration_id == tf.ID_MOTION_COMMAND and len(data) >= 4:
                 self.cmd = tf.decode_motion(data)
-                self.last_cmd_t = time.monotonic()
+                self.last_cmd_t = now
                 self.commands_received += 1
+                self.command_log.append(ReceivedCommand(now, *self.cmd))
             elif arbitration_id == tf.ID_ERROR_CLEAR and self.vehicle_state == tf.STATE_EXCEPTION:
                 self.vehicle_state, self.error_code = tf.STATE_NORMAL, 0
 
     def _advance(self, dt: float) -> None:
         with self.lock:
-            fresh = time.monotonic() - self.last_cmd_t <= self.command_timeout_s
+            now = time.monotonic()
+            fresh = now - self.last_cmd_t <= self.command_timeout_s
+            if not fresh and not self.timed_out and (self.v or self.omega):
+                self.timed_out_at = now
             self.timed_out = not fresh
             if self.mode == tf.MODE_CAN and self.vehicle_state == tf.STATE_NORMAL and fresh:
                 v, w = self.cmd
