@@ -20,32 +20,13 @@ import logging
 from pathlib import Path
 from typing import Any
 
-from hardware.interface import Observation
-from skills.base import Check, Skill, SkillSpec, SuccessChecker
+from skills.base import Skill, SkillSpec, SuccessChecker
+from skills.checkers import SimStageChecker
 
 log = logging.getLogger(__name__)
 
 SKILL_FORMAT_VERSION = 1
 CHECKER_DIR = "checker"
-
-
-class SimStageChecker(SuccessChecker):
-    """Reads the simulator's predicate for the subtask (``obs.sim.stages[subtask]``): the
-    fallback when no learned checker was trained; it cannot work on a real robot."""
-
-    def __init__(self, subtask: str) -> None:
-        self.subtask = subtask
-
-    def check(self, obs: Observation) -> Check:
-        if obs.sim is None:
-            raise RuntimeError(
-                f"skill {self.subtask!r} has no learned checker and this observation has no simulator state; "
-                "train one with `robomatch train ... --checker`"
-            )
-        if self.subtask not in obs.sim.stages:
-            raise KeyError(f"the simulator reports no stage {self.subtask!r}; it has {sorted(obs.sim.stages)}")
-        done = bool(obs.sim.stages[self.subtask])
-        return Check(done, 1.0 if done else 0.0, f"sim predicate {self.subtask}")
 
 
 def write_skill_json(
