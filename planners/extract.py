@@ -12,11 +12,13 @@ import re
 from dataclasses import dataclass
 from typing import Any
 
+from planners.spec import NODE_TYPES
+
 _THINK = re.compile(r"<think>(.*?)(?:</think>|$)", re.DOTALL | re.IGNORECASE)
 _ANSWER = re.compile(r"<answer>(.*?)(?:</answer>|$)", re.DOTALL | re.IGNORECASE)
 _FENCE = re.compile(r"```[ \t]*([A-Za-z0-9_+-]*)[ \t]*\n(.*?)```", re.DOTALL)
 _BOX_TOKENS = ("<|begin_of_box|>", "<|end_of_box|>")
-_NODE_TYPES = {"skill", "sequence", "fallback", "parallel", "retry", "condition"}
+_NODE_TYPES = set(NODE_TYPES)
 
 
 class ExtractionError(ValueError):

@@ -15,21 +15,12 @@ from typing import Any
 import numpy as np
 
 from planners.base import Image, PlanContext, PlanError
-from planners.spec import tree_json_schema, tree_to_json
+from planners.spec import node_guide, tree_json_schema, tree_to_json
 from skills.library import SkillLibrary
 
 PLAN_SCHEMA_NAME = "robomatch_plan"
 
-NODE_GUIDE = """\
-Node types (field "type"):
-- "skill": run one library skill: {"type": "skill", "name": <skill name>, "args": {...}}; args must satisfy
-  that skill's args_schema (use {} when it has no properties). Optional "timeout_s" (seconds).
-- "sequence": {"type": "sequence", "children": [...]}: children in order; fails when one fails.
-- "fallback": {"type": "fallback", "children": [...]}: tries children in order until one succeeds.
-- "parallel": {"type": "parallel", "children": [...], "policy": "all" | "one"}: ticks children together.
-- "retry": {"type": "retry", "child": {...}, "attempts": 2}: runs the child again after a failure.
-- "condition": {"type": "condition", "checker": <checker or skill name>}: succeeds when that check holds.
-Every node may carry a short "label". No other fields exist."""
+NODE_GUIDE = node_guide()
 
 
 def _strict_tree_schema(schema: dict[str, Any]) -> dict[str, Any]:

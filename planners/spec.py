@@ -8,7 +8,7 @@ that names every unknown skill or bad argument with the valid choices.
 from __future__ import annotations
 
 import json
-from typing import Annotated, Any, Literal, Union
+from typing import Annotated, Any, ClassVar, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
@@ -35,6 +35,10 @@ class _Node(BaseModel):
 class SkillNodeSpec(_Node):
     """Run one library skill until its checker says done (SUCCESS) or it fails/times out."""
 
+    guide: ClassVar[str] = """\
+- "skill": run one library skill: {"type": "skill", "name": <skill name>, "args": {...}}; args must satisfy
+  that skill's args_schema (use {} when it has no properties). Optional "timeout_s" (seconds)."""
+
     type: Literal["skill"] = "skill"
     name: str = Field(description="A skill name from the library.")
     args: dict[str, Any] = Field(default_factory=dict, description="Arguments of the skill.")
@@ -46,6 +50,9 @@ class SkillNodeSpec(_Node):
 class SequenceSpec(_Node):
     """Run children in order; fails as soon as one fails."""
 
+    guide: ClassVar[str] = """\
+- "sequence": {"type": "sequence", "children": [...]}: children in order; fails when one fails."""
+
     type: Literal["sequence"] = "sequence"
     children: list[TreeSpec] = Field(min_length=1)
 
@@ -53,12 +60,18 @@ class SequenceSpec(_Node):
 class FallbackSpec(_Node):
     """Try children in order until one succeeds."""
 
+    guide: ClassVar[str] = """\
+- "fallback": {"type": "fallback", "children": [...]}: tries children in order until one succeeds."""
+
     type: Literal["fallback"] = "fallback"
     children: list[TreeSpec] = Field(min_length=1)
 
 
 class ParallelSpec(_Node):
     """Tick children together; succeed when all (or one) succeed."""
+
+    guide: ClassVar[str] = """\
+- "parallel": {"type": "parallel", "children": [...], "policy": "all" | "one"}: ticks children together."""
 
     type: Literal["parallel"] = "parallel"
     children: list[TreeSpec] = Field(min_length=1)
@@ -68,6 +81,9 @@ class ParallelSpec(_Node):
 class RetrySpec(_Node):
     """Run the child again after a failure, up to ``attempts`` tries in all."""
 
+    guide: ClassVar[str] = """\
+- "retry": {"type": "retry", "child": {...}, "attempts": 2}: runs the child again after a failure."""
+
     type: Literal["retry"] = "retry"
     child: TreeSpec
     attempts: int = Field(default=2, ge=1, le=20)
@@ -75,6 +91,9 @@ class RetrySpec(_Node):
 
 class ConditionSpec(_Node):
     """SUCCESS when the named checker says done, else FAILURE (one tick, no action)."""
+
+    guide: ClassVar[str] = """\
+- "condition": {"type": "condition", "checker": <checker or skill name>}: succeeds when that check holds."""
 
     type: Literal["condition"] = "condition"
     checker: str = Field(description="A named checker or a skill name (its success checker).")
@@ -92,6 +111,22 @@ for _m in (SequenceSpec, FallbackSpec, ParallelSpec, RetrySpec):
 _ADAPTER: TypeAdapter[Any] = TypeAdapter(TreeSpec)
 
 AnyNode = SkillNodeSpec | SequenceSpec | FallbackSpec | ParallelSpec | RetrySpec | ConditionSpec
+
+NODE_SPECS: dict[str, type[_Node]] = {
+    str(cls.model_fields["type"].default): cls
+    for cls in (SkillNodeSpec, SequenceSpec, FallbackSpec, ParallelSpec, RetrySpec, ConditionSpec)
+}
+"""The node vocabulary, defined once: ``type`` -> its model. Prompts, extraction, error messages
+and the builders read it from here."""
+NODE_TYPES: tuple[str, ...] = tuple(NODE_SPECS)
+
+
+def node_guide() -> str:
+    """The node types as a planner prompt explains them (one line or two per type)."""
+    lines = ['Node types (field "type"):']
+    lines += [cls.guide for cls in NODE_SPECS.values()]  # type: ignore[attr-defined]
+    lines.append('Every node may carry a short "label". No other fields exist.')
+    return "\n".join(lines)
 
 
 def _no_duplicate_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
@@ -170,7 +205,7 @@ def _format_error(err: Any) -> str:
     loc = "/".join(str(p) for p in err.get("loc", ())) or "(root)"
     msg = err.get("msg", "invalid")
     if err.get("type") == "union_tag_invalid" or err.get("type") == "union_tag_not_found":
-        msg += " (type must be one of: skill, sequence, fallback, parallel, retry, condition)"
+        msg += f" (type must be one of: {', '.join(NODE_TYPES)})"
     return f"at {loc}: {msg}"
 
 
