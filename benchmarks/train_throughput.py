@@ -7,7 +7,7 @@ Diffusion Policy from our code (FE-EMA and quaternions off; ResNet18 with GroupN
 U-Net dims as given, n_obs_steps 2, horizon 16, batch 32), the exact match of LeRobot's policy;
 LeRobot runs from its own venv at /tmp/lerobot-venv (BENCHMARKS.md) through
 ``benchmarks/_lerobot_train.py``. Variants of our step: ``fp32``, ``bf16`` (``torch.autocast``
-on the CPU's AMX units) and ``channels_last``. The project's CPU presets are timed too.
+on the CPU's AMX units), ``channels_last`` and ``bf16+channels_last``. The project's CPU presets are timed too.
 
     .venv/bin/python benchmarks/train_throughput.py [--threads 2] [--steps 6] [--json]
 """
@@ -51,7 +51,7 @@ def dp_config(cameras: int, height: int, width: int, down_dims: tuple[int, ...])
 def our_step_ms(cfg: PVEDPConfig, batch_size: int, steps: int, variant: str) -> tuple[float, int]:
     torch.manual_seed(0)
     model = PVEDPModel(cfg)
-    if variant == "channels_last":
+    if "channels_last" in variant:
         model = model.to(memory_format=torch.channels_last)
     model.train()
     ema = WeightEMA(model, 0.995)
@@ -63,7 +63,7 @@ def our_step_ms(cfg: PVEDPConfig, batch_size: int, steps: int, variant: str) -> 
         state = torch.rand(batch_size, n, cfg.state_dim)
         images = torch.randint(0, 255, (batch_size, n, cams, 3, h, w), dtype=torch.uint8).float()
         actions = torch.rand(batch_size, cfg.horizon, cfg.action_dim) * 2 - 1
-        ctx = torch.autocast("cpu", dtype=torch.bfloat16) if variant == "bf16" else contextlib.nullcontext()
+        ctx = torch.autocast("cpu", dtype=torch.bfloat16) if "bf16" in variant else contextlib.nullcontext()
         with ctx:
             loss = model.compute_loss(state, images, actions)
         optim.zero_grad(set_to_none=True)
@@ -102,7 +102,7 @@ def main() -> int:
     ap.add_argument("--steps", type=int, default=6)
     ap.add_argument("--batch-size", type=int, default=32)
     ap.add_argument("--compare", default="1x96x128:128,256,512", help="CAMSxHxW:DOWN_DIMS for the LeRobot comparison")
-    ap.add_argument("--variants", default="fp32,bf16,channels_last")
+    ap.add_argument("--variants", default="fp32,bf16,channels_last,bf16+channels_last")
     ap.add_argument("--presets", default="cpu-small,cpu-crop")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()

@@ -293,12 +293,17 @@ def train(
     if distributed:
         net = torch.nn.parallel.DistributedDataParallel(net, device_ids=[dev.index] if dev.type == "cuda" else None)
 
+    bf16 = tc.precision == "bf16"
+    if bf16:
+        model.to(memory_format=torch.channels_last)
+
     def loss_of(batch: dict[str, np.ndarray]) -> torch.Tensor:
         state, images, action = to_tensors(batch, dev)
         noise = torch.randn(action.shape, generator=noise_gen, device=dev)
         t = torch.randint(0, model.schedule.num_train_timesteps, (action.shape[0],), generator=noise_gen, device=dev)
-        loss: torch.Tensor = net(state, images, action, noise, t)
-        return loss
+        with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=bf16):
+            loss: torch.Tensor = net(state, images, action, noise, t)
+        return loss.float()
 
     from tqdm import tqdm
 

@@ -292,3 +292,19 @@ def test_half_precision_copy_loads_and_acts_alike(overfit: tuple[Path, object, P
     assert float(diff[:, :14].max()) < 0.05
     with pytest.raises(ValueError, match="dtype"):
         convert_weights(d, "int8")
+
+
+def test_bf16_training_through_the_trainer_keeps_fp32_weights_and_learns(episodes: Path, tmp_path: Path) -> None:
+    """precision bf16 (autocast + channels-last) runs the real training loop; the saved weights are
+    fp32 and the loss falls."""
+    cfg = preset("tiny")
+    cfg = cfg.model_copy(update={"train": cfg.train.model_copy(update={"precision": "bf16", "batch_size": 8})})
+    paths = episode_paths(episodes)
+    segs = load_segments(paths, cfg.cameras, cfg.image_size, subtask="reach")
+    result = train(
+        cfg, WindowDataset(segs, cfg.n_obs_steps, cfg.horizon), tmp_path / "bf16", steps=60, seed=1, progress=False
+    )
+    ckpt = load_checkpoint(tmp_path / "bf16")
+    assert ckpt.model.cfg.train.precision == "bf16"
+    assert all(p.dtype == torch.float32 for p in ckpt.model.parameters())
+    assert result.final_loss < result.first_loss

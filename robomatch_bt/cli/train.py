@@ -42,6 +42,12 @@ def register(subparsers: Any) -> None:
     p.add_argument("--out", required=True, help="skill directory to write")
     p.add_argument("--steps", type=int, default=None, help="training steps (default: the preset's)")
     p.add_argument("--batch-size", type=int, default=None, help="override the preset's batch size")
+    p.add_argument(
+        "--precision",
+        choices=("fp32", "bf16"),
+        default=None,
+        help="bf16: autocast + channels-last on bf16 matrix units (AMX); fp32 weights and optimiser (default fp32)",
+    )
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     p.add_argument(
         "--init", default=None, metavar="SKILL_DIR", help="start from this trained skill's weights and normalisation"
@@ -73,8 +79,13 @@ def _config(args: argparse.Namespace) -> Any:
         update["fe_ema"] = False
     if args.no_quat:
         update["quat"] = False
+    train_update: dict[str, object] = {}
     if args.batch_size:
-        update["train"] = cfg.train.model_copy(update={"batch_size": args.batch_size})
+        train_update["batch_size"] = args.batch_size
+    if args.precision:
+        train_update["precision"] = args.precision
+    if train_update:
+        update["train"] = cfg.train.model_copy(update=train_update)
     return cfg.model_validate({**cfg.model_dump(), **update}) if update else cfg
 
 

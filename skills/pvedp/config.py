@@ -96,6 +96,10 @@ class TrainConfig(BaseModel):
     """Upper bound of the weight-EMA decay (it warms up from 0)."""
     checkpoint_every: int = 2000
     log_every: int = 50
+    precision: Literal["fp32", "bf16"] = "fp32"
+    """``bf16``: the loss under ``torch.autocast`` (bf16 matrix units: AMX on this CPU) with
+    channels-last convolutions; weights, optimiser and EMA stay fp32. ``benchmarks/train_throughput.py``
+    measures what it buys (most at ResNet18 sizes, little for the tiny CPU presets)."""
 
 
 class PVEDPConfig(BaseModel):
