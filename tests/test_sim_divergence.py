@@ -7,6 +7,7 @@ import pytest
 
 from hardware.interface import Action, Observation
 from hardware.sim import SimRobot, SimulationDiverged
+from hardware.sim.tasks import available_task_names
 from robomatch_bt.compose import skill
 from robomatch_bt.executive import Executive
 from robomatch_bt.testing import make_skill
@@ -38,6 +39,68 @@ def test_the_executive_reports_divergence_as_failure_and_stops() -> None:
         result = Executive(robot, library).run(skill("wobble"))
     assert result.status == "FAILURE"
     assert "diverged" in result.reason
+
+
+@pytest.mark.parametrize("task", available_task_names())
+def test_random_actions_from_the_action_space_never_diverge(task: str) -> None:
+    """The short form of benchmarks/random_actions.py (10,000 steps per task there).
+
+    Before the servos had rotor inertia, one random action in about ten diverged within 2-17
+    control steps (first at step 2 with this seed, on every task). What insertion still has is
+    rarer than one in 5,000 steps (see the xfail below).
+    """
+    from hardware.sim.gym import RoboMatchEnv
+
+    env = RoboMatchEnv(task, cameras=())
+    env.action_space.seed(0)
+    env.reset(seed=0)
+    for _ in range(300):
+        obs, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        assert env.observation_space.contains(obs)
+        if terminated or truncated:
+            env.reset()
+    env.close()
+
+
+def test_full_range_target_jumps_keep_the_arms_bounded() -> None:
+    """Every joint commanded from one end of its range to the other each control step, base full reverse."""
+    robot = SimRobot("transfer_cube", seed=0, render=False)
+    lo, hi = np.array(robot.spec.joint_lower), np.array(robot.spec.joint_upper)
+    fastest = 0.0
+    for k in range(60):
+        far = k % 2 == 0
+        robot.act(Action(qpos=hi if far else lo, base_vel=np.array([0.5, 1.0]) * (1.0 if far else -1.0)))
+        fastest = max(fastest, float(np.max(np.abs(robot.observe().qvel))))
+    assert fastest < 100.0  # rad/s (1/s for the grippers); ~40 measured, NaN before the armature
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="known limit (hardware/sim/model.py): semi-implicit Euler spins up a thin free body tumbling "
+    "without contact; implicitfast would fix it but changes held objects enough that the deliver_tool "
+    "expert drops the screw",
+)
+def test_a_thin_object_tumbling_in_the_air_does_not_gain_energy() -> None:
+    """Insertion's peg (0.12 m x 0.02 m x 0.02 m), spinning at 500 rad/s with no contact and no gravity.
+
+    This is how insertion still diverges under random actions (9 in 50,000 steps): the arm knocks
+    the peg or the socket off the table and it spins up in the air. When this passes, drop the xfail.
+    """
+    import mujoco
+
+    from hardware.sim.model import build_model
+
+    model = build_model(lambda scene: scene.add_free_box("peg", (5.0, 5.0, 3.0), (0.01, 0.06, 0.01), mass=0.05))
+    model.opt.gravity[:] = 0.0
+    data = mujoco.MjData(model)
+    dof = int(model.joint("peg_joint").dofadr[0])
+    w0 = 500.0 * np.array([0.3, 0.2, 1.0]) / np.linalg.norm([0.3, 0.2, 1.0])
+    data.qvel[dof + 3 : dof + 6] = w0
+    bad = mujoco.mjtWarning.mjWARN_BADQACC
+    for _ in range(2500):
+        mujoco.mj_step(model, data)
+        assert data.warning[bad].number == 0
+    assert np.linalg.norm(data.qvel[dof + 3 : dof + 6]) <= np.linalg.norm(w0)
 
 
 def test_rendering_first_then_loading_a_learned_policy_does_not_crash() -> None:

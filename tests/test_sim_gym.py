@@ -59,6 +59,53 @@ def test_expert_actions_earn_stage_rewards_and_terminate() -> None:
     env.close()
 
 
+def test_info_is_plain_data_from_which_the_sim_state_can_be_rebuilt() -> None:
+    env = gym.make("RoboMatch/TransferCube-v0", cameras=())
+    obs, info = env.reset(seed=3)
+    assert "sim" not in info
+    assert set(info) == {"stages", "reached", "step", "object_poses", "contacts", "extras"}
+    live = env.unwrapped.sim_state
+    assert info["contacts"] == sorted(live.contacts)
+    np.testing.assert_array_equal(info["object_poses"]["cube"], live.object_poses["cube"])
+    assert info["object_poses"]["cube"] is not live.object_poses["cube"]
+    rebuilt = rgym.sim_state_from_info(info)
+    task = env.unwrapped.robot.task
+    assert rebuilt.contacts == live.contacts and rebuilt.stages == live.stages
+    assert task.success(rebuilt) == task.success(live)
+    assert all(stage.predicate(rebuilt) == stage.predicate(live) for stage in task.stages())
+    env.close()
+
+
+def test_plain_copies_nested_values_and_sorts_sets() -> None:
+    arr = np.arange(3.0)
+    value = {"a": arr, "b": [np.float64(1.5), (arr, "x")], "c": {("q", "r"), ("a", "b")}, "d": np.int64(2)}
+    out = rgym.plain(value)
+    assert out["a"] is not arr and out["b"][1][0] is not arr
+    np.testing.assert_array_equal(out["b"][1][0], arr)
+    assert type(out["b"][0]) is float and type(out["d"]) is int
+    assert out["c"] == [("a", "b"), ("q", "r")]
+
+
+def test_observation_bounds_are_finite_and_hold_the_start_state() -> None:
+    env = gym.make("RoboMatch/Insertion-v0", cameras=())
+    obs, _ = env.reset(seed=0)
+    for name, box in env.observation_space.spaces.items():
+        assert np.all(np.isfinite(box.low)) and np.all(np.isfinite(box.high)), name
+    assert env.observation_space["base_pose"].high[2] == pytest.approx(np.pi)
+    assert env.observation_space.contains(obs)
+    env.close()
+
+
+def test_render_returns_a_fresh_frame() -> None:
+    env = gym.make("RoboMatch/TransferCube-v0", image_size=(24, 32), render_mode="rgb_array")
+    obs, _ = env.reset(seed=0)
+    frame = env.render()
+    assert frame is not None and frame.shape == (24, 32, 3) and frame.dtype == np.uint8
+    np.testing.assert_array_equal(frame, obs["images"]["cam_high"])
+    assert not np.shares_memory(frame, obs["images"]["cam_high"])
+    env.close()
+
+
 def test_truncates_after_max_steps() -> None:
     env = gym.make("RoboMatch/CleanTrash-v0", cameras=(), max_steps=3)
     obs, _ = env.reset(seed=0)

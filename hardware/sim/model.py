@@ -26,6 +26,26 @@ Collision groups (contype / conaffinity bits): 1 static scenery (floor, tables, 
 objects, 4 arm links, 8 finger pads. Links and pads touch scenery and objects, never each other;
 the base geometry is visual only (the base is kinematic). Tasks add scenery with ``STATIC`` and
 objects with ``OBJECT`` (see :class:`Scene`).
+
+Numerical stability. The gains are the ALOHA simulation's stiff, undamped position servos
+(FACTS.md), and the distal links are light (about 4e-4 kg m^2 about wrist_rotate, 1e-3 about
+forearm_roll). Without rotor inertia a full-range target step accelerated them at ~1e5 rad/s^2 to
+hundreds of rad/s within a few 2 ms steps (wrist_rotate: 176 rad/s after the first step); the joint
+limits were then overrun by radians and the velocity-dependent forces grew until MuJoCo reported
+NaN/huge qacc: 8-13 % of random actions diverged. Every arm joint therefore carries
+``JOINT_ARMATURE``, the reflected inertia of its geared servo's rotor, which bounds those
+accelerations; with it the arms never diverge in 10,000 random steps per task
+(``benchmarks/random_actions.py``) and the scripted experts' episodes are unchanged. It is set in
+:func:`build_model` after compilation (see there why not in the MJCF).
+
+Known limit: MuJoCo's semi-implicit Euler integrator adds energy to a thin free body tumbling
+without contact. Insertion's peg and socket, when random actions knock them off the table at a
+few hundred rad/s, spin up (about 2x per 5 control steps) until the step diverges: 9 of 50,000
+random steps on insertion (action seeds 0-4), none on the other tasks. MuJoCo's ``implicitfast``
+integrator (which stabilises free bodies' gyroscopic term) or rotational damping on free bodies
+removes it, but both change how held objects sit in the fingers, and the deliver_tool expert
+then drops the screw while driving (4 of 10 and 23 of 50 episodes succeed); so the model keeps
+Euler.
 """
 
 from __future__ import annotations
@@ -67,6 +87,14 @@ WHEEL_TRACK = 0.50
 WHEEL_RADIUS = 0.08
 MAX_BASE_LINEAR = 0.5
 MAX_BASE_ANGULAR = 1.0
+
+JOINT_ARMATURE = 0.05
+"""Reflected rotor inertia of each arm joint's servo (kg m^2), N^2 J_rotor: chosen, not measured (with
+the XM540-W270's 272.5:1 gear it implies J_rotor ~ 7e-7 kg m^2), and of the order MuJoCo Menagerie's
+system-identified ViperX (ALOHA 2) model uses (0.008 to 0.4). Chosen by measurement: of 2,000 random
+steps on transfer_cube, 219 diverged with none, 23 with 0.001, none with 0.01 or 0.05; 0.05 for
+margin (the fastest arm joint under random actions: ~330 rad/s with 0.01, ~165 with 0.05), and
+the experts' episodes are unchanged with it."""
 
 FINGER_CLOSED = 0.021
 FINGER_OPEN = 0.057
@@ -444,13 +472,26 @@ def build_mjcf(scene: Scene | None = None, name: str = "robomatch") -> str:
 
 
 def build_model(scene_hook: Callable[[Scene], None] | None = None) -> mujoco.MjModel:
-    """Compile the robot plus whatever ``scene_hook`` adds (a task's ``add_to_scene``)."""
+    """Compile the robot plus whatever ``scene_hook`` adds (a task's ``add_to_scene``).
+
+    After compiling, every arm joint gets ``JOINT_ARMATURE`` (the MJCF of :func:`build_mjcf` has none).
+    """
     import mujoco
 
     scene = Scene()
     if scene_hook is not None:
         scene_hook(scene)
-    return mujoco.MjModel.from_xml_string(build_mjcf(scene))
+    model = mujoco.MjModel.from_xml_string(build_mjcf(scene))
+    # Armature after compiling, not in the MJCF: the compiler derives the softness of the joint
+    # friction-loss and limit constraints from each DOF's inverse inertia at qpos0 (dof_invweight0;
+    # wrist_rotate's falls from 1.2e4 to 20 with armature 0.05 in the MJCF). That would turn
+    # FACTS.md's friction losses (30-60 N m, more than kp 10-50 delivers near the target) into
+    # friction that holds the wrist (0.19 of a 1 rad ramp followed, against 0.99), and the
+    # transfer_cube, insertion and deliver_tool experts fail every episode. Set here, the armature
+    # adds inertia to the dynamics only and the constraints stay as they were.
+    arm_dofs = [int(model.joint(f"{side}_{j}").dofadr[0]) for side in SIDES for j in ARM_JOINT_NAMES]
+    model.dof_armature[arm_dofs] = JOINT_ARMATURE
+    return model
 
 
 def start_qpos_arm() -> np.ndarray:

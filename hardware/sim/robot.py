@@ -285,6 +285,10 @@ class SimRobot(RobotBase):
         d.qvel[v0 : v0 + 3] = chord
         before = [int(d.warning[w].number) for w in self._divergence_warnings]
         self._mj.mj_step(m, d, n)
+        # mj_step checks qpos/qvel before each step only: check the state it ends in too, so that
+        # no state beyond MuJoCo's divergence threshold (mjMAXVAL) is ever observed.
+        self._mj.mj_checkPos(m, d)
+        self._mj.mj_checkVel(m, d)
         for w, count in zip(self._divergence_warnings, before):
             if int(d.warning[w].number) != count:
                 kind = self._mj.mjtWarning(w).name.removeprefix("mjWARN_BAD").lower()
