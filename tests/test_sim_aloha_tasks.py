@@ -51,8 +51,31 @@ def test_expert_succeeds_with_stages_in_order(task: str, seed: int) -> None:
     names = [s.name for s in result.subtasks]
     assert names == [s.name for s in robot.task.subtasks()]
     assert all(s.done for s in result.subtasks)
-    # The expert switched controllers exactly when the first subtask's predicate first held.
-    assert result.subtasks[0].end == result.stages[1].step
+    # The expert switched controllers only after the first subtask's predicate held and its
+    # controller finished the motion (the lift and the hold), not at the first step it held.
+    assert result.subtasks[0].end > result.stages[1].step + 20
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_the_first_subtask_ends_with_its_objects_lifted_clear_and_still(task: str) -> None:
+    """A demonstration's grasp segment ends in a stable success state a policy can learn to
+    reach and a checker can recognise: predicate true, objects well above the table, at rest."""
+    robot = SimRobot(task, seed=2, render=False)
+    boundary: dict[str, Observation] = {}
+    names = [s.name for s in robot.task.subtasks()]
+
+    def on_step(step: int, obs: Observation, action: object, active: str) -> None:
+        if active == names[1] and "obs" not in boundary:
+            boundary["obs"] = obs
+
+    assert robot.rollout_expert(on_step=on_step).success
+    sim = boundary["obs"].sim
+    assert sim is not None
+    assert robot.task.subtasks()[0].done(sim)
+    for name in OBJECTS[task]:
+        assert sim.object_poses[name][2] > rm.TABLE_HEIGHT + 0.05, (name, sim.object_poses[name])
+    arm_joints = np.r_[0:6, 7:13]  # both arms' six joints (the grippers' own motion aside)
+    assert float(np.max(np.abs(boundary["obs"].qvel[arm_joints]))) < 0.05
 
 
 @pytest.mark.parametrize("task", TASKS)

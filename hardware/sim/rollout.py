@@ -1,9 +1,11 @@
-"""Running a task's scripted expert: its controllers in order, switching on each subtask's ``done``.
+"""Running a task's scripted expert: its controllers in order, switching once each subtask's
+``done`` holds and its controller has settled (finished the motion it is playing).
 
 This is what ``robomatch sim``, the demonstration collectors and the expert-success benchmark
 use. Stages are reported with the first control step at which each predicate held; subtask
 boundaries are the steps at which the expert switched controllers (the demonstrations'
-subtask marks).
+subtask marks): a grasp's segment includes its lift and hold, so a policy trained on it learns
+to end in a clear, stable success state.
 """
 
 from __future__ import annotations
@@ -98,7 +100,7 @@ def rollout_expert(
         for stage in stages:
             if first[stage.name] is None and state.stages.get(stage.name, False):
                 first[stage.name] = step
-        while idx < len(subtasks) and subtasks[idx].done(state):
+        while idx < len(subtasks) and subtasks[idx].done(state) and controllers[subtasks[idx].name].settled:
             spans.append(SubtaskSpan(subtasks[idx].name, start, step, True))
             log.debug("subtask %s done at step %d", subtasks[idx].name, step)
             idx, start = idx + 1, step
@@ -124,7 +126,9 @@ def rollout_expert(
         obs = robot.observe()
         step += 1
     if idx < len(subtasks):
-        spans.append(SubtaskSpan(subtasks[idx].name, start, step, False))
+        final = obs.sim
+        done = final is not None and subtasks[idx].done(final)
+        spans.append(SubtaskSpan(subtasks[idx].name, start, step, bool(done)))
     return ExpertResult(
         task=robot.task_name,
         seed=robot.seed,

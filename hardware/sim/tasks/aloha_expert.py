@@ -392,6 +392,11 @@ class PhaseController(SubtaskController):
         """True once every phase of the last allowed plan has run."""
         return self._ctx is not None and self._i >= len(self._phases) and self.plans >= self.attempts
 
+    @property
+    def settled(self) -> bool:
+        """Not started, or every phase of the current plan has run."""
+        return self._ctx is None or self._i >= len(self._phases)
+
     def _replan(self, ctx: Ctx) -> None:
         self._phases = self.plan(ctx)
         self._i = 0

@@ -56,6 +56,16 @@ class SubtaskController(abc.ABC):
     @abc.abstractmethod
     def act(self, obs: Observation) -> Action: ...
 
+    @property
+    def settled(self) -> bool:
+        """True when the controller has no motion under way that its subtask still needs.
+
+        The expert hands over to the next subtask once the predicate holds *and* its controller
+        has settled, so a demonstration shows the whole motion (a grasp lifts its object clear
+        and holds it still) instead of stopping at the first step the predicate flickers true.
+        Controllers without a notion of a plan are always settled."""
+        return True
+
 
 class Task(abc.ABC):
     """A simulated task. Subclasses set the class attributes and implement the methods."""
