@@ -122,6 +122,23 @@ def to_tensors(batch: dict[str, np.ndarray], device: torch.device) -> tuple[torc
     return state, images, action
 
 
+def random_shift(images: torch.Tensor, pad: int, generator: torch.Generator) -> torch.Tensor:
+    """Random-shift augmentation of (..., C, H, W) images: edge-pad by ``pad`` and crop back at a
+    per-image random offset (every camera and step of a window gets its own)."""
+    if pad <= 0:
+        return images
+    *lead, c, h, w = images.shape
+    flat = images.reshape(-1, c, h, w)
+    n = flat.shape[0]
+    padded = torch.nn.functional.pad(flat, (pad, pad, pad, pad), mode="replicate")
+    off = torch.randint(0, 2 * pad + 1, (2, n), generator=generator, device=images.device)
+    rows = (off[0][:, None] + torch.arange(h, device=images.device))[:, None, :, None]
+    cols = (off[1][:, None] + torch.arange(w, device=images.device))[:, None, None, :]
+    idx_n = torch.arange(n, device=images.device)[:, None, None, None]
+    idx_c = torch.arange(c, device=images.device)[None, :, None, None]
+    return padded[idx_n, idx_c, rows, cols].reshape(*lead, c, h, w)
+
+
 def _save_train_state(
     out: Path,
     step: int,
@@ -299,6 +316,7 @@ def train(
 
     def loss_of(batch: dict[str, np.ndarray]) -> torch.Tensor:
         state, images, action = to_tensors(batch, dev)
+        images = random_shift(images, tc.shift_px, noise_gen)
         noise = torch.randn(action.shape, generator=noise_gen, device=dev)
         t = torch.randint(0, model.schedule.num_train_timesteps, (action.shape[0],), generator=noise_gen, device=dev)
         with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=bf16):

@@ -18,7 +18,7 @@ from skills.pvedp.checkpoint import CheckpointError, load_checkpoint
 from skills.pvedp.config import preset
 from skills.pvedp.policy import PVEDPPolicy
 from skills.pvedp.skill import write_skill_json
-from skills.train import train
+from skills.train import random_shift, train
 
 torch.set_num_threads(1)
 
@@ -223,7 +223,9 @@ def test_nothing_is_unpickled(overfit: tuple[Path, object, Path], monkeypatch: p
 
 def test_training_is_repeatable_and_resumes_exactly(episodes: Path, tmp_path: Path) -> None:
     cfg = preset("tiny")
-    cfg = cfg.model_copy(update={"train": cfg.train.model_copy(update={"checkpoint_every": 6, "batch_size": 4})})
+    # with random-shift augmentation on: its offsets come from the saved generator too
+    update = {"checkpoint_every": 6, "batch_size": 4, "shift_px": 2}
+    cfg = cfg.model_copy(update={"train": cfg.train.model_copy(update=update)})
     paths = episode_paths(episodes)
     segs = load_segments(paths, cfg.cameras, cfg.image_size, subtask="reach")
     fp = fingerprint(paths, "reach")
@@ -308,3 +310,26 @@ def test_bf16_training_through_the_trainer_keeps_fp32_weights_and_learns(episode
     assert ckpt.model.cfg.train.precision == "bf16"
     assert all(p.dtype == torch.float32 for p in ckpt.model.parameters())
     assert result.final_loss < result.first_loss
+
+
+def test_random_shift_moves_each_image_by_at_most_its_pad_and_keeps_the_content() -> None:
+    """Every augmented image is its source translated by (dy, dx) in [-pad, pad] with edge
+    replication; images in one batch get different offsets; pad 0 changes nothing."""
+    pad = 3
+    gen = torch.Generator().manual_seed(0)
+    src = torch.rand(64, 1, 1, 3, 12, 16)
+    out = random_shift(src, pad, gen)
+    assert out.shape == src.shape
+    padded = torch.nn.functional.pad(src.reshape(-1, 3, 12, 16), (pad,) * 4, mode="replicate")
+    offsets = set()
+    for i in range(src.shape[0]):
+        hits = [
+            (dy, dx)
+            for dy in range(2 * pad + 1)
+            for dx in range(2 * pad + 1)
+            if torch.equal(out[i, 0, 0], padded[i, :, dy : dy + 12, dx : dx + 16])
+        ]
+        assert hits, f"image {i} is not a shifted copy of its source"
+        offsets.add(hits[0])
+    assert len(offsets) > 10
+    assert torch.equal(random_shift(src, 0, gen), src)

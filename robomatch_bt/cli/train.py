@@ -48,6 +48,13 @@ def register(subparsers: Any) -> None:
         default=None,
         help="bf16: autocast + channels-last on bf16 matrix units (AMX); fp32 weights and optimiser (default fp32)",
     )
+    p.add_argument(
+        "--shift",
+        type=int,
+        default=None,
+        metavar="PX",
+        help="random-shift image augmentation: pad by PX pixels, crop back at a random offset (default: the preset's)",
+    )
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     p.add_argument(
         "--init", default=None, metavar="SKILL_DIR", help="start from this trained skill's weights and normalisation"
@@ -84,6 +91,8 @@ def _config(args: argparse.Namespace) -> Any:
         train_update["batch_size"] = args.batch_size
     if args.precision:
         train_update["precision"] = args.precision
+    if args.shift is not None:
+        train_update["shift_px"] = args.shift
     if train_update:
         update["train"] = cfg.train.model_copy(update=train_update)
     return cfg.model_validate({**cfg.model_dump(), **update}) if update else cfg

@@ -96,6 +96,10 @@ class TrainConfig(BaseModel):
     """Upper bound of the weight-EMA decay (it warms up from 0)."""
     checkpoint_every: int = 2000
     log_every: int = 50
+    shift_px: int = Field(default=0, ge=0)
+    """Random-shift augmentation (DrQ's): every training image is edge-padded by this many pixels
+    and cropped back to its size at a random offset, so the policy does not learn the exact pixel
+    position of an object. 0 is off."""
     precision: Literal["fp32", "bf16"] = "fp32"
     """``bf16``: the loss under ``torch.autocast`` (bf16 matrix units: AMX on this CPU) with
     channels-last convolutions; weights, optimiser and EMA stay fp32. ``benchmarks/train_throughput.py``
