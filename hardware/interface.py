@@ -7,11 +7,15 @@ Arrays are numpy, units SI, angles radians, quaternions w-first. Gripper entries
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from types import TracebackType
-from typing import Any, Protocol, Self, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, Self, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    from hardware.kinematics import EEPose
 
 FloatArray = NDArray[np.float64]
 
@@ -144,6 +148,15 @@ class Observation:
     """(3,) odometry x (m), y (m), theta (rad)."""
     images: dict[str, NDArray[np.uint8]] = field(default_factory=dict)
     sim: SimState | None = None
+
+    @cached_property
+    def ee_pose(self) -> dict[str, EEPose]:
+        """``"left"`` / ``"right"`` -> the gripper's grip point and orientation in the base frame
+        (``EEPose``: pos (3,) m, quat (4,) w-first), by forward kinematics of the measured joints
+        (``hardware.kinematics``): the same computation on the simulated and the real robot."""
+        from hardware.kinematics import ee_poses
+
+        return ee_poses(self.qpos)
 
     def proprio(self, quat: bool = True) -> FloatArray:
         """Proprioception vector P = concat(qpos, ee_quat) (PVE-DP's rich proprioception)."""

@@ -15,6 +15,7 @@ import yaml
 from hw_fixtures import wait_for
 
 from hardware.interface import Action, Robot
+from hardware.kinematics import arm_fk
 from hardware.real.config import ConfigError, load_config
 from hardware.real.dynamixel import DynamixelError
 from hardware.real.emulators.camera import FakeCameraSource
@@ -80,6 +81,10 @@ def test_robot_observes_acts_and_stops(tmp_path: Path, rig: dict[str, Any]) -> N
         obs2 = robot.observe()
         assert obs2.qpos[0] == pytest.approx(target[0], abs=0.003)
         assert obs2.qpos[13] == pytest.approx(0.0, abs=0.003)
+        # the end-effector pose follows the measured joints, by the same kinematics as the sim
+        moved = obs2.ee_pose["left"].pos - obs.ee_pose["left"].pos
+        assert np.linalg.norm(moved) > 0.01  # the waist turned 0.05 rad
+        np.testing.assert_allclose(obs2.ee_pose["left"].pos, arm_fk("left", obs2.qpos[:6]).pos)
         assert obs2.base_vel[0] == pytest.approx(0.2, abs=1e-3)
         big = obs2.qpos.copy()
         big[1] += 1.0

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from hardware.interface import FloatArray
+from hardware.kinematics import quat_mul
 from hardware.sim import model as rm
 from hardware.sim.model import Vec
 
@@ -64,20 +65,6 @@ def mat_to_quat(mat: FloatArray) -> FloatArray:
 def yaw_quat(yaw: float) -> FloatArray:
     """Rotation by ``yaw`` about world z (w-first)."""
     return np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
-
-
-def quat_mul(a: Vec, b: Vec) -> FloatArray:
-    """Hamilton product a * b (w-first)."""
-    aw, ax, ay, az = (float(v) for v in a)
-    bw, bx, by, bz = (float(v) for v in b)
-    return np.array(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ]
-    )
 
 
 def quat_angle(a: Vec, b: Vec) -> float:
