@@ -25,6 +25,7 @@ from skills.learned_checker import (
     FrameRecorder,
     LabelledFrames,
     LearnedChecker,
+    held_labels,
     split_groups,
     train_checker,
 )
@@ -52,6 +53,7 @@ def record_frames(
     would see, labelled by the subtask's ground truth; one group per seed."""
     rec = FrameRecorder(cfg)
     cams = list(dict.fromkeys([*cameras, cfg.camera]))
+    confirm_steps = max(confirm_steps, cfg.hold_frames + confirm_steps)  # positives past the hold too
     result = evaluate_skill(
         skill,
         task,
@@ -137,6 +139,11 @@ def fit_checker(
 def _fit(
     data: LabelledFrames, cfg: CheckerConfig, seed: int, counts: dict[str, Any]
 ) -> tuple[LearnedChecker, CheckerReport, dict[str, Any]]:
+    if cfg.hold_frames > 1:
+        data = LabelledFrames(
+            data.images, data.states, held_labels(data.labels, data.groups, cfg.hold_frames), data.groups
+        )
+        counts = {**counts, "hold_frames": cfg.hold_frames, "positive_frames_held": int(data.labels.sum())}
     train, held = split_groups(data, cfg.heldout_fraction, seed=seed)
     checker, report = train_checker(train, held, cfg, seed=seed)
     return checker, report, counts

@@ -59,6 +59,11 @@ class CheckerConfig(BaseModel):
     """The calibrated threshold is never below this probability."""
     min_done_frames: int = 3
     """Done stretches shorter than this are predicate flicker: left out of training and calibration."""
+    hold_frames: int = 0
+    """A rollout frame counts as done only once the ground truth has held this many frames in a
+    row (0: the predicate alone). A grasp's predicate turns true the moment the object leaves the
+    table; with ``hold_frames`` the checker says done once the lift is well under way, the state
+    the next skill's demonstrations start from."""
 
 
 class CheckerNet(nn.Module):
@@ -200,6 +205,21 @@ def label_segments(segments: list[Segment], cfg: CheckerConfig, camera_index: in
         np.asarray(labels, dtype=np.float32),
         np.asarray(groups, dtype=np.int64),
     )
+
+
+def held_labels(labels: NDArray[np.float32], groups: NDArray[np.int64], hold: int) -> NDArray[np.float32]:
+    """Labels that are done only where the original label has been done for ``hold`` frames in a
+    row within its group (frames of a group are in time order)."""
+    if hold <= 1:
+        return labels
+    out = np.zeros_like(labels)
+    for g in np.unique(groups):
+        idx = np.flatnonzero(groups == g)
+        run = 0
+        for i in idx:
+            run = run + 1 if labels[i] > 0.5 else 0
+            out[i] = 1.0 if run >= hold else 0.0
+    return out
 
 
 def ambiguous(labels: NDArray[np.float32], groups: NDArray[np.int64], gap: int, min_run: int = 1) -> NDArray[np.bool_]:

@@ -18,7 +18,7 @@ import torch
 from hardware.episodes import STEP_SOURCES, EpisodeReader, list_episodes
 from robomatch_bt.cli import main
 from skills.data import crop_frame, load_segments, prepare_frame
-from skills.learned_checker import LearnedChecker, ambiguous, calibrate_threshold
+from skills.learned_checker import LearnedChecker, ambiguous, calibrate_threshold, held_labels
 from skills.pvedp.config import PVEDPConfig, preset
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -128,6 +128,16 @@ def test_calibration_keeps_every_held_out_failure_from_saying_done() -> None:
     labels = np.array([0, 0, 0, 0, 1, 1, 1, 0, 0, 0, 1, 0], dtype=np.float32)
     amb = ambiguous(labels, np.zeros(12, int), gap=2, min_run=2)
     assert amb.tolist() == [False, False, True, True, False, False, False, True, True, True, True, True]
+
+
+def test_hold_frames_make_done_mean_the_goal_has_held_that_long_per_rollout() -> None:
+    """With ``hold_frames`` a frame is done only after the ground truth held that many frames in a
+    row; runs restart after a flicker and never carry over from one rollout to the next."""
+    labels = np.array([0, 1, 1, 1, 1, 0, 1, 1, 1, 1, 1], dtype=np.float32)
+    groups = np.array([0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1])
+    held = held_labels(labels, groups, hold=3)
+    assert held.tolist() == [0, 0, 0, 1, 1, 0, 0, 0, 0, 1, 1]
+    assert held_labels(labels, groups, hold=0) is labels
 
 
 def test_checker_cli_trains_on_rollouts_and_eval_reports_agreement(

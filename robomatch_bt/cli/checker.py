@@ -50,6 +50,13 @@ def register(subparsers: Any) -> None:
         default=10,
         help="done stretches shorter than this are predicate flicker and left out (default 10 = 0.2 s)",
     )
+    p.add_argument(
+        "--hold-frames",
+        type=int,
+        default=0,
+        help="a frame is done only once the ground truth has held this many frames in a row, e.g. a grasp's "
+        "lift well under way (default 0: the predicate alone); applied at training, so --frames can be reused",
+    )
     p.add_argument("--timeout", type=float, default=None, help="seconds per policy attempt (default: the subtask's)")
     p.add_argument(
         "--frames",
@@ -92,6 +99,7 @@ def run(args: argparse.Namespace) -> int:
         consecutive=args.consecutive,
         min_done_frames=args.min_done_frames,
         gap_frames=args.gap_frames,
+        hold_frames=args.hold_frames,
     )
     size = tuple(skill.meta.get("source_image_size") or (240, 320))
     subtask = skill.spec.subtask
