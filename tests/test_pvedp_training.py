@@ -333,3 +333,30 @@ def test_random_shift_moves_each_image_by_at_most_its_pad_and_keeps_the_content(
         offsets.add(hits[0])
     assert len(offsets) > 10
     assert torch.equal(random_shift(src, 0, gen), src)
+
+
+def test_skill_json_inference_settings_set_the_executed_chunk_and_ddim_steps(
+    overfit: tuple[Path, object, Path], tmp_path: Path
+) -> None:
+    """``n_action_steps`` / ``num_inference_steps`` in skill.json are deployment settings: the
+    loaded policy executes that many actions per chunk and samples with that many DDIM steps."""
+    import shutil
+
+    from skills.pvedp.skill import load_skill
+
+    src, _, ep = overfit
+    d = tmp_path / "tuned"
+    shutil.copytree(src, d)
+    meta = json.loads((d / "skill.json").read_text())
+    (d / "skill.json").write_text(json.dumps({**meta, "n_action_steps": 2, "num_inference_steps": 5}))
+    policy = load_skill(d).policy
+    assert isinstance(policy, PVEDPPolicy)
+    assert policy.cfg.n_action_steps == 2 and len(policy.model.schedule.timesteps) == 5
+    with EpisodeReader(ep) as r:
+        policy.reset()
+        for i in range(6):
+            policy.act(observation_from(r, i))
+    assert len(policy.chunk_ms) == 3  # a new chunk every 2 actions
+    (d / "skill.json").write_text(json.dumps({**meta, "n_action_steps": 99}))
+    with pytest.raises(ValueError, match="n_action_steps must be in"):
+        load_skill(d)

@@ -64,9 +64,19 @@ class PVEDPPolicy(Policy):
         background: bool = False,
         prefetch_lead: int | None = None,
         num_inference_steps: int | None = None,
+        n_action_steps: int | None = None,
         seed: int = 0,
     ) -> None:
         self.cfg: PVEDPConfig = model.cfg
+        if n_action_steps is not None:
+            # how much of each chunk is executed before the next is predicted: an inference
+            # setting (receding horizon), not part of the trained network
+            limit = model.cfg.horizon - model.cfg.n_obs_steps + 1
+            if not 1 <= int(n_action_steps) <= limit:
+                raise ValueError(
+                    f"n_action_steps must be in [1, {limit}] for horizon {model.cfg.horizon}, got {n_action_steps}"
+                )
+            self.cfg = model.cfg.model_copy(update={"n_action_steps": int(n_action_steps)})
         self.device = torch.device(device)
         if num_threads is not None:
             torch.set_num_threads(int(num_threads))  # process-wide: torch has no per-module setting
@@ -106,6 +116,7 @@ class PVEDPPolicy(Policy):
             "background": background,
             "prefetch_lead": prefetch_lead,
             "num_inference_steps": num_inference_steps,
+            "n_action_steps": n_action_steps,
             "seed": seed,
         }
         self.reset_seed(seed)

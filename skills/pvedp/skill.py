@@ -3,7 +3,9 @@
 Layout::
 
     <skill>/skill.json          {"kind": "pvedp", "format_version": 1, "name", "description",
-                                 "subtask", "task", "arms", "timeout_s", "checker": "learned" | "sim"}
+                                 "subtask", "task", "arms", "timeout_s", "checker": "learned" | "sim",
+                                 optional inference settings "backend", "n_action_steps",
+                                 "num_inference_steps" (DDIM steps), chosen by measurement}
     <skill>/model.safetensors   EMA weights          } skills.pvedp.checkpoint
     <skill>/checkpoint.json     config, stats, data  }
     <skill>/checker/            optional learned success checker (skills.learned_checker)
@@ -98,6 +100,8 @@ def load_skill(
         num_threads=num_threads,
         compile=compile,
         backend=backend or str(meta.get("backend", "eager")),
+        num_inference_steps=meta.get("num_inference_steps"),
+        n_action_steps=meta.get("n_action_steps"),
         precision=precision,
         seed=seed,
     )
