@@ -5,7 +5,9 @@ The image comes from a PNG (``--image``) or from a simulated task's ``cam_high``
 OpenAI-compatible server (``--vlm-url`` / ``ROBOMATCH_VLM_BASE_URL``; the API key only from
 ``ROBOMATCH_VLM_API_KEY``, never the command line). Prints the reasoning and the tree, or with
 ``--json`` one object ``{"reasoning": ..., "tree": ...}``; a planning failure exits 1 with the
-error on stderr.
+error on stderr. ``--voice FILE.wav`` (or ``--listen``) takes the instruction from speech; the
+transcript is printed (``--json``: under ``"speech"``) and a command that cannot be mapped is
+refused with what was heard.
 """
 
 from __future__ import annotations
@@ -17,11 +19,17 @@ from pathlib import Path
 from typing import Any
 
 from robomatch_bt.cli._skill_flags import add_plugin_argument
+from robomatch_bt.cli.run import VoiceError, add_voice_arguments, hear
 
 
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser("plan", help="plan a behaviour tree for an instruction (offline grammar or a VLM)")
-    p.add_argument("instruction", help='what the robot should do, e.g. "clean up the trash on the table"')
+    p.add_argument(
+        "instruction",
+        nargs="?",
+        default=None,
+        help='what the robot should do, e.g. "clean up the trash on the table" (or --voice/--listen)',
+    )
     scene = p.add_mutually_exclusive_group()
     scene.add_argument("--image", default=None, help="scene image (PNG/JPEG) seen from the high camera")
     scene.add_argument("--task", default=None, help="render the scene of this simulated task (cam_high)")
@@ -43,6 +51,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--out", default=None, help="also write the tree JSON to this file (for robomatch run-tree)")
     p.add_argument("--json", action="store_true", help='print {"reasoning": ..., "tree": ...} as JSON')
     add_plugin_argument(p)
+    add_voice_arguments(p)
     p.set_defaults(func=_run)
 
 
@@ -76,6 +85,7 @@ def _run(args: argparse.Namespace) -> int:
     from planners.base import PlanError
     from planners.spec import tree_to_json
 
+    transcript = None
     try:
         library = _library(args.skills, args.task, args.plugin)
         image = _image(args)
@@ -89,8 +99,22 @@ def _run(args: argparse.Namespace) -> int:
             from planners.offline import OfflinePlanner
 
             planner = OfflinePlanner(check_scene=not args.no_scene_check)
+        transcript = hear(args, library, planner)
+        if transcript is not None:
+            args.instruction = transcript.text
+        elif not args.instruction:
+            print("error: say what to plan: an INSTRUCTION, --voice FILE.wav or --listen", file=sys.stderr)
+            return 2
         plan = planner.plan(args.instruction, image, library)
+    except VoiceError as exc:
+        print(exc, file=sys.stderr)
+        return exc.code
     except PlanError as exc:
+        if transcript is not None:
+            from planners.speech import refusal
+
+            print(f"not understood: {refusal(transcript, exc)}", file=sys.stderr)
+            return 1
         print(f"error: {exc}", file=sys.stderr)
         return 1
     except (ValueError, KeyError, FileNotFoundError, ImportError) as exc:
@@ -99,8 +123,14 @@ def _run(args: argparse.Namespace) -> int:
     if args.out:
         Path(args.out).write_text(json.dumps({"version": 1, "tree": plan.to_dict()["tree"]}, indent=2) + "\n")
     if args.json:
-        print(json.dumps(plan.to_dict(), indent=2))
+        out = plan.to_dict()
+        if transcript is not None:
+            out["speech"] = transcript.to_dict()
+        print(json.dumps(out, indent=2))
     else:
+        if transcript is not None:
+            print(f"Heard: {transcript.describe()}")
+            print()
         print("Reasoning:")
         print(plan.reasoning or "(none given)")
         print()

@@ -19,6 +19,8 @@ EPILOG = """examples:
   robomatch run "hand the cube over" --task transfer_cube --json
   robomatch run "clean up the trash" --planner vlm --vlm-url http://127.0.0.1:8000/v1 --vlm-model glm-4.1v
   robomatch run "clean up the trash" --robot examples/real_robot.yaml --skills trained/
+  robomatch run --voice command.wav --task clean_trash --seed 3
+  robomatch run --listen --speech-backend server --stt-url http://127.0.0.1:8080/v1
 """
 
 
@@ -54,6 +56,111 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
     out.add_argument("--cameras", default="cam_high", help="comma-separated cameras to render (default cam_high)")
     out.add_argument("--strip", default=None, metavar="FILE.png", help="write a cam_high film strip of the subtasks")
     out.add_argument("--json", action="store_true", help="print one JSON object with the result")
+    add_voice_arguments(p)
+
+
+def add_voice_arguments(p: argparse.ArgumentParser) -> None:
+    """``--voice`` / ``--listen`` and the speech backend's options (shared by ``run`` and ``plan``)."""
+    voice = p.add_argument_group("spoken instruction (instead of INSTRUCTION)")
+    said = voice.add_mutually_exclusive_group()
+    said.add_argument("--voice", default=None, metavar="FILE.wav", help="take the instruction from this WAV file")
+    said.add_argument("--listen", action="store_true", help="take the instruction from the microphone")
+    voice.add_argument(
+        "--listen-mode",
+        choices=("vad", "push-to-talk"),
+        default="vad",
+        help="--listen: end at the first pause (vad, default) or press Enter to start and to stop",
+    )
+    voice.add_argument(
+        "--speech-backend",
+        choices=("sphinx", "whisper", "server"),
+        default="sphinx",
+        help="recogniser: offline pocketsphinx (default), local whisper weights, or a transcription server",
+    )
+    voice.add_argument("--whisper-dir", default=None, help="whisper weights folder (or ROBOMATCH_WHISPER_DIR)")
+    voice.add_argument(
+        "--stt-url", default=None, help="OpenAI-compatible /v1/audio/transcriptions server (or ROBOMATCH_STT_BASE_URL)"
+    )
+    voice.add_argument("--stt-model", default=None, help="model name on that server (or ROBOMATCH_STT_MODEL)")
+    voice.add_argument("--stt-timeout", type=float, default=30.0, help="seconds per transcription request (default 30)")
+    voice.add_argument(
+        "--min-confidence", type=float, default=None, help="refuse transcripts below this confidence (backend default)"
+    )
+
+
+class VoiceError(Exception):
+    """The spoken instruction could not be had (exit 2: bad file, missing package) or was refused (exit 1)."""
+
+    def __init__(self, message: str, code: int) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+def hear(args: argparse.Namespace, library: Any, planner: Any) -> Any:
+    """The ``Transcript`` of ``--voice`` / ``--listen`` (None when neither is given).
+
+    Refuses (``VoiceError`` code 1) a transcript that is empty or unsure, saying what was heard
+    and what the robot can do; a transcript that is heard well is still only text, which the
+    planner maps or refuses like a typed instruction.
+    """
+    if not (getattr(args, "voice", None) or getattr(args, "listen", False)):
+        return None
+    if args.instruction:
+        raise VoiceError("give either an INSTRUCTION or --voice / --listen, not both", 2)
+    from planners.speech import NotUnderstood, SpeechError, check_transcript, listen, make_recognizer, read_wav
+
+    abilities = planner.abilities(library) if hasattr(planner, "abilities") else sorted(library.names())
+    try:
+        audio = read_wav(args.voice) if args.voice else None  # a bad file fails before a recogniser loads
+        recognizer = make_recognizer(
+            args.speech_backend,
+            library=library,
+            url=args.stt_url,
+            model=args.stt_model,
+            weights=args.whisper_dir,
+            timeout_s=args.stt_timeout,
+            min_confidence=args.min_confidence,
+        )
+        if audio is None:
+            print(
+                "Press Enter, speak, press Enter again." if args.listen_mode == "push-to-talk" else "Listening...",
+                file=sys.stderr,
+            )
+            audio = listen(mode=args.listen_mode, wait=lambda _event: input())
+        transcript = recognizer.transcribe(audio)
+    except SpeechError as exc:
+        raise VoiceError(f"error: {exc}", 2) from None
+    try:
+        check_transcript(transcript, recognizer.min_confidence, abilities)
+    except NotUnderstood as exc:
+        raise VoiceError(f"not understood: {exc}", 1) from None
+    return transcript
+
+
+def log_speech(sink: Any, transcript: Any) -> None:
+    """The transcript, its confidence and the audio duration into the Rerun recording (``plan/speech``)."""
+    import rerun as rr
+
+    conf = "unknown" if transcript.confidence is None else f"{transcript.confidence:.2f}"
+    sink.rec.log(
+        "plan/speech",
+        rr.TextDocument(
+            f"**heard:** {transcript.text}\n\nconfidence {conf}, {transcript.duration_s:.2f} s of audio, "
+            f"{transcript.backend}, from {transcript.source or 'audio'}",
+            media_type="text/markdown",
+        ),
+        static=True,
+    )
+
+
+def save_speech(transcript: Any, log_dir: Path, run_id: str) -> dict[str, Any]:
+    """The transcript record of the run summary, also written beside the transition log as ``RUN.speech.json``."""
+    record: dict[str, Any] = transcript.to_dict()
+    path = Path(log_dir) / f"{run_id}.speech.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps({"version": 1, "run_id": run_id, **record}, indent=1) + "\n")
+    record["file"] = str(path)
+    return record
 
 
 def register(subparsers: Any) -> None:
@@ -64,7 +171,12 @@ def register(subparsers: Any) -> None:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("instruction", help='what to do, e.g. "please clean up the trash"')
+    p.add_argument(
+        "instruction",
+        nargs="?",
+        default=None,
+        help='what to do, e.g. "please clean up the trash" (or --voice/--listen)',
+    )
     add_run_arguments(p)
     add_backend_argument(p)
     add_plugin_argument(p)
@@ -126,13 +238,26 @@ def run_cli(args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     learned = args.skills != "sim-experts"
+    transcript = None
     try:
+        if getattr(args, "voice", None) or getattr(args, "listen", False):
+            # the grammar covers what the library can do: the task's, or every task's when none is named
+            hearing = load_library(args.skills, args.task if not args.robot else None, plugins=args.plugin)
+            transcript = hear(args, hearing, planner)
+            args.instruction = transcript.text
+            print(f"heard: {transcript.describe()}", file=sys.stderr)
+        elif not args.instruction:
+            print("error: say what to do: an INSTRUCTION, --voice FILE.wav or --listen", file=sys.stderr)
+            return 2
         task = _sim_task(args)
         # Learned skills load before the robot: their cameras decide what the robot renders.
         library = load_library(
             args.skills, task, sim_checkers=args.sim_checkers, backend=args.backend, plugins=args.plugin
         )
         robot = _make_robot(args, task, _cameras(args, library))
+    except VoiceError as exc:
+        print(exc, file=sys.stderr)
+        return exc.code
     except (FileNotFoundError, ValueError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -153,6 +278,8 @@ def run_cli(args: argparse.Namespace) -> int:
         driven = strip  # type: ignore[assignment]
     if sink is not None:
         driven = RecordingRobot(driven, sink)  # type: ignore[arg-type]
+    if transcript is not None and sink is not None:
+        log_speech(sink, transcript)
     max_seconds = args.max_seconds
     if max_seconds is None and task is not None:
         max_seconds = 2.0 * robot.task.max_steps * robot.spec.dt
@@ -170,12 +297,19 @@ def run_cli(args: argparse.Namespace) -> int:
                 listeners=[strip.on_transition] if strip is not None else None,
             )
     except (PlanError, TreeSpecError) as exc:
+        if transcript is not None and isinstance(exc, PlanError):
+            from planners.speech import refusal
+
+            print(f"not understood: {refusal(transcript, exc)}", file=sys.stderr)
+            return 1
         print(f"planning failed: {exc}", file=sys.stderr)
         return 1
     finally:
         if sink is not None:
             sink.close()
     summary = result.summary()
+    if transcript is not None:
+        summary["speech"] = save_speech(transcript, Path(args.log_dir), result.run.run_id)
     if strip is not None:
         try:
             summary["strip_file"] = str(strip.save(args.strip))
@@ -193,6 +327,10 @@ def run_cli(args: argparse.Namespace) -> int:
 def _print_report(s: dict[str, Any]) -> None:
     where = f" on {s['task']} seed {s['seed']}" if "task" in s else ""
     print(f"{s['status']}{where}: {s['instruction']!r}")
+    if s.get("speech"):
+        sp = s["speech"]
+        conf = "unknown" if sp.get("confidence") is None else f"{sp['confidence']:.2f}"
+        print(f"  heard ({sp['backend']}, confidence {conf}, {sp['duration_s']:.1f} s of audio): {sp['text']!r}")
     if s.get("reason"):
         print(f"  reason: {s['reason']}")
     print(f"  plan ({s['planner']}, {s['plan_seconds'] * 1000:.0f} ms): {s['reasoning']}")
@@ -203,6 +341,8 @@ def _print_report(s: dict[str, Any]) -> None:
         f"  {s['ticks']} ticks, {s['sim_time']:.1f} s robot time, {s['wall_time']:.1f} s wall, replans: {s['replans']}"
     )
     print(f"  transitions: {s['transitions_file']}")
+    if s.get("speech", {}).get("file"):
+        print(f"  transcript: {s['speech']['file']}")
     if s.get("strip_file"):
         print(f"  film strip: {s['strip_file']}")
     if s.get("rerun_file"):
