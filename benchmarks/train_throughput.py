@@ -27,7 +27,7 @@ import torch
 
 from skills.pvedp.config import EncoderConfig, PVEDPConfig, UNetConfig, preset
 from skills.pvedp.model import PVEDPModel, count_parameters
-from skills.train import WeightEMA
+from skills.pvedp.train import WeightEMA
 
 LEROBOT_PYTHON = Path("/tmp/lerobot-venv/bin/python")
 

@@ -146,7 +146,7 @@ def save_skill_checker(
     directory: str | Path, checker: LearnedChecker, report: CheckerReport, counts: dict[str, Any]
 ) -> Path:
     """Write the checker into ``<skill>/checker`` and make ``skill.json`` use it."""
-    from skills.pvedp.skill import CHECKER_DIR
+    from skills.library import CHECKER_DIR
 
     d = Path(directory)
     out = checker.save(d / CHECKER_DIR, report)

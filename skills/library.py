@@ -7,7 +7,6 @@ constructors that need them (``sim_experts``, ``from_directory``) import lazily.
 from __future__ import annotations
 
 import difflib
-import importlib
 import json
 import logging
 from collections.abc import Iterator
@@ -21,16 +20,42 @@ log = logging.getLogger(__name__)
 SKILL_FILE = "skill.json"
 """Every trained skill directory holds this file; its ``kind`` picks the loader."""
 
-_LOADERS: dict[str, str] = {}
-"""kind -> "module:function" taking (directory: Path) and returning a Skill."""
+SKILL_FORMAT_VERSION = 1
+CHECKER_DIR = "checker"
+"""A trained skill's learned success checker lives in this sub-folder (``skills.learned_checker``)."""
 
 
-def register_loader(kind: str, target: str) -> None:
-    """Register how a skill directory of ``kind`` loads (a new policy family = one line)."""
-    _LOADERS[kind] = target
-
-
-register_loader("pvedp", "skills.pvedp.skill:load_skill")
+def write_skill_json(
+    directory: str | Path,
+    name: str,
+    *,
+    kind: str = "pvedp",
+    description: str = "",
+    subtask: str | None = None,
+    task: str | None = None,
+    arms: str = "both",
+    timeout_s: float = 30.0,
+    checker: str = "sim",
+    extra: dict[str, Any] | None = None,
+) -> Path:
+    """Write the ``skill.json`` that makes ``directory`` a loadable skill of family ``kind``."""
+    if checker not in ("learned", "sim"):
+        raise ValueError(f"checker must be 'learned' or 'sim', got {checker!r}")
+    path = Path(directory) / SKILL_FILE
+    meta = {
+        "kind": kind,
+        "format_version": SKILL_FORMAT_VERSION,
+        "name": name,
+        "description": description or f"{kind} policy for {subtask or name}",
+        "subtask": subtask,
+        "task": task,
+        "arms": arms,
+        "timeout_s": timeout_s,
+        "checker": checker,
+        **(extra or {}),
+    }
+    path.write_text(json.dumps(meta, indent=1))
+    return path
 
 
 class UnknownSkillError(KeyError):
@@ -149,11 +174,12 @@ def load_skill_dir(directory: Path, **options: Any) -> Skill:
         meta = json.loads(meta_path.read_text())
     except (OSError, json.JSONDecodeError) as exc:
         raise ValueError(f"{meta_path}: not a readable skill file ({exc})") from exc
+    from skills.families import family_names, get_family
+
     kind = meta.get("kind")
-    if kind not in _LOADERS:
-        raise ValueError(f"{meta_path}: unknown skill kind {kind!r}; registered kinds: {sorted(_LOADERS)}")
-    module, func = _LOADERS[kind].split(":")
-    loader = getattr(importlib.import_module(module), func)
+    if kind not in family_names():
+        raise ValueError(f"{meta_path}: unknown skill kind {kind!r}; registered policy families: {family_names()}")
+    loader = get_family(str(kind)).function("load")
     log.info("loading skill %s (%s) from %s", meta.get("name"), kind, directory)
     skill: Skill = loader(directory, **options)
     return skill

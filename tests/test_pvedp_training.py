@@ -13,12 +13,11 @@ from pvedp_support import observation_from, write_demo
 
 from hardware.episodes import EpisodeReader
 from skills.data import WindowDataset, episode_paths, fingerprint, load_segments, resize_frame, subtask_names
-from skills.library import SkillLibrary
+from skills.library import SkillLibrary, write_skill_json
 from skills.pvedp.checkpoint import CheckpointError, load_checkpoint
 from skills.pvedp.config import preset
 from skills.pvedp.policy import PVEDPPolicy
-from skills.pvedp.skill import write_skill_json
-from skills.train import random_shift, train
+from skills.pvedp.train import random_shift, train
 
 torch.set_num_threads(1)
 

@@ -93,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
     from robomatch_bt.cli import main as cli_main
     from skills.aggregate import collect_corrections
     from skills.evaluate import evaluate_skill
-    from skills.pvedp.skill import load_skill
+    from skills.library import load_skill_dir
 
     if args.rounds < 1 or args.episodes < 1:
         print("error: --rounds and --episodes must be at least 1", file=sys.stderr)
@@ -108,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
     seed = args.seeds_from
     for k in range(1, args.rounds + 1):
         try:
-            skill = load_skill(current)
+            skill = load_skill_dir(current)
         except (ValueError, FileNotFoundError) as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
@@ -171,7 +171,7 @@ def run(args: argparse.Namespace) -> int:
         current = next_skill
         (out / "aggregate.json").write_text(json.dumps({"task": args.task, "rounds": rows}, indent=1))
     if not args.no_final_eval:
-        skill = load_skill(current)
+        skill = load_skill_dir(current)
         policy_cfg = skill.policy.cfg  # type: ignore[attr-defined]
         size = tuple(skill.meta.get("source_image_size") or (240, 320))
         seeds = list(range(seed, seed + args.episodes))

@@ -68,8 +68,7 @@ def run(args: argparse.Namespace) -> int:
     from skills.checker_rollouts import fit_checker, save_skill_checker
     from skills.evaluate import parse_seeds
     from skills.learned_checker import CheckerConfig
-    from skills.library import SkillLibrary
-    from skills.pvedp.skill import load_skill
+    from skills.library import SkillLibrary, load_skill_dir
 
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -77,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
         seeds = parse_seeds(args.seeds)
         expert_seeds = parse_seeds(args.expert_seeds) if args.expert_seeds else []
         h, w = (int(v) for v in args.image_size.lower().split("x"))
-        skill = load_skill(Path(args.skill))
+        skill = load_skill_dir(Path(args.skill))
     except (ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -196,13 +196,13 @@ def run_skill(args: argparse.Namespace, seeds: list[int], workers: int) -> int:
     from hardware.sim.sweep import SweepError
     from robomatch_bt.cli._sweep import load_resumable, write_json_atomic
     from skills.evaluate import EpisodeOutcome, EvalResult, evaluate_skill
-    from skills.pvedp.skill import load_skill
+    from skills.library import load_skill_dir
 
     parallel = workers > 1 or args.ray is not None
     directory = Path(args.skill)
     threads = args.threads or (1 if parallel else None)
     try:
-        skill = load_skill(
+        skill = load_skill_dir(
             directory, background=args.background, num_threads=None if parallel else threads, backend=args.backend
         )
     except (ValueError, FileNotFoundError) as exc:
@@ -260,7 +260,7 @@ def run_skill(args: argparse.Namespace, seeds: list[int], workers: int) -> int:
                 ray=args.ray,
                 threads=threads or 1,
                 loader=partial(
-                    load_skill, directory, background=args.background, num_threads=threads, backend=args.backend
+                    load_skill_dir, directory, background=args.background, num_threads=threads, backend=args.backend
                 ),
             )
             if todo

@@ -1,5 +1,8 @@
-"""``robomatch train``: train a PVE-DP skill (and optionally its learned success checker) from
-recorded episodes, per subtask (the paper's step-wise saving) or on whole episodes (baseline)."""
+"""``robomatch train``: train a learned skill (and optionally its learned success checker) from
+recorded episodes, per subtask (the paper's step-wise saving) or on whole episodes (baseline).
+
+``--policy`` picks the policy family (``skills.families``: PVE-DP by default); ``--config`` one of
+its presets."""
 
 from __future__ import annotations
 
@@ -22,7 +25,7 @@ EPILOG = """examples:
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "train",
-        help="train a PVE-DP skill from demonstrations",
+        help="train a learned skill (PVE-DP by default) from demonstrations",
         description=__doc__,
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -37,7 +40,15 @@ def register(subparsers: Any) -> None:
     which.add_argument("--subtask", help="train on this subtask's segments (a skill per subtask)")
     which.add_argument("--whole-task", action="store_true", help="train one policy on whole episodes (baseline)")
     p.add_argument(
-        "--config", default="cpu-small", help="PVE-DP preset: paper, cpu-small, cpu-crop, tiny (default cpu-small)"
+        "--policy",
+        default="pvedp",
+        metavar="FAMILY",
+        help="policy family, registered in skills.families (default pvedp)",
+    )
+    p.add_argument(
+        "--config",
+        default=None,
+        help="the family's preset; PVE-DP: cpu-small, cpu-crop, paper, tiny (default: the family's first)",
     )
     p.add_argument("--out", required=True, help="skill directory to write")
     p.add_argument("--steps", type=int, default=None, help="training steps (default: the preset's)")
@@ -75,27 +86,29 @@ def register(subparsers: Any) -> None:
 
 
 def _config(args: argparse.Namespace) -> Any:
-    from skills.pvedp.config import preset
+    """The family's preset with the overrides the user actually gave."""
+    from skills.families import get_family
 
-    cfg = preset(args.config)
-    update: dict[str, Any] = {}
+    family = get_family(args.policy)
+    name = args.config or family.presets[0]
+    if name not in family.presets:
+        raise ValueError(
+            f"policy family {family.name!r} has no preset {name!r}; its presets: {', '.join(family.presets)}"
+        )
+    overrides: dict[str, Any] = {}
     if args.cameras:
-        update["cameras"] = tuple(c.strip() for c in args.cameras.split(",") if c.strip())
-        update["crops"] = {c: v for c, v in cfg.crops.items() if c in update["cameras"]}
+        overrides["cameras"] = tuple(c.strip() for c in args.cameras.split(",") if c.strip())
     if args.no_fe_ema:
-        update["fe_ema"] = False
+        overrides["fe_ema"] = False
     if args.no_quat:
-        update["quat"] = False
-    train_update: dict[str, object] = {}
+        overrides["quat"] = False
     if args.batch_size:
-        train_update["batch_size"] = args.batch_size
+        overrides["batch_size"] = args.batch_size
     if args.precision:
-        train_update["precision"] = args.precision
+        overrides["precision"] = args.precision
     if args.shift is not None:
-        train_update["shift_px"] = args.shift
-    if train_update:
-        update["train"] = cfg.train.model_copy(update=train_update)
-    return cfg.model_validate({**cfg.model_dump(), **update}) if update else cfg
+        overrides["shift_px"] = args.shift
+    return family.function("configure")(name, overrides)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -103,16 +116,18 @@ def run(args: argparse.Namespace) -> int:
 
     from hardware.episodes import EpisodeReader
     from skills.data import WindowDataset, episode_paths, fingerprint, load_segments, subtask_names
-    from skills.pvedp.skill import write_skill_json
+    from skills.families import get_family
+    from skills.library import write_skill_json
 
     if args.threads:
         torch.set_num_threads(args.threads)
     try:
         cfg = _config(args)
         paths = [p for d in args.data for p in episode_paths(d)]
-    except (ValueError, FileNotFoundError) as exc:
+    except (ValueError, FileNotFoundError, ImportError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    family = get_family(args.policy)
     if args.max_episodes:
         paths = paths[: args.max_episodes]
     subtask = None if args.whole_task else args.subtask
@@ -157,8 +172,7 @@ def run(args: argparse.Namespace) -> int:
     except Exception:  # a real-robot task has no simulated definition: keep the defaults
         pass
     if not args.checker_only:
-        from skills.train import train
-
+        train = family.function("train")
         fp = fingerprint(paths, subtask, {"cameras": list(cfg.cameras), "quat": cfg.quat})
         ds = WindowDataset(segments, cfg.n_obs_steps, cfg.horizon)
         try:
@@ -191,7 +205,7 @@ def run(args: argparse.Namespace) -> int:
     checker = "sim"
     if args.checker or args.checker_only:
         from skills.learned_checker import CheckerConfig, label_segments, split_groups, train_checker
-        from skills.pvedp.skill import CHECKER_DIR
+        from skills.library import CHECKER_DIR
 
         if subtask is None:
             print("error: a learned checker is trained per subtask; pass --subtask", file=sys.stderr)
@@ -210,10 +224,13 @@ def run(args: argparse.Namespace) -> int:
         chk.save(out / CHECKER_DIR, report)
         checker = "learned"
         summary["checker"] = report.__dict__
-    if (out / "checkpoint.json").is_file():
+    from skills.library import SKILL_FILE
+
+    if not args.checker_only or (out / SKILL_FILE).is_file():
         write_skill_json(
             out,
             name,
+            kind=family.name,
             subtask=subtask,
             task=task,
             arms=arms,

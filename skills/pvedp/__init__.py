@@ -9,8 +9,8 @@ Public API (import the modules; this package imports nothing heavy by itself):
 - ``checkpoint.save_checkpoint / load_checkpoint``: safetensors + JSON, never pickle.
 - ``policy.PVEDPPolicy(model, normalizer, device=, num_threads=, compile=, background=)``: a
   ``skills.base.Policy``.
-- ``skill.load_skill(directory) -> Skill`` (registered as the ``pvedp`` loader of
-  ``SkillLibrary``) and ``skill.write_skill_json``.
-- Training and data: ``skills.data``, ``skills.train``, ``skills.evaluate``, ``skills.learned_checker``;
-  CLI ``robomatch train`` / ``robomatch eval``.
+- ``skill.load_skill(directory) -> Skill``, ``family.configure(preset, overrides)`` and
+  ``train.train(...)``: the ``pvedp`` policy family's three functions (``skills.families``).
+- Data, evaluation and checkers are shared by every family: ``skills.data``, ``skills.evaluate``,
+  ``skills.learned_checker``; CLI ``robomatch train`` / ``robomatch eval``.
 """

@@ -10,7 +10,7 @@ Layout::
     <skill>/loss.csv, loss.png  the training curve; train_state.* only while training may resume
 
 ``SkillLibrary.from_directory`` finds ``skill.json`` and calls ``load_skill`` through the
-loader registered for kind "pvedp".
+"pvedp" policy family (``skills.families``); ``skills.library.write_skill_json`` writes it.
 """
 
 from __future__ import annotations
@@ -18,47 +18,12 @@ from __future__ import annotations
 import json
 import logging
 from pathlib import Path
-from typing import Any
 
 from skills.base import Skill, SkillSpec, SuccessChecker
 from skills.checkers import SimStageChecker
+from skills.library import CHECKER_DIR, SKILL_FORMAT_VERSION
 
 log = logging.getLogger(__name__)
-
-SKILL_FORMAT_VERSION = 1
-CHECKER_DIR = "checker"
-
-
-def write_skill_json(
-    directory: str | Path,
-    name: str,
-    *,
-    description: str = "",
-    subtask: str | None = None,
-    task: str | None = None,
-    arms: str = "both",
-    timeout_s: float = 30.0,
-    checker: str = "sim",
-    extra: dict[str, Any] | None = None,
-) -> Path:
-    """Write ``skill.json`` that makes ``directory`` a loadable skill."""
-    if checker not in ("learned", "sim"):
-        raise ValueError(f"checker must be 'learned' or 'sim', got {checker!r}")
-    path = Path(directory) / "skill.json"
-    meta = {
-        "kind": "pvedp",
-        "format_version": SKILL_FORMAT_VERSION,
-        "name": name,
-        "description": description or f"PVE-DP policy for {subtask or name}",
-        "subtask": subtask,
-        "task": task,
-        "arms": arms,
-        "timeout_s": timeout_s,
-        "checker": checker,
-        **(extra or {}),
-    }
-    path.write_text(json.dumps(meta, indent=1))
-    return path
 
 
 def load_skill(

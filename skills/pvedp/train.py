@@ -1,5 +1,6 @@
-"""The PVE-DP training loop: AdamW, warm-up + cosine learning rate, an EMA of the weights,
-periodic checkpoints with resume, a fixed seed, a progress bar and the loss curve.
+"""The PVE-DP training loop, the ``pvedp`` family's trainer (``skills.families``): AdamW, warm-up +
+cosine learning rate, an EMA of the weights, periodic checkpoints with resume, a fixed seed, a
+progress bar and the loss curve.
 
 Device-agnostic: it picks CUDA when present, and under ``torchrun`` (WORLD_SIZE > 1) it joins
 the process group, wraps the model in DistributedDataParallel and draws a different batch
