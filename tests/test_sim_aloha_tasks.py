@@ -14,7 +14,7 @@ from hardware.interface import START_ARM_QPOS, Observation
 from hardware.sim import model as rm
 from hardware.sim.robot import SimRobot
 from hardware.sim.tasks import get_task
-from hardware.sim.tasks.aloha_expert import PhaseController, quat_to_mat
+from hardware.sim.tasks.expert import ExpertController, quat_to_mat
 from hardware.sim.tasks.insertion import PEG, SOCKET, Insertion
 from hardware.sim.tasks.transfer_cube import CUBE, TransferCube
 
@@ -23,7 +23,7 @@ OBJECTS = {"transfer_cube": (CUBE,), "insertion": (PEG, SOCKET)}
 
 
 def _run_controller(
-    robot: SimRobot, controller: PhaseController, done_name: str, limit: int
+    robot: SimRobot, controller: ExpertController, done_name: str, limit: int
 ) -> tuple[bool, int, Observation]:
     """Step one controller alone until its subtask's flag holds; (done, steps, last observation)."""
     controller.reset()
@@ -129,11 +129,11 @@ def test_controllers_run_alone_as_skills(task: str, first: str, second: str) -> 
     robot = SimRobot(task, seed=5, render=False)
     controllers = robot.task.controllers()
     c1, c2 = controllers[first], controllers[second]
-    assert isinstance(c1, PhaseController) and isinstance(c2, PhaseController)
+    assert isinstance(c1, ExpertController) and isinstance(c2, ExpertController)
     done, steps1, _ = _run_controller(robot, c1, first, limit=250)
     assert done, f"{first} alone did not reach its done in 250 steps"
     fresh = robot.task.controllers()[second]
-    assert isinstance(fresh, PhaseController)
+    assert isinstance(fresh, ExpertController)
     done, steps2, obs = _run_controller(robot, fresh, second, limit=300)
     assert done, f"{second} alone did not reach its done in 300 steps"
     assert obs.sim is not None and robot.task.success(obs.sim)
@@ -150,7 +150,7 @@ def test_grasp_controller_replans_from_the_state_it_finds() -> None:
     # Halfway to the cube: the right arm has left its start pose and has not touched anything yet.
     assert np.abs(obs.qpos[7:13] - START_ARM_QPOS[:6]).max() > 0.2
     assert obs.sim is not None and not obs.sim.stages["right_touch"]
-    assert isinstance(grasp, PhaseController)
+    assert isinstance(grasp, ExpertController)
     done, _, _ = _run_controller(robot, grasp, "grasp_cube", limit=250)
     assert done
 
@@ -169,7 +169,7 @@ def test_grasp_controller_retries_after_losing_the_cube() -> None:
 
     robot = SimRobot("transfer_cube", seed=2, render=False)
     grasp = robot.task.controllers()["grasp_cube"]
-    assert isinstance(grasp, PhaseController)
+    assert isinstance(grasp, ExpertController)
     done, _, obs = _run_controller(robot, grasp, "right_touch", limit=200)
     assert done
     adr = int(robot.model.joint("cube_joint").qposadr[0])

@@ -17,7 +17,7 @@ The paper's six stages, one subtask (skill) each; the two grasps use different a
 - ``put_tools`` / Put: screw and pouch lie in the tray, released.
 - ``return_to_start`` / Back: Put holds and the base is within 10 cm and 0.2 rad of its start.
 
-Episodes take about 1450-1750 control steps (50 seeds: mean 1612, max 1715).
+Episodes take about 1650-2050 control steps (50 seeds: mean 1826, max 2040).
 """
 
 from __future__ import annotations
@@ -29,22 +29,25 @@ import numpy as np
 
 from hardware.interface import FloatArray, SimState
 from hardware.sim import model as rm
+from hardware.sim.ik import top_down_quat
+from hardware.sim.motion import wrap
 from hardware.sim.tasks.base import Stage, Subtask, SubtaskController, Task
-from hardware.sim.tasks.expert_phases import (
+from hardware.sim.tasks.expert import (
+    CLOSED,
+    OPEN,
     ArmJoints,
     ArmLine,
     ArmTo,
     Ctx,
     Drive,
+    ExpertController,
     Grip,
     Phase,
-    ScriptedController,
     Together,
     Wait,
-    down_grasp,
     holding,
     quat_yaw,
-    wrap_angle,
+    smoothstep,
 )
 
 if TYPE_CHECKING:
@@ -95,7 +98,7 @@ def _lifted(state: SimState, obj: str, half_height: float) -> bool:
 def _near(pose: FloatArray, goal: FloatArray, tol: tuple[float, float]) -> bool:
     return (
         math.hypot(float(pose[0] - goal[0]), float(pose[1] - goal[1])) < tol[0]
-        and abs(wrap_angle(float(pose[2] - goal[2]))) < tol[1]
+        and abs(wrap(float(pose[2] - goal[2]))) < tol[1]
     )
 
 
@@ -326,12 +329,12 @@ def _base_point(ctx: Ctx, p: tuple[float, float, float]) -> FloatArray:
 
 def _carry_target(side: str) -> Any:
     def target(c: Ctx) -> tuple[FloatArray, FloatArray]:
-        return _base_point(c, CARRY[side]), down_grasp(float(c.obs.base_pose[2]))
+        return _base_point(c, CARRY[side]), top_down_quat(float(c.obs.base_pose[2]))
 
     return target
 
 
-class MoveTo(ScriptedController):
+class MoveTo(ExpertController):
     """Drive the base to a parking pose from ``extras``; arms holding a tool go to their carry pose first."""
 
     def __init__(self, park_key: str) -> None:
@@ -354,7 +357,7 @@ class MoveTo(ScriptedController):
         return [Together(*arms), drive, Wait(5)]
 
 
-class GraspTool(ScriptedController):
+class GraspTool(ExpertController):
     """Grasp one tool from the top with its arm (right: screw, left: pouch), lift it to the carry pose."""
 
     def __init__(self, obj: str, half: tuple[float, float, float]) -> None:
@@ -371,9 +374,9 @@ class GraspTool(ScriptedController):
                 p = c.obs.sim.object_poses[obj]
                 base_yaw = float(c.obs.base_pose[2])
                 # Pinch across the tool's short side, of the two headings the one nearest the base's.
-                rel = wrap_angle(quat_yaw(p[3:]) - base_yaw)
+                rel = wrap(quat_yaw(p[3:]) - base_yaw)
                 rel = (rel + math.pi / 2) % math.pi - math.pi / 2
-                return np.array([p[0], p[1], float(p[2]) + dz]), down_grasp(base_yaw + rel)
+                return np.array([p[0], p[1], float(p[2]) + dz]), top_down_quat(base_yaw + rel)
 
             return target
 
@@ -383,10 +386,10 @@ class GraspTool(ScriptedController):
         pick: list[Phase] = []
         if holding(ctx.obs, side) != obj:
             pick = [
-                Grip(side, 1.0, 5),
+                Grip({side: OPEN}, ramp=3, hold=2, profile=smoothstep),
                 ArmTo(side, over(top + 0.10), speed=0.35),
                 ArmLine(side, over(grasp_dz), speed=0.12),
-                Grip(side, 0.0, 20),
+                Grip({side: CLOSED}, ramp=12, hold=8, profile=smoothstep),
             ]
         return [
             *pick,
@@ -395,7 +398,7 @@ class GraspTool(ScriptedController):
         ]
 
 
-class PutTools(ScriptedController):
+class PutTools(ExpertController):
     """Both arms at once: over the tray's left and right halves, down, open, up, then the start pose."""
 
     def plan(self, ctx: Ctx) -> list[Phase]:
@@ -407,27 +410,30 @@ class PutTools(ScriptedController):
         def spot(side: str, height: float) -> Any:
             v = 0.08 if side == "left" else -0.08
             point = np.array([tray[0] - s * v, tray[1] + c * v, table_z + height])
-            return lambda ctx_: (point, down_grasp(float(tray[2])))
+            return lambda ctx_: (point, top_down_quat(float(tray[2])))
 
         # Only an arm holding its tool puts it down; an empty one keeps out of the way.
         sides = [side for side in rm.SIDES if holding(ctx.obs, side) == TOOLS[side]]
         return [
             Together(*(ArmTo(side, spot(side, 0.16), speed=0.3) for side in sides)),
             Together(*(ArmLine(side, spot(side, 0.085), speed=0.12) for side in sides)),
-            Together(*(Grip(side, 1.0, 15) for side in sides)),
+            Together(*(Grip({side: OPEN}, ramp=9, hold=6, profile=smoothstep) for side in sides)),
             Together(*(ArmLine(side, spot(side, 0.18), speed=0.2) for side in sides)),
             Together(*(ArmJoints(side) for side in rm.SIDES)),
             Wait(5),
         ]
 
 
-class ReturnToStart(ScriptedController):
+class ReturnToStart(ExpertController):
     """Arms to the start pose (grippers open), then drive the base back to the start pose from ``extras``."""
 
     def plan(self, ctx: Ctx) -> list[Phase]:
         assert ctx.obs.sim is not None
         start = np.asarray(ctx.obs.sim.extras["start_pose"], dtype=np.float64)
         return [
-            Together(*(ArmJoints(side) for side in rm.SIDES), *(Grip(side, 1.0, 10) for side in rm.SIDES)),
+            Together(
+                *(ArmJoints(side) for side in rm.SIDES),
+                Grip(dict.fromkeys(rm.SIDES, OPEN), ramp=6, hold=4, profile=smoothstep),
+            ),
             Drive(lambda c: start, pos_tol=0.02, yaw_tol=0.03, allow_reverse=True),
         ]

@@ -40,22 +40,22 @@ import numpy as np
 
 from hardware.interface import FloatArray, SimState
 from hardware.sim import model as rm
-from hardware.sim.tasks.aloha_expert import (
+from hardware.sim.tasks.base import Stage, Subtask, SubtaskController, Task
+from hardware.sim.tasks.expert import (
     CLOSED,
     OPEN,
     Ctx,
+    ExpertController,
     Grip,
     Line,
     Move,
     Phase,
-    PhaseController,
     Servo,
     Wait,
     box_finger_axis,
     down_quat,
     quat_to_mat,
 )
-from hardware.sim.tasks.base import Stage, Subtask, SubtaskController, Task
 from hardware.sim.tasks.transfer_cube import (
     LEFT_FINGERS,
     RIGHT_FINGERS,
@@ -192,7 +192,7 @@ def socket_mouth(ctx: Ctx) -> tuple[FloatArray, FloatArray]:
     return pose[:3] - SOCKET_LENGTH * axis, axis
 
 
-class GraspPegAndSocket(PhaseController):
+class GraspPegAndSocket(ExpertController):
     """Both arms at once: above the outer ends of peg and socket, down slowly, close, lift."""
 
     def plan(self, ctx: Ctx) -> list[Phase]:
@@ -230,7 +230,7 @@ class GraspPegAndSocket(PhaseController):
         ]
 
 
-class InsertPeg(PhaseController):
+class InsertPeg(ExpertController):
     """Both arms: socket mouth to the meeting point, peg tip lined up in front of it, then pushed in."""
 
     def plan(self, ctx: Ctx) -> list[Phase]:

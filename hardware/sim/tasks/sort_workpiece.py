@@ -10,8 +10,9 @@ both it and its bin, and that arm moves it.
 Subtasks (skills): ``sort_piece_1`` ... ``sort_piece_N``, one per piece in play and in order:
 ``sort_piece_k`` puts piece k into the bin of its colour. Before the first reset the task lists
 ``MAX_PIECES`` subtasks (every skill it can ask for). Stages: ``sorted_k``, pieces 1 .. k all in
-their bins. Success: every piece in play lies in its bin, released. Episodes take about 600-1300
-control steps (three to five pieces; 50 seeds: mean 887, max 1304).
+their bins. Success: every piece in play lies in its bin, released. The expert hands over to the
+next piece once its arm is back at the start pose; episodes take about 800-1500 control steps
+(three to five pieces; 50 seeds: mean 1098, max 1512).
 """
 
 from __future__ import annotations
@@ -23,21 +24,24 @@ import numpy as np
 
 from hardware.interface import SimState
 from hardware.sim import model as rm
+from hardware.sim.ik import top_down_quat
+from hardware.sim.motion import wrap
 from hardware.sim.tasks.base import Stage, Subtask, SubtaskController, Task
-from hardware.sim.tasks.expert_phases import (
+from hardware.sim.tasks.expert import (
+    CLOSED,
+    OPEN,
     ArmJoints,
     ArmLine,
     ArmTo,
     Ctx,
+    ExpertController,
     Grip,
     Phase,
-    ScriptedController,
     Together,
     Wait,
-    down_grasp,
     holding,
     quat_yaw,
-    wrap_angle,
+    smoothstep,
 )
 
 if TYPE_CHECKING:
@@ -256,7 +260,7 @@ def holding_side(ctx: Ctx, obj: str) -> str | None:
     return next((side for side in rm.SIDES if holding(ctx.obs, side) == obj), None)
 
 
-class SortPiece(ScriptedController):
+class SortPiece(ExpertController):
     """Pick piece ``index`` from the top with the arm on its side, drop it into its colour's bin, retreat."""
 
     def __init__(self, index: int) -> None:
@@ -295,31 +299,31 @@ class SortPiece(ScriptedController):
                 assert c.obs.sim is not None
                 p = c.obs.sim.object_poses[name]
                 # A cube looks the same every quarter turn: grasp across the faces nearest the arm's heading.
-                yaw = wrap_angle(quat_yaw(p[3:]) + math.pi / 4) % (math.pi / 2) - math.pi / 4
-                return np.array([p[0], p[1], float(p[2]) + dz]), down_grasp(yaw)
+                yaw = wrap(quat_yaw(p[3:]) + math.pi / 4) % (math.pi / 2) - math.pi / 4
+                return np.array([p[0], p[1], float(p[2]) + dz]), top_down_quat(yaw)
 
             return target
 
         spot = self._free_spot(ctx, bx, by)
 
         def over_bin(height: float) -> Any:
-            return lambda c: (np.array([spot[0], spot[1], table_z + height]), down_grasp(0.0))
+            return lambda c: (np.array([spot[0], spot[1], table_z + height]), top_down_quat(0.0))
 
         if holding(ctx.obs, side) == name:
             pick: list[Phase] = [ArmJoints(other)]  # already in hand (a skill may start anywhere)
         else:
             pick = [
-                Together(ArmJoints(other), Grip(side, 1.0, 5)),
+                Together(ArmJoints(other), Grip({side: OPEN}, ramp=3, hold=2, profile=smoothstep)),
                 ArmTo(side, over_piece(0.10), speed=0.35),
                 ArmLine(side, over_piece(0.006), speed=0.12),
-                Grip(side, 0.0, 20),
+                Grip({side: CLOSED}, ramp=12, hold=8, profile=smoothstep),
             ]
         return [
             *pick,
             ArmLine(side, over_piece(0.12), speed=0.2),
             ArmTo(side, over_bin(0.12), speed=0.35),
             ArmLine(side, over_bin(0.075), speed=0.12),
-            Grip(side, 1.0, 12),
+            Grip({side: OPEN}, ramp=7, hold=5, profile=smoothstep),
             ArmLine(side, over_bin(0.14), speed=0.25),
             ArmJoints(side),
             Wait(5),

@@ -34,20 +34,20 @@ import numpy as np
 from hardware.interface import FloatArray, SimState
 from hardware.sim import model as rm
 from hardware.sim.ik import quat_from_axes
-from hardware.sim.tasks.aloha_expert import (
+from hardware.sim.tasks.base import Stage, Subtask, SubtaskController, Task
+from hardware.sim.tasks.expert import (
     CLOSED,
     OPEN,
     Ctx,
+    ExpertController,
     Grip,
     Line,
     Move,
     Phase,
-    PhaseController,
     Wait,
     box_finger_axis,
     down_quat,
 )
-from hardware.sim.tasks.base import Stage, Subtask, SubtaskController, Task
 
 if TYPE_CHECKING:
     import mujoco
@@ -130,7 +130,7 @@ def _base_point(ctx: Ctx, p: FloatArray) -> FloatArray:
     return rm.base_to_world(ctx.base_pose, p)
 
 
-class GraspCube(PhaseController):
+class GraspCube(ExpertController):
     """Right arm: above the cube, down slowly, close, lift."""
 
     def plan(self, ctx: Ctx) -> list[Phase]:
@@ -154,7 +154,7 @@ class GraspCube(PhaseController):
         ]
 
 
-class HandoverCube(PhaseController):
+class HandoverCube(ExpertController):
     """Both arms: the right brings the cube to the meeting point, the left takes it, the right lets go."""
 
     def plan(self, ctx: Ctx) -> list[Phase]:

@@ -12,8 +12,8 @@ strokes along the finger axis only. The cleaned cells live in the simulator stat
 body's position), so ``SimRobot.snapshot`` / ``restore`` carry them.
 
 Subtasks (skills), all with the right arm: ``grasp_sponge``, ``wipe_patch``, ``place_sponge``
-(the stages have the same names and predicates). Episodes take about 700 control steps (50 seeds:
-mean 703, max 725).
+(the stages have the same names and predicates). Episodes take about 800 control steps (50 seeds:
+mean 812, max 834).
 """
 
 from __future__ import annotations
@@ -24,19 +24,23 @@ import numpy as np
 
 from hardware.interface import SimState
 from hardware.sim import model as rm
+from hardware.sim.ik import top_down_quat
 from hardware.sim.tasks.base import Stage, Subtask, SubtaskController, Task
-from hardware.sim.tasks.expert_phases import (
+from hardware.sim.tasks.expert import (
+    CLOSED,
+    OPEN,
     ArmJoints,
     ArmLine,
     ArmTo,
     Call,
     Ctx,
+    ExpertController,
     Grip,
     Phase,
-    ScriptedController,
     Wait,
-    down_grasp,
     holding,
+    quat_to_mat,
+    smoothstep,
 )
 
 if TYPE_CHECKING:
@@ -268,15 +272,15 @@ def _sponge_pose(ctx: Ctx) -> np.ndarray:
 
 def _held_offset(ctx: Ctx) -> np.ndarray:
     """The sponge's centre in the pinch point's frame, measured now (how the sponge sits in the hand)."""
-    site_p, site_r = ctx.measured_site(ARM)
-    return np.asarray(site_r.T @ (_sponge_pose(ctx)[:3] - site_p))
+    site_p, site_q = ctx.measured_pose(ARM)
+    return np.asarray(quat_to_mat(site_q).T @ (_sponge_pose(ctx)[:3] - site_p))
 
 
 def _site_for_sponge(offset: np.ndarray, xy: tuple[float, float], bottom_z: float) -> tuple[np.ndarray, np.ndarray]:
     """Where the (top-down) pinch point must be for the held sponge to stand at ``xy`` with its bottom at ``bottom_z``."""
-    rot = down_grasp(0.0)
+    quat = top_down_quat(0.0)
     centre = np.array([xy[0], xy[1], bottom_z + SPONGE_HALF_HEIGHT])
-    return centre - rot @ offset, rot
+    return centre - quat_to_mat(quat) @ offset, quat
 
 
 class PressLine(ArmLine):
@@ -315,15 +319,15 @@ def _pick_up(ctx: Ctx) -> list[Phase]:
         def target(c: Ctx) -> tuple[np.ndarray, np.ndarray]:
             pose = _sponge_pose(c)
             top = float(pose[2]) + SPONGE_HALF_HEIGHT
-            return np.array([pose[0], pose[1], top + dz]), down_grasp(0.0)
+            return np.array([pose[0], pose[1], top + dz]), top_down_quat(0.0)
 
         return target
 
     return [
-        Grip(ARM, 1.0, 5),
+        Grip({ARM: OPEN}, ramp=3, hold=2, profile=smoothstep),
         ArmTo(ARM, over(0.10), speed=0.3),
         ArmLine(ARM, over(-0.014), speed=0.12),
-        Grip(ARM, 0.0, 25),
+        Grip({ARM: CLOSED}, ramp=15, hold=10, profile=smoothstep),
         ArmLine(ARM, over(0.08), speed=0.15),
     ]
 
@@ -337,17 +341,17 @@ def _measure_grip(memo: dict[str, np.ndarray]) -> Phase:
     return Call(measure)
 
 
-class GraspSponge(ScriptedController):
+class GraspSponge(ExpertController):
     """Open, come down over the sponge, pinch its upper part, lift (just lift if it is already held)."""
 
     def plan(self, ctx: Ctx) -> list[Phase]:
         phases = _pick_up(ctx)
         if not phases:
-            phases = [ArmLine(ARM, lambda c: (c.commanded_site(ARM)[0] + np.array([0.0, 0.0, 0.06]), None), speed=0.1)]
+            phases = [ArmLine(ARM, lambda c: (c.commanded_pose(ARM)[0] + np.array([0.0, 0.0, 0.06]), None), speed=0.1)]
         return phases
 
 
-class WipePatch(ScriptedController):
+class WipePatch(ExpertController):
     """Press the held sponge on the table and sweep it over the patch in overlapping rows.
 
     Started without the sponge in hand, it picks the sponge up first.
@@ -398,11 +402,11 @@ class WipePatch(ScriptedController):
                 phases.append(ArmLine(ARM, at(x, start, low), speed=0.08))
                 phases.append(Call(lambda c: shared.update(sink=0.0)))
             phases.append(PressLine(ARM, at(x, end, low), self.speed, shared))
-        phases.append(ArmLine(ARM, lambda c: (c.commanded_site(ARM)[0] + np.array([0.0, 0.0, 0.06]), None), speed=0.1))
+        phases.append(ArmLine(ARM, lambda c: (c.commanded_pose(ARM)[0] + np.array([0.0, 0.0, 0.06]), None), speed=0.1))
         return phases
 
 
-class PlaceSponge(ScriptedController):
+class PlaceSponge(ExpertController):
     """Lift, carry the sponge over its spot, set it down, let go, retreat (picking it up first if needed)."""
 
     def plan(self, ctx: Ctx) -> list[Phase]:
@@ -417,14 +421,14 @@ class PlaceSponge(ScriptedController):
 
         pick = _pick_up(ctx)
         if not pick:
-            pick = [ArmLine(ARM, lambda c: (c.commanded_site(ARM)[0] + np.array([0.0, 0.0, 0.04]), None), speed=0.1)]
+            pick = [ArmLine(ARM, lambda c: (c.commanded_pose(ARM)[0] + np.array([0.0, 0.0, 0.04]), None), speed=0.1)]
         return [
             *pick,
             _measure_grip(memo),
             ArmTo(ARM, at(table_z + 0.06), speed=0.3),
             ArmLine(ARM, at(table_z + 0.003), speed=0.1),
-            Grip(ARM, 1.0, 15),
-            ArmLine(ARM, lambda c: (c.commanded_site(ARM)[0] + np.array([0.0, 0.0, 0.08]), None), speed=0.2),
+            Grip({ARM: OPEN}, ramp=9, hold=6, profile=smoothstep),
+            ArmLine(ARM, lambda c: (c.commanded_pose(ARM)[0] + np.array([0.0, 0.0, 0.08]), None), speed=0.2),
             ArmJoints(ARM),
             Wait(5),
         ]
