@@ -194,7 +194,7 @@ def _corrected_rollout(
     corrections: list[tuple[Observation, Action]] = []
     done = bool(sub.done(obs.sim))
     for _ in range(int(round(sub.timeout_s / DT))):
-        if done:
+        if done and ctrl.settled:  # like the demonstrations: the expert finishes its motion
             break
         action = ctrl.act(obs)
         corrections.append((obs, action))

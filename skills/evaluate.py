@@ -175,8 +175,9 @@ def run_expert_prefix(
     on_subtask_end: SubtaskEnd | None = None,
 ) -> tuple[Observation, bool]:
     """Run the task's scripted expert through its first ``upto`` subtasks, each until its
-    predicate holds (or its timeout passes). Returns the last observation and whether every
-    prefix subtask was done: the state a skill for subtask ``upto`` starts from."""
+    predicate holds and its controller has settled, as in the demonstrations (or its timeout
+    passes). Returns the last observation and whether every prefix subtask was done: the state a
+    skill for subtask ``upto`` starts from, the state its demonstrations start from."""
     subtasks = robot.task.subtasks()
     controllers = robot.task.controllers()
     for sub in subtasks[:upto]:
@@ -185,7 +186,7 @@ def run_expert_prefix(
         budget = int(round(sub.timeout_s / DT))
         for _ in range(budget):
             assert obs.sim is not None
-            if sub.done(obs.sim):
+            if sub.done(obs.sim) and ctrl.settled:
                 break
             action = ctrl.act(obs)
             if on_step is not None:

@@ -51,3 +51,24 @@ def test_a_stage_after_a_missed_one_never_counts() -> None:
     summary = summarise("transfer_cube", "sim-experts", outcomes)
     assert summary["stages"][0]["successes"] == 0 and summary["success_rate"] == 0.0
     assert "| handover | handover_cube | 0/1 | 0% |" in markdown_table(summary)
+
+
+def test_a_subtask_is_evaluated_from_the_state_its_demonstrations_start_from() -> None:
+    """The expert prefix of ``handover_cube`` ends where the demonstrations' handover segments
+    begin: the grasp's predicate holds and its expert has finished the lift (cube well clear, arm
+    at rest), the same hand-over point as ``rollout_expert``'s subtask marks."""
+    import numpy as np
+
+    from hardware.sim import model as rm
+    from hardware.sim.robot import SimRobot
+    from skills.evaluate import run_expert_prefix
+
+    robot = SimRobot("transfer_cube", seed=4, render=False)
+    marks = robot.rollout_expert().subtasks
+    robot.reset(4)
+    steps: list[int] = []
+    obs, ok = run_expert_prefix(robot, robot.observe(), 1, on_step=lambda o, a: steps.append(1))
+    assert ok and obs.sim is not None
+    assert len(steps) == marks[0].end
+    assert obs.sim.object_poses["cube"][2] > rm.TABLE_HEIGHT + 0.05
+    assert float(np.max(np.abs(obs.qvel[np.r_[0:6, 7:13]]))) < 0.05
