@@ -231,6 +231,7 @@ def run(args: argparse.Namespace) -> int:
             out,
             name,
             kind=family.name,
+            description=f"{family.description.split(':')[0]} policy for {subtask or name}",
             subtask=subtask,
             task=task,
             arms=arms,
