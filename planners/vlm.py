@@ -9,7 +9,6 @@ the ``Authorization`` header and is redacted from logs, exceptions and everythin
 
 from __future__ import annotations
 
-import email.utils
 import json
 import logging
 import os
@@ -21,6 +20,7 @@ import httpx
 
 from planners.base import Image, Plan, PlanContext, PlanError, check_instruction, check_tree
 from planners.extract import ExtractionError, extract_plan, split_thinking
+from planners.openai_http import REDACTED, RETRY_NOW, OpenAIEndpoint, endpoint_url
 from planners.prompts import encode_image, feedback_message, response_format, system_prompt, user_message
 from planners.spec import AnyNode, TreeSpecError, tree_from_json, tree_to_json
 from skills.library import SkillLibrary
@@ -30,42 +30,11 @@ log = logging.getLogger(__name__)
 ENV_BASE_URL = "ROBOMATCH_VLM_BASE_URL"
 ENV_MODEL = "ROBOMATCH_VLM_MODEL"
 ENV_API_KEY = "ROBOMATCH_VLM_API_KEY"
-REDACTED = "***"
-_TRANSIENT_STATUS = {408, 425, 429, 500, 502, 503, 504}
-
-
-class _Transient(Exception):
-    """A failure worth retrying after a pause (``delay`` from Retry-After when the server gave one)."""
-
-    def __init__(self, message: str, delay: float | None = None) -> None:
-        super().__init__(message)
-        self.delay = delay
 
 
 def chat_completions_url(base_url: str) -> str:
     """``http://host:8000`` / ``.../v1`` / ``.../v1/chat/completions`` -> the chat-completions endpoint."""
-    url = base_url.strip().rstrip("/")
-    if url.endswith("/chat/completions"):
-        return url
-    if url.endswith("/v1"):
-        return url + "/chat/completions"
-    return url + "/v1/chat/completions"
-
-
-def parse_retry_after(value: str | None) -> float | None:
-    """Seconds to wait from a ``Retry-After`` header (delta-seconds or an HTTP date); None if absent."""
-    if not value:
-        return None
-    value = value.strip()
-    try:
-        return max(0.0, float(value))
-    except ValueError:
-        pass
-    try:
-        when = email.utils.parsedate_to_datetime(value)
-    except (TypeError, ValueError):
-        return None
-    return max(0.0, when.timestamp() - time.time())
+    return endpoint_url(base_url, "chat/completions")
 
 
 class VLMPlanner:
@@ -104,36 +73,40 @@ class VLMPlanner:
             raise ValueError("max_retries and http_retries must be >= 0")
         if timeout_s <= 0:
             raise ValueError(f"timeout_s must be > 0, got {timeout_s}")
-        self._api_key = api_key if api_key is not None else os.environ.get(ENV_API_KEY) or None
-        self.url = chat_completions_url(base)
+        self.http = OpenAIEndpoint(
+            url=chat_completions_url(base),
+            what="the VLM server",
+            error=PlanError,
+            key_env=ENV_API_KEY,
+            api_key=api_key if api_key is not None else os.environ.get(ENV_API_KEY) or None,
+            timeout_s=float(timeout_s),
+            max_reply_bytes=max_reply_bytes,
+            http_retries=http_retries,
+            backoff_s=backoff_s,
+            backoff_max_s=backoff_max_s,
+            retry_after_max_s=retry_after_max_s,
+            transport=transport,
+            sleep=sleep,
+        )
+        self.url = self.http.url
         self.model = model or os.environ.get(ENV_MODEL) or None
         self.timeout_s = float(timeout_s)
         self.max_retries = max_retries
-        self.http_retries = http_retries
-        self.backoff_s = backoff_s
-        self.backoff_max_s = backoff_max_s
-        self.retry_after_max_s = retry_after_max_s
-        self.max_reply_bytes = max_reply_bytes
         self.max_tokens = max_tokens
         self.temperature = temperature
         self.use_response_format = use_response_format
         self.image_max_side = image_max_side
         self.image_max_bytes = image_max_bytes
-        self._transport = transport
-        self._sleep = sleep
         self._last_finish = ""
 
     def __repr__(self) -> str:
-        key = REDACTED if self._api_key else None
+        key = REDACTED if self.http.api_key else None
         return f"VLMPlanner(url={self.redact(self.url)!r}, model={self.model!r}, api_key={key!r})"
 
     # -- secrets ------------------------------------------------------------------------------
     def redact(self, text: str) -> str:
-        """``text`` with the API key (and its Bearer header form) replaced by ``***``."""
-        key = self._api_key
-        if key and key in text:
-            text = text.replace(key, REDACTED)
-        return text
+        """``text`` with the API key replaced by ``***``."""
+        return self.http.redact(text)
 
     def _redact_tree(self, tree: AnyNode) -> AnyNode:
         text = tree_to_json(tree, indent=None)
@@ -141,52 +114,6 @@ class VLMPlanner:
         return tree if clean == text else tree_from_json(clean)
 
     # -- HTTP -----------------------------------------------------------------------------------
-    def _headers(self) -> dict[str, str]:
-        headers = {"Content-Type": "application/json", "Accept": "application/json"}
-        if self._api_key:
-            headers["Authorization"] = f"Bearer {self._api_key}"
-        return headers
-
-    def _client(self) -> httpx.Client:
-        return httpx.Client(timeout=httpx.Timeout(self.timeout_s), transport=self._transport, follow_redirects=False)
-
-    def _read_capped(self, response: httpx.Response, started: float) -> bytes:
-        declared = response.headers.get("content-length")
-        if declared and declared.isdigit() and int(declared) > self.max_reply_bytes:
-            raise PlanError(
-                f"the VLM server's reply is {int(declared)} bytes, over the {self.max_reply_bytes}-byte cap "
-                "(raise max_reply_bytes if a reply that large is expected)"
-            )
-        chunks: list[bytes] = []
-        size = 0
-        for chunk in response.iter_bytes():
-            size += len(chunk)
-            if size > self.max_reply_bytes:
-                raise PlanError(
-                    f"the VLM server's reply exceeded the {self.max_reply_bytes}-byte cap; stopped reading "
-                    "(raise max_reply_bytes if a reply that large is expected)"
-                )
-            if time.monotonic() - started > self.timeout_s:
-                raise _Transient(f"the VLM server took longer than {self.timeout_s:g} s to send its reply")
-            chunks.append(chunk)
-        return b"".join(chunks)
-
-    def _post_once(self, client: httpx.Client, body: dict[str, Any]) -> tuple[int, httpx.Headers, bytes]:
-        started = time.monotonic()
-        try:
-            with client.stream("POST", self.url, json=body, headers=self._headers()) as response:
-                data = self._read_capped(response, started)
-                return response.status_code, response.headers, data
-        except httpx.TimeoutException:
-            raise _Transient(f"the VLM server did not answer within {self.timeout_s:g} s") from None
-        except httpx.TransportError as exc:
-            raise _Transient(
-                f"could not reach the VLM server at {self.redact(self.url)}: {self.redact(str(exc))}"
-            ) from None
-
-    def _snippet(self, data: bytes, n: int = 300) -> str:
-        return self.redact(data[:n].decode("utf-8", errors="replace")).strip()
-
     def _complete(self, client: httpx.Client, messages: list[dict[str, Any]]) -> tuple[str, str]:
         """One chat completion: (content, server-side reasoning text), with transport retries."""
         body: dict[str, Any] = {
@@ -197,40 +124,25 @@ class VLMPlanner:
         }
         if self.use_response_format:
             body["response_format"] = response_format()
-        attempt = 0
-        while True:
-            try:
-                status, headers, data = self._post_once(client, body)
-                if status == 200:
-                    return self._content(data)
-                if status in (400, 422) and "response_format" in body:
-                    log.warning(
-                        "the VLM server refused response_format (HTTP %d: %s); retrying without it",
-                        status,
-                        self._snippet(data, 160),
-                    )
-                    body.pop("response_format")
-                    self.use_response_format = False
-                    continue
-                if status in (401, 403):
-                    raise PlanError(
-                        f"the VLM server refused the request with HTTP {status}: check the API key "
-                        f"({ENV_API_KEY}) and the model name; server said: {self._snippet(data)}"
-                    )
-                if status in _TRANSIENT_STATUS or status >= 500:
-                    delay = parse_retry_after(headers.get("retry-after"))
-                    raise _Transient(f"the VLM server answered HTTP {status}: {self._snippet(data, 160)}", delay)
-                raise PlanError(f"the VLM server answered HTTP {status}: {self._snippet(data)}")
-            except _Transient as exc:
-                if attempt >= self.http_retries:
-                    raise PlanError(f"{exc} (gave up after {attempt + 1} tries)") from None
-                if exc.delay is not None:
-                    pause = min(exc.delay, self.retry_after_max_s)
-                else:
-                    pause = min(self.backoff_s * (2**attempt), self.backoff_max_s)
-                log.warning("%s; retrying in %.2f s (try %d of %d)", exc, pause, attempt + 2, self.http_retries + 1)
-                self._sleep(pause)
-                attempt += 1
+
+        def attempt() -> object:
+            status, headers, data = self.http.post_once(client, json=body)
+            if status == 200:
+                return self._content(data)
+            if status in (400, 422) and "response_format" in body:
+                log.warning(
+                    "the VLM server refused response_format (HTTP %d: %s); retrying without it",
+                    status,
+                    self.http.snippet(data, 160),
+                )
+                body.pop("response_format")
+                self.use_response_format = False
+                return RETRY_NOW
+            self.http.refuse(status, headers, data)
+            return None  # not reached: refuse always raises
+
+        content: tuple[str, str] = self.http.with_retries(attempt)
+        return content
 
     def _content(self, data: bytes) -> tuple[str, str]:
         try:
@@ -239,7 +151,7 @@ class VLMPlanner:
         except (json.JSONDecodeError, UnicodeDecodeError, KeyError, IndexError, TypeError):
             raise PlanError(
                 "the VLM server's reply is not a chat completion (expected choices[0].message.content): "
-                + self._snippet(data, 200)
+                + self.http.snippet(data, 200)
             ) from None
         content = message.get("content") if isinstance(message, dict) else None
         if isinstance(content, list):  # content parts
@@ -260,7 +172,7 @@ class VLMPlanner:
             return self.model
         url = self.url.rsplit("/chat/completions", 1)[0] + "/models"
         try:
-            response = client.get(url, headers=self._headers())
+            response = client.get(url, headers=self.http.headers())
             ids = [m["id"] for m in response.json().get("data", [])] if response.status_code == 200 else []
         except (httpx.HTTPError, ValueError, KeyError, TypeError, AttributeError):
             ids = []
@@ -289,7 +201,7 @@ class VLMPlanner:
         ]
         raws: list[str] = []
         last: list[str] = []
-        with self._client() as client:
+        with self.http.client() as client:
             self._resolve_model(client)
             for turn in range(self.max_retries + 1):
                 log.info("asking %s (model %s), reply %d", self.redact(self.url), self.model, turn + 1)

@@ -14,8 +14,9 @@ import pytest
 from planners_support import ChatServer, Reply, scene_image, seq, sim_like_library, tree_reply
 
 from planners.base import PlanContext, PlanError
+from planners.openai_http import parse_retry_after
 from planners.spec import skill_names, tree_from_dict
-from planners.vlm import ENV_API_KEY, ENV_BASE_URL, ENV_MODEL, VLMPlanner, chat_completions_url, parse_retry_after
+from planners.vlm import ENV_API_KEY, ENV_BASE_URL, ENV_MODEL, VLMPlanner, chat_completions_url
 
 KEY = "sk-test-SECRET-0123456789abcdef"
 

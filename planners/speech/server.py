@@ -24,10 +24,10 @@ from typing import Any
 
 import httpx
 
+from planners.openai_http import REDACTED, RETRY_NOW, OpenAIEndpoint, endpoint_url
 from planners.speech.audio import SAMPLE_RATE, Audio
 from planners.speech.base import SpeechError, Transcript
 from planners.speech.grammar import command_grammar, spoken_to_text, whisper_prompt
-from planners.vlm import parse_retry_after
 from skills.library import SkillLibrary
 
 log = logging.getLogger(__name__)
@@ -35,24 +35,11 @@ log = logging.getLogger(__name__)
 ENV_BASE_URL = "ROBOMATCH_STT_BASE_URL"
 ENV_MODEL = "ROBOMATCH_STT_MODEL"
 ENV_API_KEY = "ROBOMATCH_STT_API_KEY"
-REDACTED = "***"
-_TRANSIENT_STATUS = {408, 425, 429, 500, 502, 503, 504}
-
-
-class _Transient(Exception):
-    def __init__(self, message: str, delay: float | None = None) -> None:
-        super().__init__(message)
-        self.delay = delay
 
 
 def transcriptions_url(base_url: str) -> str:
     """``http://host:8080`` / ``.../v1`` / ``.../v1/audio/transcriptions`` -> the transcription endpoint."""
-    url = base_url.strip().rstrip("/")
-    if url.endswith("/audio/transcriptions"):
-        return url
-    if url.endswith("/v1"):
-        return url + "/audio/transcriptions"
-    return url + "/v1/audio/transcriptions"
+    return endpoint_url(base_url, "audio/transcriptions")
 
 
 class ServerRecognizer:
@@ -90,39 +77,38 @@ class ServerRecognizer:
             raise ValueError(f"timeout_s must be > 0, got {timeout_s}")
         if http_retries < 0:
             raise ValueError("http_retries must be >= 0")
-        self._api_key = api_key if api_key is not None else os.environ.get(ENV_API_KEY) or None
-        self.url = transcriptions_url(base)
+        self.http = OpenAIEndpoint(
+            url=transcriptions_url(base),
+            what="the transcription server",
+            error=SpeechError,
+            key_env=ENV_API_KEY,
+            api_key=api_key if api_key is not None else os.environ.get(ENV_API_KEY) or None,
+            timeout_s=float(timeout_s),
+            max_reply_bytes=int(max_reply_bytes),
+            http_retries=int(http_retries),
+            backoff_s=float(backoff_s),
+            backoff_max_s=float(backoff_max_s),
+            retry_after_max_s=float(retry_after_max_s),
+            transport=transport,
+            sleep=sleep,
+        )
+        self.url = self.http.url
         self.model = model or os.environ.get(ENV_MODEL) or None
         self.timeout_s = float(timeout_s)
-        self.http_retries = int(http_retries)
-        self.backoff_s = float(backoff_s)
-        self.backoff_max_s = float(backoff_max_s)
-        self.retry_after_max_s = float(retry_after_max_s)
         self.language = language
         self.prompt = prompt if prompt is not None else whisper_prompt(command_grammar(library))
         self.response_format = response_format
-        self.max_reply_bytes = int(max_reply_bytes)
         self.min_confidence = float(min_confidence)
-        self._transport = transport
-        self._sleep = sleep
 
     def __repr__(self) -> str:
-        key = REDACTED if self._api_key else None
+        key = REDACTED if self.http.api_key else None
         return f"ServerRecognizer(url={self.redact(self.url)!r}, model={self.model!r}, api_key={key!r})"
 
     def redact(self, text: str) -> str:
         """``text`` with the API key replaced by ``***``."""
-        if self._api_key and self._api_key in text:
-            text = text.replace(self._api_key, REDACTED)
-        return text
+        return self.http.redact(text)
 
     # -- HTTP -----------------------------------------------------------------------------------
-    def _headers(self) -> dict[str, str]:
-        headers = {"Accept": "application/json"}
-        if self._api_key:
-            headers["Authorization"] = f"Bearer {self._api_key}"
-        return headers
-
     def _form(self, response_format: str) -> dict[str, str]:
         form = {"response_format": response_format, "temperature": "0"}
         if self.model:
@@ -133,81 +119,27 @@ class ServerRecognizer:
             form["prompt"] = self.prompt
         return form
 
-    def _snippet(self, data: bytes, n: int = 300) -> str:
-        return self.redact(data[:n].decode("utf-8", errors="replace")).strip()
-
-    def _post_once(self, client: httpx.Client, wav: bytes, response_format: str) -> tuple[int, httpx.Headers, bytes]:
-        started = time.monotonic()
-        files = {"file": ("speech.wav", wav, "audio/wav")}
-        try:
-            with client.stream(
-                "POST", self.url, data=self._form(response_format), files=files, headers=self._headers()
-            ) as response:
-                declared = response.headers.get("content-length")
-                if declared and declared.isdigit() and int(declared) > self.max_reply_bytes:
-                    raise SpeechError(
-                        f"the transcription server's reply is {int(declared)} bytes, over the "
-                        f"{self.max_reply_bytes}-byte cap"
-                    )
-                chunks: list[bytes] = []
-                size = 0
-                for chunk in response.iter_bytes():
-                    size += len(chunk)
-                    if size > self.max_reply_bytes:
-                        raise SpeechError(
-                            f"the transcription server's reply exceeded the {self.max_reply_bytes}-byte cap"
-                        )
-                    if time.monotonic() - started > self.timeout_s:
-                        raise _Transient(f"the transcription server took longer than {self.timeout_s:g} s to reply")
-                    chunks.append(chunk)
-                return response.status_code, response.headers, b"".join(chunks)
-        except httpx.TimeoutException:
-            raise _Transient(f"the transcription server did not answer within {self.timeout_s:g} s") from None
-        except httpx.TransportError as exc:
-            raise _Transient(
-                f"could not reach the transcription server at {self.redact(self.url)}: {self.redact(str(exc))}"
-            ) from None
-
     def _request(self, wav: bytes) -> bytes:
-        fmt = self.response_format
-        attempt = 0
-        with httpx.Client(
-            timeout=httpx.Timeout(self.timeout_s), transport=self._transport, follow_redirects=False
-        ) as client:
-            while True:
-                try:
-                    status, headers, data = self._post_once(client, wav, fmt)
-                    if status == 200:
-                        return data
-                    if status in (400, 422) and fmt == "verbose_json":
-                        log.warning(
-                            "the transcription server refused verbose_json (HTTP %d: %s); asking for json",
-                            status,
-                            self._snippet(data, 160),
-                        )
-                        fmt = self.response_format = "json"
-                        continue
-                    if status in (401, 403):
-                        raise SpeechError(
-                            f"the transcription server refused the request with HTTP {status}: check the API key "
-                            f"({ENV_API_KEY}) and the model name; server said: {self._snippet(data)}"
-                        )
-                    if status in _TRANSIENT_STATUS or status >= 500:
-                        delay = parse_retry_after(headers.get("retry-after"))
-                        raise _Transient(
-                            f"the transcription server answered HTTP {status}: {self._snippet(data, 160)}", delay
-                        )
-                    raise SpeechError(f"the transcription server answered HTTP {status}: {self._snippet(data)}")
-                except _Transient as exc:
-                    if attempt >= self.http_retries:
-                        raise SpeechError(f"{exc} (gave up after {attempt + 1} tries)") from None
-                    if exc.delay is not None:
-                        pause = min(exc.delay, self.retry_after_max_s)
-                    else:
-                        pause = min(self.backoff_s * (2**attempt), self.backoff_max_s)
-                    log.warning("%s; retrying in %.2f s (try %d of %d)", exc, pause, attempt + 2, self.http_retries + 1)
-                    self._sleep(pause)
-                    attempt += 1
+        with self.http.client() as client:
+
+            def attempt() -> object:
+                files = {"file": ("speech.wav", wav, "audio/wav")}
+                status, headers, data = self.http.post_once(client, data=self._form(self.response_format), files=files)
+                if status == 200:
+                    return data
+                if status in (400, 422) and self.response_format == "verbose_json":
+                    log.warning(
+                        "the transcription server refused verbose_json (HTTP %d: %s); asking for json",
+                        status,
+                        self.http.snippet(data, 160),
+                    )
+                    self.response_format = "json"
+                    return RETRY_NOW
+                self.http.refuse(status, headers, data)
+                return None  # not reached: refuse always raises
+
+            reply: bytes = self.http.with_retries(attempt)
+            return reply
 
     # -- transcription --------------------------------------------------------------------------
     def transcribe(self, audio: Audio) -> Transcript:
@@ -237,12 +169,12 @@ class ServerRecognizer:
                 return text, None, {}  # response_format=text servers
             raise SpeechError(
                 "the transcription server's reply is not a transcription (expected JSON with 'text'): "
-                + self._snippet(data, 200)
+                + self.http.snippet(data, 200)
             ) from None
         if not isinstance(payload, dict) or not isinstance(payload.get("text"), str):
             raise SpeechError(
                 "the transcription server's reply has no 'text' field (expected {'text': ...}): "
-                + self._snippet(data, 200)
+                + self.http.snippet(data, 200)
             )
         details: dict[str, Any] = {}
         if isinstance(payload.get("duration"), int | float):

@@ -107,7 +107,7 @@ def run_task(args: argparse.Namespace, seeds: list[int], workers: int) -> int:
         except (ValueError, TypeError, KeyError) as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
-    todo = [s for s in seeds if s not in done]
+    pending = [s for s in seeds if s not in done]
     learned = args.skills != "sim-experts"
     parallel = workers > 1 or args.ray is not None
     bar = tqdm(total=len(seeds), initial=len(done), desc=f"eval {args.task}", unit="seed", file=sys.stderr)
@@ -137,14 +137,14 @@ def run_task(args: argparse.Namespace, seeds: list[int], workers: int) -> int:
             if parallel
             else library,
             args.task,
-            todo,
+            pending,
             cameras=cameras_needed(library, ("cam_high",)),
             render=learned,
             on_episode=tick,
             workers=workers,
             ray=args.ray,
             threads=args.threads or 1,
-        ) if todo else []
+        ) if pending else []
     except (ValueError, KeyError, SweepError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -229,7 +229,7 @@ def run_skill(args: argparse.Namespace, seeds: list[int], workers: int) -> int:
         except (ValueError, TypeError, KeyError) as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
-    todo = [s for s in seeds if s not in done]
+    pending = [s for s in seeds if s not in done]
 
     def partial_report() -> dict[str, Any]:
         r = EvalResult(skill.name, args.task, skill.spec.subtask, stop_on, [done[s] for s in seeds if s in done])
@@ -250,7 +250,7 @@ def run_skill(args: argparse.Namespace, seeds: list[int], workers: int) -> int:
             evaluate_skill(
                 skill,
                 args.task,
-                todo,
+                pending,
                 cameras=cams,
                 image_size=size,
                 timeout_s=args.timeout,
@@ -263,7 +263,7 @@ def run_skill(args: argparse.Namespace, seeds: list[int], workers: int) -> int:
                     load_skill_dir, directory, background=args.background, num_threads=threads, backend=args.backend
                 ),
             )
-            if todo
+            if pending
             else EvalResult(skill.name, args.task, skill.spec.subtask, stop_on)
         )
     except (ValueError, SweepError) as exc:
