@@ -50,14 +50,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", action="store_true", help="print one JSON object per task instead of a table")
     args = parser.parse_args(argv)
 
-    from hardware.sim.tasks import UnknownTaskError, available_task_names, task_names
+    from hardware.sim.tasks import UnknownTaskError, select_tasks
 
-    if args.task == "all":
-        tasks = available_task_names()
-    elif args.task in task_names():
-        tasks = [args.task]
-    else:
-        print(f"unknown task {args.task!r}; valid: {', '.join(task_names())} or 'all'", file=sys.stderr)
+    try:
+        tasks = select_tasks(args.task)
+    except UnknownTaskError as exc:
+        print(exc, file=sys.stderr)
         return 2
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     rows = []

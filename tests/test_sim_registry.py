@@ -60,3 +60,12 @@ def test_package_exports_load_on_first_use() -> None:
 
     with pytest.raises(AttributeError, match="no attribute 'Nope'"):
         hardware.sim.Nope  # noqa: B018
+
+
+def test_select_tasks_takes_all_or_one_registered_name_and_names_the_valid_ones() -> None:
+    from hardware.sim.tasks import UnknownTaskError, available_task_names, select_tasks
+
+    assert select_tasks("all") == available_task_names() and "transfer_cube" in select_tasks("all")
+    assert select_tasks("insertion") == ["insertion"]
+    with pytest.raises(UnknownTaskError, match="valid: .*transfer_cube.* or 'all'"):
+        select_tasks("transfer_cubes")

@@ -78,6 +78,16 @@ def available_task_names() -> list[str]:
     return out
 
 
+def select_tasks(name: str) -> list[str]:
+    """``"all"`` -> every available task, a registered name -> just it; anything else is an
+    ``UnknownTaskError`` listing the valid names (what the benchmarks' ``--task`` accepts)."""
+    if name == "all":
+        return available_task_names()
+    if name in TASKS:
+        return [name]
+    raise UnknownTaskError(f"unknown task {name!r}; valid: {', '.join(task_names())} or 'all'")
+
+
 def get_task(name: str) -> Task:
     """A fresh instance of the task registered as ``name``."""
     if name not in TASKS:
