@@ -240,9 +240,19 @@ def run_cli(args: argparse.Namespace) -> int:
     learned = args.skills != "sim-experts"
     transcript = None
     try:
+
+        def run_library(task: str | None) -> Any:
+            return load_library(
+                args.skills, task, sim_checkers=args.sim_checkers, backend=args.backend, plugins=args.plugin
+            )
+
+        library = None
         if getattr(args, "voice", None) or getattr(args, "listen", False):
-            # the grammar covers what the library can do: the task's, or every task's when none is named
-            hearing = load_library(args.skills, args.task if not args.robot else None, plugins=args.plugin)
+            # the grammar covers what the library can do: the task's, or every task's when none is
+            # named (then the run's library is loaded once the transcript names the task)
+            if args.task or args.robot:
+                library = run_library(None if args.robot else args.task)
+            hearing = library if library is not None else load_library(args.skills, None, plugins=args.plugin)
             transcript = hear(args, hearing, planner)
             args.instruction = transcript.text
             print(f"heard: {transcript.describe()}", file=sys.stderr)
@@ -251,9 +261,8 @@ def run_cli(args: argparse.Namespace) -> int:
             return 2
         task = _sim_task(args)
         # Learned skills load before the robot: their cameras decide what the robot renders.
-        library = load_library(
-            args.skills, task, sim_checkers=args.sim_checkers, backend=args.backend, plugins=args.plugin
-        )
+        if library is None:
+            library = run_library(task)
         robot = _make_robot(args, task, _cameras(args, library))
     except VoiceError as exc:
         print(exc, file=sys.stderr)
