@@ -53,7 +53,7 @@ def record_frames(
     would see, labelled by the subtask's ground truth; one group per seed."""
     rec = FrameRecorder(cfg)
     cams = list(dict.fromkeys([*cameras, cfg.camera]))
-    confirm_steps = max(confirm_steps, cfg.hold_frames + confirm_steps)  # positives past the hold too
+    confirm_steps += cfg.hold_frames  # positives past the hold too
     result = evaluate_skill(
         skill,
         task,
