@@ -130,12 +130,21 @@ def _base_point(ctx: Ctx, p: FloatArray) -> FloatArray:
     return rm.base_to_world(ctx.base_pose, p)
 
 
+HOVER = 0.08
+"""Pre-grasp height of the right pinch point above the cube's centre (m)."""
+LIFT = 0.15
+"""How far the grasped cube is lifted (m). The lift must end well above HOVER: a learned policy
+sees "above the cube, open" and "lifted, closed" alike when the two heights are close, and
+drifts between them (measured: with a 9 cm hover and an 8 cm lift, BC hovered and closed in the
+air)."""
+
+
 class GraspCube(ExpertController):
     """Right arm: above the cube, down slowly, close, lift."""
 
     def plan(self, ctx: Ctx) -> list[Phase]:
         def above(c: Ctx) -> tuple[FloatArray, FloatArray]:
-            return _cube_pos(c) + np.array([0.0, 0.0, 0.09]), right_pinch(c)
+            return _cube_pos(c) + np.array([0.0, 0.0, HOVER]), right_pinch(c)
 
         def pinch(c: Ctx) -> tuple[FloatArray, FloatArray]:
             p = _cube_pos(c)
@@ -143,7 +152,7 @@ class GraspCube(ExpertController):
 
         def lift(c: Ctx) -> tuple[FloatArray, FloatArray]:
             p, q = c.commanded_pose("right")
-            return p + np.array([0.0, 0.0, 0.08]), q
+            return p + np.array([0.0, 0.0, LIFT]), q
 
         return [
             Move({"right": above}, grips={"right": OPEN}, speed=0.35),
@@ -183,9 +192,11 @@ class HandoverCube(ExpertController):
             return p + np.array([0.0, 0.04, 0.0]), q
 
         return [
+            # No pause at the ready pose and a brisk last approach: a learned policy that sees
+            # "standing still" or "creeping at 1 mm per step" in its demonstrations learns to stall
+            # there (measured: BC stopped 1.2 cm short of the cube and never closed).
             Move({"right": meet_right, "left": left_ready}, grips={"left": LEFT_APERTURE}, speed=0.25),
-            Wait(10),
-            Line({"left": left_take}, speed=0.05),
+            Line({"left": left_take}, speed=0.1),
             Grip({"left": CLOSED}, ramp=12, hold=10),
             Grip({"right": OPEN}, ramp=10, hold=10),
             Line({"right": right_away, "left": left_back}, speed=0.08),
