@@ -97,10 +97,12 @@ def run(args: argparse.Namespace) -> int:
     tries = {"failed": 0}
 
     def on_episode(seed: int, success: bool, steps: int) -> None:
-        if success and bar.n < args.episodes:
-            bar.update(1)
-        else:
+        # With parallel workers a success can arrive after the last episode was kept: that one is
+        # surplus (discarded), not a failure.
+        if not success:
             tries["failed"] += 1
+        elif bar.n < args.episodes:
+            bar.update(1)
         bar.set_postfix(failed=tries["failed"], last_steps=steps)
 
     try:
