@@ -74,33 +74,29 @@ def test_full_range_target_jumps_keep_the_arms_bounded() -> None:
     assert fastest < 100.0  # rad/s (1/s for the grippers); ~40 measured, NaN before the armature
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known limit (hardware/sim/model.py): semi-implicit Euler spins up a thin free body tumbling "
-    "without contact; implicitfast would fix it but changes held objects enough that the deliver_tool "
-    "expert drops the screw",
-)
-def test_a_thin_object_tumbling_in_the_air_does_not_gain_energy() -> None:
-    """Insertion's peg (0.12 m x 0.02 m x 0.02 m), spinning at 500 rad/s with no contact and no gravity.
+def test_a_thin_object_tumbling_in_the_air_does_not_spin_up() -> None:
+    """Insertion's peg knocked into the air spinning at 500 rad/s (no gravity, no contact).
 
-    This is how insertion still diverges under random actions (9 in 50,000 steps): the arm knocks
-    the peg or the socket off the table and it spins up in the air. When this passes, drop the xfail.
+    This is how insertion diverged under random actions (9 in 50,000 steps): semi-implicit Euler
+    spins a thin tumbling body up (the same peg stepped by bare ``mj_step`` reaches 10^8 rad/s and
+    diverges within 80 control steps). ``SimRobot`` limits free objects' spin to ``MAX_SPIN``.
     """
-    import mujoco
+    from hardware.sim.robot import MAX_SPIN
 
-    from hardware.sim.model import build_model
-
-    model = build_model(lambda scene: scene.add_free_box("peg", (5.0, 5.0, 3.0), (0.01, 0.06, 0.01), mass=0.05))
-    model.opt.gravity[:] = 0.0
-    data = mujoco.MjData(model)
-    dof = int(model.joint("peg_joint").dofadr[0])
-    w0 = 500.0 * np.array([0.3, 0.2, 1.0]) / np.linalg.norm([0.3, 0.2, 1.0])
-    data.qvel[dof + 3 : dof + 6] = w0
-    bad = mujoco.mjtWarning.mjWARN_BADQACC
-    for _ in range(2500):
-        mujoco.mj_step(model, data)
-        assert data.warning[bad].number == 0
-    assert np.linalg.norm(data.qvel[dof + 3 : dof + 6]) <= np.linalg.norm(w0)
+    robot = SimRobot("insertion", seed=0, render=False)
+    m, d = robot.model, robot.data
+    m.opt.gravity[:] = 0.0
+    joint = m.joint("peg_joint")
+    q, v = int(joint.qposadr[0]), int(joint.dofadr[0])
+    d.qpos[q : q + 3] = (3.0, 3.0, 3.0)  # far from everything
+    d.qvel[v + 3 : v + 6] = 500.0 * np.array([0.3, 0.2, 1.0]) / np.linalg.norm([0.3, 0.2, 1.0])
+    hold = Action(qpos=robot.observe().qpos, base_vel=np.zeros(2))
+    for _ in range(250):
+        robot.act(hold)  # would raise SimulationDiverged
+        assert np.linalg.norm(d.qvel[v + 3 : v + 6]) <= MAX_SPIN + 1e-9
+    assert robot.spin_limited > 0
+    assert np.allclose(d.qpos[q : q + 3], (3.0, 3.0, 3.0), atol=1e-6)  # its flight is untouched
+    robot.disconnect()
 
 
 def test_rendering_first_then_loading_a_learned_policy_does_not_crash() -> None:

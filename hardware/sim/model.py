@@ -38,14 +38,14 @@ accelerations; with it the arms never diverge in 10,000 random steps per task
 (``benchmarks/random_actions.py``) and the scripted experts' episodes are unchanged. It is set in
 :func:`build_model` after compilation (see there why not in the MJCF).
 
-Known limit: MuJoCo's semi-implicit Euler integrator adds energy to a thin free body tumbling
+Thin free bodies: MuJoCo's semi-implicit Euler integrator adds energy to a thin free body tumbling
 without contact. Insertion's peg and socket, when random actions knock them off the table at a
-few hundred rad/s, spin up (about 2x per 5 control steps) until the step diverges: 9 of 50,000
-random steps on insertion (action seeds 0-4), none on the other tasks. MuJoCo's ``implicitfast``
-integrator (which stabilises free bodies' gyroscopic term) or rotational damping on free bodies
-removes it, but both change how held objects sit in the fingers, and the deliver_tool expert
-then drops the screw while driving (4 of 10 and 23 of 50 episodes succeed); so the model keeps
-Euler.
+few hundred rad/s, spun up (about 2x per 5 control steps) until the step diverged: 9 of 50,000
+random steps on insertion. ``implicitfast`` or rotational damping on free bodies remove it, but
+both change how held objects sit in the fingers (the deliver_tool expert then drops the screw
+while driving, 23 of 50; damping strong enough on the peg alone drops the insertion expert to
+9 of 50); so the model keeps Euler and ``SimRobot`` limits free objects' spin to
+``hardware.sim.robot.MAX_SPIN`` between control steps, a speed no handled object comes near.
 """
 
 from __future__ import annotations

@@ -42,6 +42,10 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 
+MAX_SPIN = 60.0
+"""Fastest a free object may spin (rad/s) at the end of a control step (``SimRobot._limit_spin``)."""
+
+
 class SimulationDiverged(RuntimeError):
     """The physics blew up (MuJoCo found NaN/huge accelerations and reset its state).
 
@@ -131,6 +135,8 @@ class SimRobot(RobotBase):
         ]
         self._connected = False
         self.step_count = 0
+        self.spin_limited = 0
+        """How many times an object's spin was limited to ``MAX_SPIN`` (0 in every expert episode)."""
         self._base_cmd = np.zeros(2)
         self._base_pose = np.zeros(3)
         self._spec = self._make_spec()
@@ -184,6 +190,15 @@ class SimRobot(RobotBase):
             if m.jnt_type[j] == self._mj.mjtJoint.mjJNT_FREE
         ]
         self._grip_site = {side: int(m.site(f"{side}_grip").id) for side in rm.SIDES}
+        self._free_spin_dofs = np.array(
+            [
+                int(m.jnt_dofadr[j]) + k
+                for j in range(m.njnt)
+                if m.jnt_type[j] == self._mj.mjtJoint.mjJNT_FREE
+                for k in (3, 4, 5)
+            ],
+            dtype=int,
+        )
 
     def _make_spec(self) -> RobotSpec:
         lower: list[float] = []
@@ -268,6 +283,26 @@ class SimRobot(RobotBase):
         self._physics(rm.SUBSTEPS)
         self.step_count += 1
 
+    def _limit_spin(self) -> None:
+        """Slow any free object spinning faster than ``MAX_SPIN`` back to it (direction kept).
+
+        Semi-implicit Euler adds energy to a thin body tumbling without contact: insertion's peg
+        or socket, knocked into the air by random actions, spun up about 2x per 5 control steps
+        until the step diverged (9 in 50,000 random steps). No task's object comes near this
+        speed when handled, so the scripted experts' episodes are unchanged; rotational damping
+        or ``implicitfast`` instead change how held objects sit in the fingers (the insertion
+        expert fell from 50/50 to 9/50 with damping that stops the spin-up).
+        """
+        if not len(self._free_spin_dofs):
+            return
+        w = self.data.qvel[self._free_spin_dofs].reshape(-1, 3)
+        speed = np.linalg.norm(w, axis=1)
+        fast = speed > MAX_SPIN
+        if fast.any():
+            w[fast] *= (MAX_SPIN / speed[fast])[:, None]
+            self.data.qvel[self._free_spin_dofs] = w.reshape(-1)
+            self.spin_limited += int(fast.sum())
+
     def _physics(self, n: int) -> None:
         """``n`` physics steps with the base on its exact unicycle path.
 
@@ -285,6 +320,7 @@ class SimRobot(RobotBase):
         d.qvel[v0 : v0 + 3] = chord
         before = [int(d.warning[w].number) for w in self._divergence_warnings]
         self._mj.mj_step(m, d, n)
+        self._limit_spin()
         # mj_step checks qpos/qvel before each step only: check the state it ends in too, so that
         # no state beyond MuJoCo's divergence threshold (mjMAXVAL) is ever observed.
         self._mj.mj_checkPos(m, d)
