@@ -18,13 +18,14 @@ from typing import Any
 
 def evaluate(task: str, seeds: list[int], max_steps: int | None) -> dict[str, Any]:
     from hardware.sim.robot import SimRobot
+    from hardware.sim.rollout import rollout_expert
 
     robot = SimRobot(task, seed=seeds[0], render=False)
     results = []
     t0 = time.perf_counter()
     for seed in seeds:
         robot.reset(seed)
-        results.append(robot.rollout_expert(max_steps=max_steps))
+        results.append(rollout_expert(robot, max_steps=max_steps))
     wall = time.perf_counter() - t0
     names = [s.name for s in results[0].stages]
     steps = [r.steps for r in results]

@@ -25,7 +25,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 def main() -> int:
     from hardware.sim.sweep import default_workers
-    from robomatch_bt.command import load_library
+    from robomatch_bt.factories import load_library
     from robomatch_bt.task_eval import evaluate_task
     from skills.evaluate import parse_seeds
 

@@ -39,6 +39,7 @@ from planners.spec import skill_names  # noqa: E402
 from planners.speech import SpeechError, check_transcript, make_recognizer, read_wav  # noqa: E402
 from planners.speech.base import Recognizer  # noqa: E402
 from skills.library import SkillLibrary  # noqa: E402
+from skills.sim_experts import sim_expert_library  # noqa: E402
 
 CORPUS = ROOT / "tests" / "data" / "voice"
 
@@ -128,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
     corpus = Path(args.corpus)
     manifest = json.loads((corpus / "manifest.json").read_text())
     entries = manifest["utterances"][: args.limit]
-    library = SkillLibrary.sim_experts()
+    library = sim_expert_library()
     voices = sorted({e["voice"] for e in entries})
     print(f"{len(entries)} utterances, {len(voices)} voices ({', '.join(voices)}), {corpus}")
     results: dict[str, Any] = {}

@@ -11,7 +11,7 @@ from hardware.sim.robot import SimRobot
 from planners.offline import OfflinePlanner
 from robomatch_bt.command import run_command
 from robomatch_bt.rendering import RenderEvery
-from skills.library import SkillLibrary
+from skills.sim_experts import sim_expert_library
 
 
 def main() -> int:
@@ -21,7 +21,7 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=3)
     args = parser.parse_args()
 
-    library = SkillLibrary.sim_experts([args.task])
+    library = sim_expert_library([args.task])
     # The scripted experts need no pixels: render the planner's first look only.
     with RenderEvery(SimRobot(args.task, seed=args.seed, cameras=("cam_high",)), every=0) as robot:
         result = run_command(args.instruction, robot, library, OfflinePlanner(), log_dir="runs")

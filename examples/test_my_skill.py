@@ -13,7 +13,7 @@ import numpy as np
 from hardware.interface import Action, Observation
 from robomatch_bt import sequence, skill
 from robomatch_bt.testing import assert_subtask_order, make_skill, run_tree_in_sim
-from skills.library import SkillLibrary
+from skills.sim_experts import sim_expert_library
 
 
 def test_grasp_trash_alone_succeeds() -> None:
@@ -32,7 +32,7 @@ def test_my_own_skill_and_its_transitions() -> None:
         return Action(qpos=obs.qpos.copy(), base_vel=np.array([0.2, 0.0]))
 
     nudge = make_skill("nudge_forward", act=forward, done=lambda obs: obs.base_pose[0] > 0.3, arms="base")
-    library = SkillLibrary.sim_experts(["clean_trash"])
+    library = sim_expert_library(["clean_trash"])
     library.add(nudge)
     result = run_tree_in_sim(skill("nudge_forward"), task="clean_trash", library=library)
     assert result.status == "SUCCESS"

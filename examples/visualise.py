@@ -13,7 +13,7 @@ from planners.offline import OfflinePlanner
 from robomatch_bt.command import run_command
 from robomatch_bt.rendering import RenderEvery
 from robomatch_bt.viz import RecordingRobot, RerunSink
-from skills.library import SkillLibrary
+from skills.sim_experts import sim_expert_library
 
 
 def main() -> int:
@@ -29,9 +29,7 @@ def main() -> int:
     sim = SimRobot(args.task, seed=args.seed, cameras=("cam_high", "cam_right_wrist"))
     robot = RecordingRobot(RenderEvery(sim, every=2), sink)  # camera frames at 25 Hz
     with sink, robot:
-        result = run_command(
-            args.instruction, robot, SkillLibrary.sim_experts([args.task]), OfflinePlanner(), sink=sink
-        )
+        result = run_command(args.instruction, robot, sim_expert_library([args.task]), OfflinePlanner(), sink=sink)
     print(f"{result.status}; recording: {args.out if not args.spawn else 'live viewer'}")
     return 0 if result.status == "SUCCESS" else 1
 

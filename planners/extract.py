@@ -12,13 +12,12 @@ import re
 from dataclasses import dataclass
 from typing import Any
 
-from planners.spec import NODE_TYPES
+from planners.spec import NODE_SPECS
 
 _THINK = re.compile(r"<think>(.*?)(?:</think>|$)", re.DOTALL | re.IGNORECASE)
 _ANSWER = re.compile(r"<answer>(.*?)(?:</answer>|$)", re.DOTALL | re.IGNORECASE)
 _FENCE = re.compile(r"```[ \t]*([A-Za-z0-9_+-]*)[ \t]*\n(.*?)```", re.DOTALL)
 _BOX_TOKENS = ("<|begin_of_box|>", "<|end_of_box|>")
-_NODE_TYPES = set(NODE_TYPES)
 
 
 class ExtractionError(ValueError):
@@ -85,7 +84,7 @@ def _json_candidates(text: str) -> tuple[list[tuple[Any, int, int]], list[str]]:
 
 
 def _looks_like_plan(obj: Any) -> bool:
-    return isinstance(obj, dict) and ("tree" in obj or "error" in obj or obj.get("type") in _NODE_TYPES)
+    return isinstance(obj, dict) and ("tree" in obj or "error" in obj or obj.get("type") in NODE_SPECS)
 
 
 def extract_plan(text: str) -> Extracted:

@@ -20,8 +20,6 @@ from skills.library import SkillLibrary
 
 PLAN_SCHEMA_NAME = "robomatch_plan"
 
-NODE_GUIDE = node_guide()
-
 
 def _strict_tree_schema(schema: dict[str, Any]) -> dict[str, Any]:
     """Make ``type`` required in every node and use ``anyOf`` (accepted by more grammar engines)."""
@@ -118,7 +116,7 @@ Rules:
 Skill library (one JSON object per line: name, description, args_schema, arms, subtask, task, timeout_s):
 {catalogue_text(library)}
 
-{NODE_GUIDE}
+{node_guide()}
 
 Reply with exactly one JSON object that follows this JSON Schema:
 {schema}

@@ -8,16 +8,7 @@ composites disappear. Both planners use this; the VLM planner only when it is as
 from __future__ import annotations
 
 from planners.base import PlanContext
-from planners.spec import (
-    AnyNode,
-    ConditionSpec,
-    FallbackSpec,
-    ParallelSpec,
-    RetrySpec,
-    SequenceSpec,
-    SkillNodeSpec,
-    iter_nodes,
-)
+from planners.spec import AnyNode, FallbackSpec, RetrySpec, SkillNodeSpec, iter_nodes
 
 
 def _failed_path(tree: AnyNode, context: PlanContext, done: set[str]) -> str | None:
@@ -58,25 +49,21 @@ def remaining_work(tree: AnyNode, context: PlanContext, retry_attempts: int = 2)
                 label = f"retry {node.name}"
                 return RetrySpec(child=node, attempts=retry_attempts, label=label)
             return node
-        if isinstance(node, ConditionSpec):
-            return node
-        if isinstance(node, RetrySpec):
-            child = rebuild(node.child, f"{path}/child", True)
-            if child is None:
-                return None
-            attempts = max(node.attempts, retry_attempts) if path == failed else node.attempts
-            return node.model_copy(update={"child": child, "attempts": attempts})
-        if isinstance(node, SequenceSpec | FallbackSpec | ParallelSpec):
-            kept = [r for i, c in enumerate(node.children) if (r := rebuild(c, f"{path}/{i}", False)) is not None]
-            if (
-                isinstance(node, FallbackSpec)
-                and len(kept) < len(node.children)
-                and any(p.startswith(f"{path}/") for p in done)
-            ):
-                return None  # one alternative already succeeded: the fallback as a whole is done
-            if not kept:
-                return None
-            return node.model_copy(update={"children": kept})
-        return node
+        if node.arity == "leaf":
+            return node  # a condition (or any other leaf) is checked again
+        inside_retry = isinstance(node, RetrySpec)
+        kept = [r for step, c in node.children_of() if (r := rebuild(c, f"{path}/{step}", inside_retry)) is not None]
+        if not kept:
+            return None
+        if (
+            isinstance(node, FallbackSpec)
+            and len(kept) < len(node.children)
+            and any(p.startswith(f"{path}/") for p in done)
+        ):
+            return None  # one alternative already succeeded: the fallback as a whole is done
+        rebuilt = node.with_children(kept)
+        if isinstance(rebuilt, RetrySpec) and path == failed:
+            rebuilt = rebuilt.model_copy(update={"attempts": max(rebuilt.attempts, retry_attempts)})
+        return rebuilt
 
     return rebuild(tree, "root", False)

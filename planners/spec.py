@@ -8,7 +8,7 @@ that names every unknown skill or bad argument with the valid choices.
 from __future__ import annotations
 
 import json
-from typing import Annotated, Any, ClassVar, Literal, Union
+from typing import Annotated, Any, ClassVar, Literal, Self, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
@@ -17,6 +17,8 @@ from skills.library import SkillLibrary, nearest
 MAX_DEPTH = 12
 MAX_NODES = 256
 TREE_FORMAT_VERSION = 1
+CHILD_STEP = "child"
+"""The path step of a one-child node's child: ``root/0/child``."""
 
 
 class TreeSpecError(ValueError):
@@ -27,12 +29,54 @@ class TreeSpecError(ValueError):
         super().__init__("invalid tree:\n" + "\n".join(f"  - {p}" for p in problems))
 
 
-class _Node(BaseModel):
+class NodeSpec(BaseModel):
+    """What every node type declares beside its fields: how a planner prompt explains it
+    (``guide``), how many children it has (``arity``: ``leaf``, ``one`` in ``child``, ``many`` in
+    ``children``), and how an outline and a DOT drawing show it. Everything that walks, rebuilds,
+    explains or draws trees reads these, so a node type is defined here and nowhere else."""
+
     model_config = ConfigDict(extra="forbid")
     label: str | None = Field(default=None, description="Optional human-readable name of this node.")
 
+    guide: ClassVar[str]
+    arity: ClassVar[Literal["leaf", "one", "many"]] = "leaf"
+    dot_shape: ClassVar[str] = "box"
 
-class SkillNodeSpec(_Node):
+    def children_of(self) -> list[tuple[str, AnyNode]]:
+        """The children with their path steps: ``("0", c0), ("1", c1), ...`` or ``("child", c)``."""
+        if self.arity == "many":
+            return [(str(i), c) for i, c in enumerate(getattr(self, "children"))]  # noqa: B009
+        if self.arity == "one":
+            return [(CHILD_STEP, getattr(self, "child"))]  # noqa: B009
+        return []
+
+    def with_children(self, children: list[AnyNode]) -> Self:
+        """A copy with ``children`` in place of this node's children (exactly one for ``arity`` one)."""
+        if self.arity == "many":
+            return self.model_copy(update={"children": list(children)})
+        if self.arity == "one":
+            if len(children) != 1:
+                raise ValueError(f"a {self.type_name()} node has exactly one child, not {len(children)}")
+            return self.model_copy(update={"child": children[0]})
+        if children:
+            raise ValueError(f"a {self.type_name()} node has no children")
+        return self
+
+    @classmethod
+    def type_name(cls) -> str:
+        """The ``type`` tag of this node type (``skill``, ``sequence``, ...)."""
+        return str(cls.model_fields["type"].default)
+
+    def summary(self) -> str:
+        """The node on one line, as ``robomatch tree show`` prints it (without label and path)."""
+        return self.type_name()
+
+    def dot_text(self) -> str:
+        """The node's text in a Graphviz drawing."""
+        return self.label or self.type_name()
+
+
+class SkillNodeSpec(NodeSpec):
     """Run one library skill until its checker says done (SUCCESS) or it fails/times out."""
 
     guide: ClassVar[str] = """\
@@ -46,8 +90,18 @@ class SkillNodeSpec(_Node):
         default=None, gt=0, allow_inf_nan=False, description="Overrides the skill's timeout (finite seconds)."
     )
 
+    dot_shape = "ellipse"
 
-class SequenceSpec(_Node):
+    def summary(self) -> str:
+        args = f" {json.dumps(self.args)}" if self.args else ""
+        timeout = f" timeout={self.timeout_s:g}s" if self.timeout_s is not None else ""
+        return f"skill {self.name}{args}{timeout}"
+
+    def dot_text(self) -> str:
+        return self.label or self.name
+
+
+class SequenceSpec(NodeSpec):
     """Run children in order; fails as soon as one fails."""
 
     guide: ClassVar[str] = """\
@@ -56,8 +110,13 @@ class SequenceSpec(_Node):
     type: Literal["sequence"] = "sequence"
     children: list[TreeSpec] = Field(min_length=1)
 
+    arity = "many"
 
-class FallbackSpec(_Node):
+    def dot_text(self) -> str:
+        return f"-> {self.label or self.type}"
+
+
+class FallbackSpec(NodeSpec):
     """Try children in order until one succeeds."""
 
     guide: ClassVar[str] = """\
@@ -66,8 +125,13 @@ class FallbackSpec(_Node):
     type: Literal["fallback"] = "fallback"
     children: list[TreeSpec] = Field(min_length=1)
 
+    arity = "many"
 
-class ParallelSpec(_Node):
+    def dot_text(self) -> str:
+        return f"? {self.label or self.type}"
+
+
+class ParallelSpec(NodeSpec):
     """Tick children together; succeed when all (or one) succeed."""
 
     guide: ClassVar[str] = """\
@@ -77,8 +141,16 @@ class ParallelSpec(_Node):
     children: list[TreeSpec] = Field(min_length=1)
     policy: Literal["all", "one"] = "all"
 
+    arity = "many"
 
-class RetrySpec(_Node):
+    def summary(self) -> str:
+        return f"parallel (succeed on {self.policy})"
+
+    def dot_text(self) -> str:
+        return f"=> {self.label or self.type}"
+
+
+class RetrySpec(NodeSpec):
     """Run the child again after a failure, up to ``attempts`` tries in all."""
 
     guide: ClassVar[str] = """\
@@ -88,8 +160,17 @@ class RetrySpec(_Node):
     child: TreeSpec
     attempts: int = Field(default=2, ge=1, le=20)
 
+    arity = "one"
+    dot_shape = "hexagon"
 
-class ConditionSpec(_Node):
+    def summary(self) -> str:
+        return f"retry (up to {self.attempts} attempts)"
+
+    def dot_text(self) -> str:
+        return f"retry x{self.attempts}"
+
+
+class ConditionSpec(NodeSpec):
     """SUCCESS when the named checker says done, else FAILURE (one tick, no action)."""
 
     guide: ClassVar[str] = """\
@@ -99,32 +180,38 @@ class ConditionSpec(_Node):
     checker: str = Field(description="A named checker or a skill name (its success checker).")
     args: dict[str, Any] = Field(default_factory=dict)
 
+    dot_shape = "diamond"
 
-TreeSpec = Annotated[
-    Union[SkillNodeSpec, SequenceSpec, FallbackSpec, ParallelSpec, RetrySpec, ConditionSpec],  # noqa: UP007
-    Field(discriminator="type"),
-]
+    def summary(self) -> str:
+        args = f" {json.dumps(self.args)}" if self.args else ""
+        return f"condition {self.checker}?{args}"
 
-for _m in (SequenceSpec, FallbackSpec, ParallelSpec, RetrySpec):
+    def dot_text(self) -> str:
+        return f"{self.label or self.checker}?"
+
+
+AnyNode = SkillNodeSpec | SequenceSpec | FallbackSpec | ParallelSpec | RetrySpec | ConditionSpec
+"""The node vocabulary, defined once: every node type of a tree. A new type is a ``NodeSpec``
+model above and one more member here; the JSON Schema, the parser, the prompts' node guide, the
+reply extractor, replanning and ``robomatch tree`` follow from it (the executive's builder for it
+goes in ``robomatch_bt.compose``)."""
+
+TreeSpec = Annotated[AnyNode, Field(discriminator="type")]
+
+NODE_SPECS: dict[str, type[NodeSpec]] = {cls.type_name(): cls for cls in get_args(AnyNode)}
+"""``type`` -> its model, in the order of ``AnyNode``: what the prompts, the reply extractor, the
+error messages, the executive's builders and ``robomatch tree`` read (at call time)."""
+
+for _m in NODE_SPECS.values():
     _m.model_rebuild()
 
 _ADAPTER: TypeAdapter[Any] = TypeAdapter(TreeSpec)
-
-AnyNode = SkillNodeSpec | SequenceSpec | FallbackSpec | ParallelSpec | RetrySpec | ConditionSpec
-
-NODE_SPECS: dict[str, type[_Node]] = {
-    str(cls.model_fields["type"].default): cls
-    for cls in (SkillNodeSpec, SequenceSpec, FallbackSpec, ParallelSpec, RetrySpec, ConditionSpec)
-}
-"""The node vocabulary, defined once: ``type`` -> its model. Prompts, extraction, error messages
-and the builders read it from here."""
-NODE_TYPES: tuple[str, ...] = tuple(NODE_SPECS)
 
 
 def node_guide() -> str:
     """The node types as a planner prompt explains them (one line or two per type)."""
     lines = ['Node types (field "type"):']
-    lines += [cls.guide for cls in NODE_SPECS.values()]  # type: ignore[attr-defined]
+    lines += [cls.guide for cls in NODE_SPECS.values()]
     lines.append('Every node may carry a short "label". No other fields exist.')
     return "\n".join(lines)
 
@@ -205,7 +292,7 @@ def _format_error(err: Any) -> str:
     loc = "/".join(str(p) for p in err.get("loc", ())) or "(root)"
     msg = err.get("msg", "invalid")
     if err.get("type") == "union_tag_invalid" or err.get("type") == "union_tag_not_found":
-        msg += f" (type must be one of: {', '.join(NODE_TYPES)})"
+        msg += f" (type must be one of: {', '.join(NODE_SPECS)})"
     return f"at {loc}: {msg}"
 
 
@@ -237,11 +324,8 @@ def iter_nodes(tree: AnyNode, path: str = "") -> list[tuple[str, AnyNode, int]]:
 
     def walk(node: AnyNode, p: str, depth: int) -> None:
         out.append((p, node, depth))
-        if isinstance(node, SequenceSpec | FallbackSpec | ParallelSpec):
-            for i, c in enumerate(node.children):
-                walk(c, f"{p}/{i}", depth + 1)
-        elif isinstance(node, RetrySpec):
-            walk(node.child, f"{p}/child", depth + 1)
+        for step, c in node.children_of():
+            walk(c, f"{p}/{step}", depth + 1)
 
     walk(tree, here, 1)
     return out

@@ -3,14 +3,13 @@
 ``run_command`` is what ``robomatch run`` and ``make demo`` call; it is equally usable from
 Python (see ``examples/run_command.py``). It wires the layers together and adds nothing to
 the 50 Hz loop: visualisation, when asked for, hangs off a ``RecordingRobot`` and the
-transition listeners.
+transition listeners. The planner and the skill library come from ``robomatch_bt.factories``.
 """
 
 from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -18,7 +17,6 @@ from typing import TYPE_CHECKING, Any
 from hardware.interface import Robot
 from planners.base import Plan, PlanError, Planner
 from planners.spec import AnyNode, tree_to_dict, validate
-from skills.base import Skill
 from skills.library import SkillLibrary
 
 if TYPE_CHECKING:
@@ -69,66 +67,6 @@ class CommandResult:
             "transitions_file": self.run.transitions_file,
             "rerun_file": self.rerun_file,
         }
-
-
-def make_planner(name: str, vlm_url: str | None = None, vlm_model: str | None = None) -> Planner:
-    """A planner by name: ``offline`` (embedded, no network) or ``vlm`` (OpenAI-compatible server)."""
-    if name == "offline":
-        from planners.offline import OfflinePlanner
-
-        return OfflinePlanner()
-    if name == "vlm":
-        from planners.vlm import VLMPlanner
-
-        return VLMPlanner(base_url=vlm_url, model=vlm_model)
-    raise PlanError(f"unknown planner {name!r}; valid planners: offline, vlm")
-
-
-def load_library(
-    skills: str,
-    task: str | None = None,
-    sim_checkers: bool = False,
-    backend: str | None = None,
-    plugins: Sequence[str] = (),
-) -> SkillLibrary:
-    """``sim-experts`` for the scripted experts, or a directory of trained skills (``trained``
-    is the repository's committed skills).
-
-    Trained skills replace the experts of the same name; skills no trained policy covers stay
-    the experts, so a partially trained library still runs the whole task in simulation. A
-    trained skill with a learned checker is ended by that checker, as on a real robot, so a
-    task whose skills are all trained runs with no scripted expert in the loop. With
-    ``sim_checkers`` (a diagnostic) every trained skill is ended by the simulator's
-    ground-truth predicate instead, which measures the policies alone; a trained skill
-    without a learned checker always is. ``backend`` is the learned policies' inference engine
-    (``eager``, ``openvino``, ``compile``; default: each skill's own choice). The skills of
-    ``plugins`` (``MODULE:CALLABLE``) and of installed ``robomatch.skills`` entry points are
-    added last; a name clash is a ``PluginError`` naming both sources.
-    """
-    from skills.plugins import add_plugins
-
-    library = _base_library(skills, task, sim_checkers, backend)
-    return add_plugins(library, plugins, base=f"--skills {skills}")
-
-
-def _base_library(skills: str, task: str | None, sim_checkers: bool, backend: str | None) -> SkillLibrary:
-    if skills == "sim-experts":
-        return SkillLibrary.sim_experts([task] if task else None)
-    path = Path(skills)
-    if not path.is_dir():
-        raise FileNotFoundError(f"--skills must be 'sim-experts' or a directory of trained skills; {path} is neither")
-    trained = SkillLibrary.from_directory(path, **({"backend": backend} if backend else {}))
-    if task is None:
-        return trained
-    library = SkillLibrary.sim_experts([task])
-    for skill in trained:
-        if skill.name in library and (sim_checkers or skill.meta.get("checker") != "learned"):
-            expert = library.get(skill.name)
-            skill = Skill(
-                spec=skill.spec, policy=skill.policy, checker=expert.checker, meta={**skill.meta, "checker": "sim"}
-            )
-        library.add(skill, replace=True)
-    return library
 
 
 def cameras_needed(library: SkillLibrary, asked: tuple[str, ...] = ()) -> tuple[str, ...]:

@@ -16,6 +16,7 @@ passes a behaviour through unchanged).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Literal
 
@@ -146,30 +147,65 @@ class _Owners:
 
 
 def _build(spec: AnyNode, owners: _Owners, path: str) -> py_trees.behaviour.Behaviour:
-    library = owners.library
-    if isinstance(spec, SkillNodeSpec):
-        skill = owners.skill(spec.name)
-        return SkillNode(skill, spec.args, timeout_s=spec.timeout_s, name=spec.label or spec.name)
-    if isinstance(spec, ConditionSpec):
-        return ConditionNode(
-            owners.checker(spec.checker),
-            _condition_args(spec, library, path),
-            name=spec.label or f"{spec.checker}?",
-            checker_name=spec.checker,
-        )
-    if isinstance(spec, SequenceSpec):
-        kids = [_build(c, owners, f"{path}/{i}") for i, c in enumerate(spec.children)]
-        return py_trees.composites.Sequence(spec.label or "sequence", memory=True, children=kids)
-    if isinstance(spec, FallbackSpec):
-        kids = [_build(c, owners, f"{path}/{i}") for i, c in enumerate(spec.children)]
-        return py_trees.composites.Selector(spec.label or "fallback", memory=True, children=kids)
-    if isinstance(spec, ParallelSpec):
-        kids = [_build(c, owners, f"{path}/{i}") for i, c in enumerate(spec.children)]
-        policy: ParallelPolicy.Base = (
-            ParallelPolicy.SuccessOnAll(synchronise=True) if spec.policy == "all" else ParallelPolicy.SuccessOnOne()
-        )
-        return py_trees.composites.Parallel(spec.label or f"parallel({spec.policy})", policy=policy, children=kids)
-    if isinstance(spec, RetrySpec):
-        child = _build(spec.child, owners, f"{path}/child")
-        return Retry(spec.label or f"retry(x{spec.attempts})", child, num_failures=spec.attempts)
-    raise TypeError(f"at {path}: not a tree node: {type(spec).__name__}")
+    builder = BUILDERS.get(getattr(spec, "type", ""))
+    if builder is None:
+        raise TypeError(f"at {path}: not a tree node the executive can build: {type(spec).__name__}")
+    kids = [_build(child, owners, f"{path}/{step}") for step, child in spec.children_of()]
+    return builder(spec, kids, owners, path)
+
+
+Builder = Callable[[Any, list[py_trees.behaviour.Behaviour], _Owners, str], py_trees.behaviour.Behaviour]
+"""Turns one node (its children already built, in ``children_of`` order) into a behaviour."""
+
+
+def _skill(spec: SkillNodeSpec, kids: list[py_trees.behaviour.Behaviour], owners: _Owners, path: str) -> SkillNode:
+    return SkillNode(owners.skill(spec.name), spec.args, timeout_s=spec.timeout_s, name=spec.label or spec.name)
+
+
+def _condition(
+    spec: ConditionSpec, kids: list[py_trees.behaviour.Behaviour], owners: _Owners, path: str
+) -> ConditionNode:
+    return ConditionNode(
+        owners.checker(spec.checker),
+        _condition_args(spec, owners.library, path),
+        name=spec.label or f"{spec.checker}?",
+        checker_name=spec.checker,
+    )
+
+
+def _sequence(
+    spec: SequenceSpec, kids: list[py_trees.behaviour.Behaviour], owners: _Owners, path: str
+) -> py_trees.behaviour.Behaviour:
+    return py_trees.composites.Sequence(spec.label or "sequence", memory=True, children=kids)
+
+
+def _fallback(
+    spec: FallbackSpec, kids: list[py_trees.behaviour.Behaviour], owners: _Owners, path: str
+) -> py_trees.behaviour.Behaviour:
+    return py_trees.composites.Selector(spec.label or "fallback", memory=True, children=kids)
+
+
+def _parallel(
+    spec: ParallelSpec, kids: list[py_trees.behaviour.Behaviour], owners: _Owners, path: str
+) -> py_trees.behaviour.Behaviour:
+    policy: ParallelPolicy.Base = (
+        ParallelPolicy.SuccessOnAll(synchronise=True) if spec.policy == "all" else ParallelPolicy.SuccessOnOne()
+    )
+    return py_trees.composites.Parallel(spec.label or f"parallel({spec.policy})", policy=policy, children=kids)
+
+
+def _retry(
+    spec: RetrySpec, kids: list[py_trees.behaviour.Behaviour], owners: _Owners, path: str
+) -> py_trees.behaviour.Behaviour:
+    return Retry(spec.label or f"retry(x{spec.attempts})", kids[0], num_failures=spec.attempts)
+
+
+BUILDERS: dict[str, Builder] = {
+    SkillNodeSpec.type_name(): _skill,
+    SequenceSpec.type_name(): _sequence,
+    FallbackSpec.type_name(): _fallback,
+    ParallelSpec.type_name(): _parallel,
+    RetrySpec.type_name(): _retry,
+    ConditionSpec.type_name(): _condition,
+}
+"""One builder per node type of ``planners.spec.NODE_SPECS`` (a test keeps the two in step)."""

@@ -16,6 +16,7 @@ import py_trees
 from pydantic import BaseModel
 
 from hardware.interface import DT, Action, Observation
+from planners.spec import CHILD_STEP
 from robomatch_bt.transitions import ActionRecord, CheckRecord, StateRecord, TransitionEvent, TransitionLog
 from skills.base import Check
 
@@ -163,7 +164,7 @@ def assign_paths(root: py_trees.behaviour.Behaviour) -> dict[int, str]:
     def walk(node: py_trees.behaviour.Behaviour, path: str) -> None:
         paths[id(node)] = path
         if isinstance(node, py_trees.decorators.Decorator):
-            walk(node.decorated, f"{path}/child")
+            walk(node.decorated, f"{path}/{CHILD_STEP}")
         else:
             for i, child in enumerate(node.children):
                 walk(child, f"{path}/{i}")

@@ -99,10 +99,10 @@ def planned_skills(text: str) -> list[str] | None:
     from planners.base import PlanError
     from planners.offline import OfflinePlanner
     from planners.spec import skill_names
-    from skills.library import SkillLibrary
+    from skills.sim_experts import sim_expert_library
 
     try:
-        plan = OfflinePlanner().plan(text, None, SkillLibrary.sim_experts())
+        plan = OfflinePlanner().plan(text, None, sim_expert_library())
     except PlanError:
         return None
     return skill_names(plan.tree)

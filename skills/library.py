@@ -1,7 +1,9 @@
 """SkillLibrary: name -> Skill, the catalogue planners ground in.
 
 Importing this module pulls in neither a simulator nor torch: planners import it. The
-constructors that need them (``sim_experts``, ``from_directory``) import lazily.
+constructor that needs them (``from_directory``) imports lazily. The library knows none of its
+sources: the scripted experts are ``skills.sim_experts.sim_expert_library()``, plugins are
+``skills.plugins.add_plugins``.
 """
 
 from __future__ import annotations
@@ -143,13 +145,6 @@ class SkillLibrary:
         return SkillLibrary([self.get(n) for n in names])
 
     # -- constructors ---------------------------------------------------------------------
-    @classmethod
-    def sim_experts(cls, tasks: list[str] | None = None) -> SkillLibrary:
-        """Every simulated task's scripted expert segments as skills, plus the classical skills."""
-        from skills.sim_experts import sim_expert_library
-
-        return sim_expert_library(tasks)
-
     @classmethod
     def from_directory(cls, root: str | Path, **options: Any) -> SkillLibrary:
         """Load every trained skill below ``root`` (each a folder with ``skill.json``); ``options``

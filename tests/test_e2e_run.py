@@ -80,7 +80,7 @@ def test_ctrl_c_stops_the_robot_and_keeps_the_logs(tmp_path: Path) -> None:
     from hardware.sim.robot import SimRobot
     from planners.offline import OfflinePlanner
     from robomatch_bt.command import run_command
-    from skills.library import SkillLibrary
+    from skills.sim_experts import sim_expert_library
 
     class CtrlCAt(SimRobot):
         stops = 0
@@ -97,7 +97,7 @@ def test_ctrl_c_stops_the_robot_and_keeps_the_logs(tmp_path: Path) -> None:
     robot = CtrlCAt("clean_trash", seed=0, render=True)
     with robot:
         result = run_command(
-            "clean up the trash", robot, SkillLibrary.sim_experts(["clean_trash"]), OfflinePlanner(), log_dir=tmp_path
+            "clean up the trash", robot, sim_expert_library(["clean_trash"]), OfflinePlanner(), log_dir=tmp_path
         )
         assert result.status == "INTERRUPTED"
         assert CtrlCAt.stops >= 1

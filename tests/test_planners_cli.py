@@ -91,7 +91,7 @@ def test_vlm_failure_exits_non_zero(
 def test_a_plan_for_a_task_scene_fits_the_library_run_tree_uses(tmp_path: Path) -> None:
     from hardware.sim.tasks import available_task_names
     from planners.spec import problems
-    from skills.library import SkillLibrary
+    from skills.sim_experts import sim_expert_library
 
     task = "deliver_tool" if "deliver_tool" in available_task_names() else "clean_trash"
     out = tmp_path / "tree.json"
@@ -109,5 +109,5 @@ def test_a_plan_for_a_task_scene_fits_the_library_run_tree_uses(tmp_path: Path) 
         == 0
     )
     tree = tree_from_json(out.read_text())
-    assert problems(tree, SkillLibrary.sim_experts([task])) == []
+    assert problems(tree, sim_expert_library([task])) == []
     assert skill_names(tree)[-1] == "return_to_start"

@@ -15,6 +15,7 @@ from planners import OfflinePlanner, PlanError, VLMPlanner
 from planners.scene import parse_scene
 from planners.spec import ConditionSpec, iter_nodes, problems, skill_names
 from skills.library import SkillLibrary
+from skills.sim_experts import sim_expert_library
 
 TASKS = available_task_names()
 OBJECTS = {
@@ -29,7 +30,7 @@ OBJECTS = {
 
 @pytest.fixture(scope="module")
 def library() -> SkillLibrary:
-    return SkillLibrary.sim_experts()
+    return sim_expert_library()
 
 
 @pytest.fixture(scope="module")
@@ -157,7 +158,7 @@ def test_a_failed_skill_is_replanned_and_the_run_recovers(tmp_path) -> None:  # 
 
     from robomatch_bt.command import run_command
 
-    library = SkillLibrary.sim_experts(["transfer_cube"])
+    library = sim_expert_library(["transfer_cube"])
     grasp = library.get("grasp_cube")
     grasp.spec = dataclasses.replace(grasp.spec, timeout_s=3.0)
     grasp.policy = _StallsFirst(grasp.policy)  # type: ignore[assignment]

@@ -13,6 +13,7 @@ pytest.importorskip("mujoco")
 from hardware.interface import START_ARM_QPOS, Observation
 from hardware.sim import model as rm
 from hardware.sim.robot import SimRobot
+from hardware.sim.rollout import rollout_expert
 from hardware.sim.tasks import get_task
 from hardware.sim.tasks.expert import ExpertController, quat_to_mat
 from hardware.sim.tasks.insertion import PEG, SOCKET, Insertion
@@ -42,7 +43,7 @@ def _run_controller(
 @pytest.mark.parametrize("seed", [0, 7])
 def test_expert_succeeds_with_stages_in_order(task: str, seed: int) -> None:
     robot = SimRobot(task, seed=seed, render=False)
-    result = robot.rollout_expert()
+    result = rollout_expert(robot)
     assert result.success, result.to_dict()
     assert result.steps <= robot.task.max_steps
     steps = [s.step for s in result.stages]
@@ -68,7 +69,7 @@ def test_the_first_subtask_ends_with_its_objects_lifted_clear_and_still(task: st
         if active == names[1] and "obs" not in boundary:
             boundary["obs"] = obs
 
-    assert robot.rollout_expert(on_step=on_step).success
+    assert rollout_expert(robot, on_step=on_step).success
     sim = boundary["obs"].sim
     assert sim is not None
     assert robot.task.subtasks()[0].done(sim)
@@ -96,9 +97,9 @@ def test_reset_is_deterministic_per_seed(task: str) -> None:
         np.testing.assert_array_equal(pa, pb)
         assert np.linalg.norm(pa[:2] - pc[:2]) > 1e-4
     # A robot reset to a seed it has seen before is back to that layout (and stays deterministic).
-    first = a.rollout_expert(max_steps=60)
+    first = rollout_expert(a, max_steps=60)
     a.reset(3)
-    again = a.rollout_expert(max_steps=60)
+    again = rollout_expert(a, max_steps=60)
     assert first.to_dict() == again.to_dict()
 
 

@@ -12,6 +12,7 @@ pytest.importorskip("mujoco")
 from hardware.interface import DT, Action
 from hardware.sim import model as rm
 from hardware.sim.robot import SimRobot, SimSnapshot
+from hardware.sim.rollout import rollout_expert
 from hardware.sim.tasks.clean_trash import BIN_HEIGHT, CleanTrash
 
 STAGES = ["Grasp", "Move", "Throw", "Back"]
@@ -50,7 +51,7 @@ def test_stage_predicates_false_at_reset(robot: SimRobot) -> None:
 @pytest.mark.parametrize("seed", [0, 7])
 def test_expert_succeeds_with_stages_in_order(robot: SimRobot, seed: int) -> None:
     robot.reset(seed)
-    result = robot.rollout_expert()
+    result = rollout_expert(robot)
     assert result.success, result.to_dict()
     assert [s.name for s in result.stages] == STAGES
     steps = [s.step for s in result.stages]
@@ -74,7 +75,7 @@ def test_each_controller_alone_from_the_previous_ones_end_state(robot: SimRobot)
             snaps[name] = robot.snapshot()
 
     robot.reset(3)
-    assert robot.rollout_expert(on_step=mark).success
+    assert rollout_expert(robot, on_step=mark).success
     assert list(snaps) == SUBTASKS
     fresh = SimRobot("clean_trash", seed=3, render=False)
     for sub in task.subtasks():

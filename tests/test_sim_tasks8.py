@@ -11,6 +11,7 @@ import pytest
 from hardware.interface import DT
 from hardware.sim import model as rm
 from hardware.sim.robot import SimRobot, SimSnapshot
+from hardware.sim.rollout import rollout_expert
 from hardware.sim.tasks import get_task
 from hardware.sim.tasks.sort_workpiece import MAX_PIECES, MIN_PIECES, piece_name
 from hardware.sim.tasks.wipe_table import CLEAN_GOAL, REST_Z, SPONGE, SPONGE_RADIUS, cell_centers
@@ -50,7 +51,7 @@ def _layout(state: object) -> dict[str, np.ndarray]:
 def test_reset_is_deterministic_per_seed_and_differs_across_seeds(robots: dict[str, SimRobot], task: str) -> None:
     robot = robots[task]
     first = _layout(robot.reset(4))
-    robot.rollout_expert(max_steps=40)  # disturb the scene, then reset again
+    rollout_expert(robot, max_steps=40)  # disturb the scene, then reset again
     again = _layout(robot.reset(4))
     assert first.keys() == again.keys()
     for key in first:
@@ -76,7 +77,7 @@ def test_stage_predicates_false_at_reset(robots: dict[str, SimRobot], task: str)
 def test_expert_succeeds_with_stages_in_order(robots: dict[str, SimRobot], task: str, seed: int) -> None:
     robot = robots[task]
     robot.reset(seed)
-    result = robot.rollout_expert()
+    result = rollout_expert(robot)
     assert result.success, result.to_dict()
     steps = [s.step for s in result.stages]
     assert all(s.success for s in result.stages), result.to_dict()
@@ -138,7 +139,7 @@ def test_wipe_expert_cleaned_fraction_is_monotone_and_reaches_the_goal(robots: d
     def record(step: int, obs: object, action: object, name: str) -> None:
         fractions.append(float(obs.sim.extras["cleaned_fraction"]))  # type: ignore[attr-defined]
 
-    result = robot.rollout_expert(on_step=record)
+    result = rollout_expert(robot, on_step=record)
     assert result.success
     assert fractions == sorted(fractions) and fractions[0] == 0.0
     grasped_at = result.stages[0].step
@@ -185,7 +186,7 @@ def test_deliver_tool_controllers_run_alone_from_boundary_states(robots: dict[st
             snaps[name] = robot.snapshot()
 
     robot.reset(6)
-    assert robot.rollout_expert(on_step=mark).success
+    assert rollout_expert(robot, on_step=mark).success
     for name in ("grasp_pouch", "put_tools"):
         obs = robot.restore(snaps[name])
         sub = next(s for s in robot.task.subtasks() if s.name == name)

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from robomatch_bt.cli import main
-from robomatch_bt.command import load_library
+from robomatch_bt.factories import load_library
 from robomatch_bt.task_eval import evaluate_task, markdown_table, summarise
 from skills.evaluate import wilson_interval
 
@@ -61,10 +61,11 @@ def test_a_subtask_is_evaluated_from_the_state_its_demonstrations_start_from() -
 
     from hardware.sim import model as rm
     from hardware.sim.robot import SimRobot
+    from hardware.sim.rollout import rollout_expert
     from skills.evaluate import run_expert_prefix
 
     robot = SimRobot("transfer_cube", seed=4, render=False)
-    marks = robot.rollout_expert().subtasks
+    marks = rollout_expert(robot).subtasks
     robot.reset(4)
     steps: list[int] = []
     obs, ok = run_expert_prefix(robot, robot.observe(), 1, on_step=lambda o, a: steps.append(1))

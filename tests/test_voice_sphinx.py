@@ -35,6 +35,7 @@ from planners.speech import (
     write_wav,
 )
 from skills.library import SkillLibrary
+from skills.sim_experts import sim_expert_library
 
 VOICE = Path(__file__).parent / "data" / "voice"
 MANIFEST = json.loads((VOICE / "manifest.json").read_text())
@@ -43,7 +44,7 @@ ENTRIES = {e["file"]: e for e in MANIFEST["utterances"]}
 
 @pytest.fixture(scope="module")
 def library() -> SkillLibrary:
-    return SkillLibrary.sim_experts()
+    return sim_expert_library()
 
 
 def _plan(text: str, library: SkillLibrary) -> list[str] | None:
@@ -105,7 +106,7 @@ def test_every_sentence_of_the_grammar_is_a_command_the_planner_maps(library: Sk
 
 
 def test_the_grammar_holds_only_what_the_library_can_do() -> None:
-    trash_only = command_grammar(SkillLibrary.sim_experts(["clean_trash"]))
+    trash_only = command_grammar(sim_expert_library(["clean_trash"]))
     assert trash_only.accepts("please clean up the trash")
     assert not trash_only.accepts("insert the peg into the socket")
     assert "insertion" not in trash_only.kinds

@@ -37,7 +37,6 @@ if TYPE_CHECKING:
     import mujoco
 
     from hardware.sim.render import CameraRenderer
-    from hardware.sim.rollout import ExpertResult, StepCallback
 
 log = logging.getLogger(__name__)
 
@@ -445,11 +444,3 @@ class SimRobot(RobotBase):
         self.step_count = snap.step_count
         self.seed = snap.seed
         return self.observe()
-
-    # -- expert ------------------------------------------------------------------------------
-
-    def rollout_expert(self, max_steps: int | None = None, on_step: StepCallback | None = None) -> ExpertResult:
-        """Run the task's scripted expert from the current state (see ``hardware.sim.rollout``)."""
-        from hardware.sim.rollout import rollout_expert
-
-        return rollout_expert(self, max_steps=max_steps, on_step=on_step)

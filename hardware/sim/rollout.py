@@ -13,17 +13,31 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 from hardware.interface import Action, Observation
 
 if TYPE_CHECKING:
-    from hardware.sim.robot import SimRobot
+    from hardware.sim.tasks.base import Task
 
 log = logging.getLogger(__name__)
 
 StepCallback = Callable[[int, Observation, Action, str], None]
 """Called before every action: (step, observation, action, active subtask name)."""
+
+
+class ExpertRobot(Protocol):
+    """What an expert rollout drives: a simulated robot and the task it holds (``SimRobot`` is one).
+
+    The robot does not know this module: callers pass it in, ``rollout_expert(robot)``."""
+
+    task: Task
+    task_name: str
+    seed: int
+
+    def observe(self) -> Observation: ...
+
+    def act(self, action: Action) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -68,7 +82,7 @@ class ExpertResult:
 
 
 def rollout_expert(
-    robot: SimRobot,
+    robot: ExpertRobot,
     max_steps: int | None = None,
     on_step: StepCallback | None = None,
     settle_steps: int = 0,

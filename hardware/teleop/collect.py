@@ -16,6 +16,7 @@ from pathlib import Path
 
 from hardware.episodes import Compress, EpisodeWriter
 from hardware.interface import CAMERA_NAMES, Action, Observation
+from hardware.sim.rollout import rollout_expert
 from hardware.sim.sweep import SeedJob, SeedResult, run_sweep
 
 log = logging.getLogger(__name__)
@@ -94,7 +95,7 @@ class CollectJob(SeedJob):
                 sim=True,
             )
             recorder = _Recorder(writer)
-            result = robot.rollout_expert(max_steps=self.max_steps, on_step=recorder)
+            result = rollout_expert(robot, max_steps=self.max_steps, on_step=recorder)
             if result.success and len(writer) > 0:
                 recorder.finish()
                 path = writer.close()

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from planners.speech.base import SpeechError
+from planners.speech.errors import SpeechError
 
 SAMPLE_RATE = 16_000
 """What the recognisers decode: 16 kHz mono."""

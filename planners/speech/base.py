@@ -12,13 +12,10 @@ from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 from planners.base import PlanError
+from planners.speech.errors import SpeechError as SpeechError
 
 if TYPE_CHECKING:
     from planners.speech.audio import Audio
-
-
-class SpeechError(RuntimeError):
-    """Audio that cannot be read or a recogniser that cannot run (missing package, server down)."""
 
 
 @dataclass

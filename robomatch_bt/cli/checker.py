@@ -75,7 +75,8 @@ def run(args: argparse.Namespace) -> int:
     from skills.checker_rollouts import fit_checker, save_skill_checker
     from skills.evaluate import parse_seeds
     from skills.learned_checker import CheckerConfig
-    from skills.library import SkillLibrary, load_skill_dir
+    from skills.library import load_skill_dir
+    from skills.sim_experts import sim_expert_library
 
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -104,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
     subtask = skill.spec.subtask
     expert = None
     if expert_seeds:
-        expert = SkillLibrary.sim_experts([args.task]).get(subtask or skill.name)
+        expert = sim_expert_library([args.task]).get(subtask or skill.name)
 
     def report(o: Any) -> None:
         print(f"seed {o.seed}: {'reached' if o.reached else 'missed'} ({o.steps} steps)", file=sys.stderr)

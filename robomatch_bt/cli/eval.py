@@ -16,7 +16,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from robomatch_bt.cli._skill_flags import add_backend_argument, add_plugin_argument
+from robomatch_bt.cli._skill_flags import (
+    add_backend_argument,
+    add_plugin_argument,
+    library_from_args,
+    library_options,
+)
 from robomatch_bt.cli._sweep import add_sweep_arguments
 
 EPILOG = """examples:
@@ -84,7 +89,8 @@ def run_task(args: argparse.Namespace, seeds: list[int], workers: int) -> int:
 
     from hardware.sim.sweep import SweepError
     from robomatch_bt.cli._sweep import load_resumable, write_json_atomic
-    from robomatch_bt.command import cameras_needed, load_library
+    from robomatch_bt.command import cameras_needed
+    from robomatch_bt.factories import load_library
     from robomatch_bt.task_eval import TaskOutcome, evaluate_task, markdown_table, plot_stages, summarise
 
     if args.threads and workers == 1 and args.ray is None:
@@ -92,9 +98,7 @@ def run_task(args: argparse.Namespace, seeds: list[int], workers: int) -> int:
 
         torch.set_num_threads(args.threads)
     try:
-        library = load_library(
-            args.skills, args.task, sim_checkers=args.sim_checkers, backend=args.backend, plugins=args.plugin
-        )
+        library = library_from_args(args, args.task)
     except (FileNotFoundError, ValueError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -126,16 +130,7 @@ def run_task(args: argparse.Namespace, seeds: list[int], workers: int) -> int:
 
     try:
         evaluate_task(
-            partial(
-                load_library,
-                args.skills,
-                args.task,
-                sim_checkers=args.sim_checkers,
-                backend=args.backend,
-                plugins=args.plugin,
-            )
-            if parallel
-            else library,
+            partial(load_library, args.skills, args.task, **library_options(args)) if parallel else library,
             args.task,
             pending,
             cameras=cameras_needed(library, ("cam_high",)),

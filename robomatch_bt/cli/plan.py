@@ -18,8 +18,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from robomatch_bt.cli._skill_flags import add_plugin_argument
-from robomatch_bt.cli.run import VoiceError, add_voice_arguments, hear
+from robomatch_bt.cli._skill_flags import add_planner_arguments, add_plugin_argument, planner_from_args
+from robomatch_bt.cli.run import VoiceError, add_voice_arguments, instruction_and_library
 
 
 def register(subparsers: Any) -> None:
@@ -34,19 +34,13 @@ def register(subparsers: Any) -> None:
     scene.add_argument("--image", default=None, help="scene image (PNG/JPEG) seen from the high camera")
     scene.add_argument("--task", default=None, help="render the scene of this simulated task (cam_high)")
     p.add_argument("--seed", type=int, default=0, help="layout seed of --task (default 0)")
-    p.add_argument("--planner", choices=("offline", "vlm"), default="offline", help="which planner (default offline)")
-    p.add_argument("--vlm-url", default=None, help="chat-completions server (default: $ROBOMATCH_VLM_BASE_URL)")
-    p.add_argument("--vlm-model", default=None, help="model name (default: $ROBOMATCH_VLM_MODEL or the server's first)")
-    p.add_argument("--vlm-timeout", type=float, default=60.0, help="seconds per request (default 60)")
-    p.add_argument("--vlm-retries", type=int, default=3, help="validation-feedback rounds (default 3)")
+    add_planner_arguments(p)
     p.add_argument(
         "--skills",
         default="sim-experts",
-        help="skill library: 'sim-experts' (scripted experts of the simulated tasks + classical skills; with --task "
-        "only that task's, as run-tree uses) or a directory of trained skills",
-    )
-    p.add_argument(
-        "--no-scene-check", action="store_true", help="offline: do not refuse tasks whose objects are unseen"
+        help="skill library: 'sim-experts' (scripted experts of the simulated tasks + classical skills) or a "
+        "directory of trained skills; the task's (--task, else the one the instruction names, as run and "
+        "run-tree use), every task's when the instruction names none",
     )
     p.add_argument("--out", default=None, help="also write the tree JSON to this file (for robomatch run-tree)")
     p.add_argument("--json", action="store_true", help='print {"reasoning": ..., "tree": ...} as JSON')
@@ -55,11 +49,11 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=_run)
 
 
-def _library(spec: str, task: str | None, plugins: list[str] | None = None) -> Any:
-    """The skill library ``run`` and ``run-tree`` would have (one factory for every command)."""
-    from robomatch_bt.command import load_library
+def _task(args: argparse.Namespace) -> str | None:
+    """The simulated task whose skills the plan uses: as ``run`` picks it (None: every task's)."""
+    from robomatch_bt.factories import library_task
 
-    return load_library(spec, task, plugins=plugins or ())
+    return library_task(args.task, args.instruction)
 
 
 def _image(args: argparse.Namespace) -> Any:
@@ -87,24 +81,11 @@ def _run(args: argparse.Namespace) -> int:
 
     transcript = None
     try:
-        library = _library(args.skills, args.task, args.plugin)
+        planner = planner_from_args(args)
+        transcript, _, library = instruction_and_library(
+            args, planner, _task, "error: say what to plan: an INSTRUCTION, --voice FILE.wav or --listen"
+        )
         image = _image(args)
-        if args.planner == "vlm":
-            from planners.vlm import VLMPlanner
-
-            planner: Any = VLMPlanner(
-                base_url=args.vlm_url, model=args.vlm_model, timeout_s=args.vlm_timeout, max_retries=args.vlm_retries
-            )
-        else:
-            from planners.offline import OfflinePlanner
-
-            planner = OfflinePlanner(check_scene=not args.no_scene_check)
-        transcript = hear(args, library, planner)
-        if transcript is not None:
-            args.instruction = transcript.text
-        elif not args.instruction:
-            print("error: say what to plan: an INSTRUCTION, --voice FILE.wav or --listen", file=sys.stderr)
-            return 2
         plan = planner.plan(args.instruction, image, library)
     except VoiceError as exc:
         print(exc, file=sys.stderr)

@@ -9,10 +9,17 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from robomatch_bt.cli._skill_flags import add_backend_argument, add_plugin_argument
+from robomatch_bt.cli._skill_flags import (
+    add_backend_argument,
+    add_planner_arguments,
+    add_plugin_argument,
+    library_from_args,
+    planner_from_args,
+)
 
 EPILOG = """examples:
   robomatch run "please clean up the trash" --task clean_trash --seed 3 --rerun run.rrd
@@ -32,11 +39,7 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
         "--robot", default=None, metavar="REAL.yaml", help="run on the real robot described by this file"
     )
     how = p.add_argument_group("planning and skills")
-    how.add_argument(
-        "--planner", choices=("offline", "vlm"), default="offline", help="planner backend (default offline)"
-    )
-    how.add_argument("--vlm-url", default=None, help="OpenAI-compatible base URL (or ROBOMATCH_VLM_BASE_URL)")
-    how.add_argument("--vlm-model", default=None, help="model name on that server (or ROBOMATCH_VLM_MODEL)")
+    add_planner_arguments(how)
     how.add_argument(
         "--skills",
         default="sim-experts",
@@ -183,21 +186,48 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=run_cli)
 
 
-def infer_task(instruction: str) -> str | None:
-    """The simulated task an instruction names, by the offline grammar (None when it names none)."""
-    from planners.grammar import parse_instruction
+def instruction_and_library(
+    args: argparse.Namespace,
+    planner: Any,
+    task_of: Callable[[argparse.Namespace], str | None],
+    missing: str,
+    on_heard: Callable[[Any], None] | None = None,
+) -> tuple[Any, str | None, Any]:
+    """``(transcript, task, library)``: the instruction (typed, or heard with ``--voice`` / ``--listen``
+    and then written into ``args.instruction``), the simulated task ``task_of`` makes of it, and
+    that task's skill library: ``run`` and ``plan`` share this, so they see the same skills.
 
-    for intent in parse_instruction(instruction).intents:
-        if intent.is_task:
-            return intent.kind
-    return None
+    A spoken command is heard with the grammar of what the library can do: the task's when
+    ``--task`` (or ``--robot``: every task's) already says which, else every task's, and the
+    command's library is loaded once the transcript names the task; ``on_heard`` sees the
+    transcript first. Raises ``VoiceError`` (code 2 with ``missing`` when there is no instruction).
+    """
+    on_robot = bool(getattr(args, "robot", None))
+    transcript = None
+    library = None
+    if getattr(args, "voice", None) or getattr(args, "listen", False):
+        if args.task or on_robot:
+            library = library_from_args(args, None if on_robot else args.task)
+        hearing = library if library is not None else library_from_args(args, None)
+        transcript = hear(args, hearing, planner)
+        args.instruction = transcript.text
+        if on_heard is not None:
+            on_heard(transcript)
+    elif not args.instruction:
+        raise VoiceError(missing, 2)
+    task = task_of(args)
+    if library is None:
+        library = library_from_args(args, task)
+    return transcript, task, library
 
 
 def _sim_task(args: argparse.Namespace) -> str | None:
     """The simulated task to run (None on the real robot)."""
+    from robomatch_bt.factories import library_task
+
     if args.robot:
         return None
-    task: str | None = args.task or infer_task(args.instruction)
+    task = library_task(args.task, args.instruction)
     if task is None:
         from hardware.sim.tasks import task_names
 
@@ -229,40 +259,24 @@ def run_cli(args: argparse.Namespace) -> int:
     from hardware.interface import Robot
     from planners.base import PlanError
     from planners.spec import TreeSpecError
-    from robomatch_bt.command import load_library, make_planner, run_command
+    from robomatch_bt.command import run_command
     from robomatch_bt.rendering import RenderEvery
 
     try:
-        planner = make_planner(args.planner, args.vlm_url, args.vlm_model)
-    except PlanError as exc:
+        planner = planner_from_args(args)
+    except (PlanError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     learned = args.skills != "sim-experts"
-    transcript = None
     try:
-
-        def run_library(task: str | None) -> Any:
-            return load_library(
-                args.skills, task, sim_checkers=args.sim_checkers, backend=args.backend, plugins=args.plugin
-            )
-
-        library = None
-        if getattr(args, "voice", None) or getattr(args, "listen", False):
-            # the grammar covers what the library can do: the task's, or every task's when none is
-            # named (then the run's library is loaded once the transcript names the task)
-            if args.task or args.robot:
-                library = run_library(None if args.robot else args.task)
-            hearing = library if library is not None else load_library(args.skills, None, plugins=args.plugin)
-            transcript = hear(args, hearing, planner)
-            args.instruction = transcript.text
-            print(f"heard: {transcript.describe()}", file=sys.stderr)
-        elif not args.instruction:
-            print("error: say what to do: an INSTRUCTION, --voice FILE.wav or --listen", file=sys.stderr)
-            return 2
-        task = _sim_task(args)
         # Learned skills load before the robot: their cameras decide what the robot renders.
-        if library is None:
-            library = run_library(task)
+        transcript, task, library = instruction_and_library(
+            args,
+            planner,
+            _sim_task,
+            "error: say what to do: an INSTRUCTION, --voice FILE.wav or --listen",
+            on_heard=lambda heard: print(f"heard: {heard.describe()}", file=sys.stderr),
+        )
         robot = _make_robot(args, task, _cameras(args, library))
     except VoiceError as exc:
         print(exc, file=sys.stderr)

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from hardware.interface import Observation, RobotWrapper
-from robomatch_bt.cli._skill_flags import add_backend_argument, add_plugin_argument
+from robomatch_bt.cli._skill_flags import add_backend_argument, add_plugin_argument, library_from_args
 
 
 def register(subparsers: Any) -> None:
@@ -77,16 +77,14 @@ def _run(args: argparse.Namespace) -> int:
     from hardware.sim.robot import SimRobot
     from hardware.sim.tasks import TaskUnavailableError, UnknownTaskError
     from planners.spec import TreeSpecError, validate
-    from robomatch_bt.command import cameras_needed, load_library
+    from robomatch_bt.command import cameras_needed
     from robomatch_bt.compose import load_tree
     from robomatch_bt.executive import Executive
 
     try:
         tree = load_tree(args.file)
         # learned skills load before the robot: their cameras decide what it renders
-        library = load_library(
-            args.skills, args.task, sim_checkers=args.sim_checkers, backend=args.backend, plugins=args.plugin
-        )
+        library = library_from_args(args, args.task)
         # every problem against the library is found before a robot or a log file exists
         validate(tree, library)
     except TreeSpecError as exc:

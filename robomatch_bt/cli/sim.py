@@ -92,6 +92,7 @@ def run_sim(args: argparse.Namespace) -> int:
 
     from hardware.sim.render import ensure_gl_backend
     from hardware.sim.robot import SimRobot
+    from hardware.sim.rollout import rollout_expert
 
     ensure_gl_backend()
     try:
@@ -112,7 +113,7 @@ def run_sim(args: argparse.Namespace) -> int:
             if step % every == 0:
                 frames.append(renderer.render(robot.data, ["cam_high"])["cam_high"])
 
-    result = robot.rollout_expert(max_steps=args.max_steps, on_step=callback)
+    result = rollout_expert(robot, max_steps=args.max_steps, on_step=callback)
     if renderer is not None:
         frames.append(renderer.render(robot.data, ["cam_high"])["cam_high"])
         renderer.close()

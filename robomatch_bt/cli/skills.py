@@ -8,7 +8,7 @@ import json
 import sys
 from typing import Any
 
-from robomatch_bt.cli._skill_flags import add_plugin_argument
+from robomatch_bt.cli._skill_flags import add_plugin_argument, library_from_args
 
 
 def register(subparsers: Any) -> None:
@@ -34,10 +34,8 @@ def _usage(parser: argparse.ArgumentParser) -> int:
 
 
 def _list(args: argparse.Namespace) -> int:
-    from robomatch_bt.command import load_library
-
     try:
-        library = load_library(args.skills, args.task, plugins=args.plugin)
+        library = library_from_args(args, args.task)
     except (KeyError, ImportError, ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1

@@ -1,0 +1,160 @@
+"""The one planner factory and the one skill-library builder: every command gets its planner and
+its skills here, so ``robomatch plan``, ``run``, ``run-tree``, ``eval``, ``skills list``, ``tree
+validate``, ``demo`` and the voice paths cannot disagree about either.
+
+- ``make_planner(name, ...)``: a planner by its name in ``PLANNERS`` (a new backend is one entry
+  there; the CLI's ``--planner`` choices are its keys).
+- ``load_library(skills, task, ...)``: the skill library of ``--skills`` for a simulated task.
+- ``infer_task(instruction)`` / ``library_task(task, instruction)``: which simulated task's skills
+  a command without ``--task`` uses (the one its instruction names).
+
+The module itself is light (argument parsers import it); planners and skills load on first use.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from planners.base import Planner
+    from skills.library import SkillLibrary
+
+SIM_EXPERTS = "sim-experts"
+"""The ``--skills`` value naming the simulated tasks' scripted experts (plus the classical skills)."""
+
+
+@dataclass(frozen=True)
+class PlannerOptions:
+    """What the commands can tell a planner; each backend takes the options it knows."""
+
+    vlm_url: str | None = None
+    """OpenAI-compatible base URL (default: ``$ROBOMATCH_VLM_BASE_URL``)."""
+    vlm_model: str | None = None
+    vlm_timeout_s: float = 60.0
+    vlm_retries: int = 3
+    """Validation-feedback rounds of the VLM planner."""
+    check_scene: bool = True
+    """Offline planner: refuse tasks whose objects the scene image does not show."""
+
+
+def _offline(options: PlannerOptions) -> Planner:
+    from planners.offline import OfflinePlanner
+
+    return OfflinePlanner(check_scene=options.check_scene)
+
+
+def _vlm(options: PlannerOptions) -> Planner:
+    from planners.vlm import VLMPlanner
+
+    return VLMPlanner(
+        base_url=options.vlm_url,
+        model=options.vlm_model,
+        timeout_s=options.vlm_timeout_s,
+        max_retries=options.vlm_retries,
+    )
+
+
+PLANNERS: dict[str, Callable[[PlannerOptions], Planner]] = {"offline": _offline, "vlm": _vlm}
+"""Planner backends by name: the embedded offline planner (no network) and any OpenAI-compatible
+vision-language model server."""
+
+
+def make_planner(
+    name: str,
+    vlm_url: str | None = None,
+    vlm_model: str | None = None,
+    *,
+    vlm_timeout_s: float = 60.0,
+    vlm_retries: int = 3,
+    check_scene: bool = True,
+) -> Planner:
+    """A planner by name: ``offline`` (embedded, no network) or ``vlm`` (OpenAI-compatible server)."""
+    factory = PLANNERS.get(name)
+    if factory is None:
+        from planners.base import PlanError
+
+        raise PlanError(f"unknown planner {name!r}; valid planners: {', '.join(PLANNERS)}")
+    return factory(
+        PlannerOptions(
+            vlm_url=vlm_url,
+            vlm_model=vlm_model,
+            vlm_timeout_s=vlm_timeout_s,
+            vlm_retries=vlm_retries,
+            check_scene=check_scene,
+        )
+    )
+
+
+def infer_task(instruction: str) -> str | None:
+    """The simulated task an instruction names, by the offline grammar (None when it names none)."""
+    from planners.grammar import parse_instruction
+
+    for intent in parse_instruction(instruction).intents:
+        if intent.is_task:
+            return intent.kind
+    return None
+
+
+def library_task(task: str | None, instruction: str | None) -> str | None:
+    """The simulated task whose skills a command uses: ``task`` when given, else the one
+    ``instruction`` names, else None (every task's skills)."""
+    if task is not None:
+        return task
+    return infer_task(instruction) if instruction else None
+
+
+def load_library(
+    skills: str,
+    task: str | None = None,
+    sim_checkers: bool = False,
+    backend: str | None = None,
+    plugins: Sequence[str] = (),
+) -> SkillLibrary:
+    """``sim-experts`` for the scripted experts, or a directory of trained skills (``trained``
+    is the repository's committed skills).
+
+    Trained skills replace the experts of the same name; skills no trained policy covers stay
+    the experts, so a partially trained library still runs the whole task in simulation. A
+    trained skill with a learned checker is ended by that checker, as on a real robot, so a
+    task whose skills are all trained runs with no scripted expert in the loop. With
+    ``sim_checkers`` (a diagnostic) every trained skill is ended by the simulator's
+    ground-truth predicate instead, which measures the policies alone; a trained skill
+    without a learned checker always is. ``backend`` is the learned policies' inference engine
+    (``eager``, ``openvino``, ``compile``; default: each skill's own choice). The skills of
+    ``plugins`` (``MODULE:CALLABLE``) and of installed ``robomatch.skills`` entry points are
+    added last; a name clash is a ``PluginError`` naming both sources.
+    """
+    from skills.plugins import add_plugins
+
+    library = _base_library(skills, task, sim_checkers, backend)
+    return add_plugins(library, plugins, base=f"--skills {skills}")
+
+
+def _base_library(skills: str, task: str | None, sim_checkers: bool, backend: str | None) -> SkillLibrary:
+    from skills.base import Skill
+    from skills.library import SkillLibrary
+
+    if skills == SIM_EXPERTS:
+        from skills.sim_experts import sim_expert_library
+
+        return sim_expert_library([task] if task else None)
+    path = Path(skills)
+    if not path.is_dir():
+        raise FileNotFoundError(f"--skills must be '{SIM_EXPERTS}' or a directory of trained skills; {path} is neither")
+    trained = SkillLibrary.from_directory(path, **({"backend": backend} if backend else {}))
+    if task is None:
+        return trained  # no simulator needed: a real robot runs these
+    from skills.sim_experts import sim_expert_library
+
+    library = sim_expert_library([task])
+    for skill in trained:
+        if skill.name in library and (sim_checkers or skill.meta.get("checker") != "learned"):
+            expert = library.get(skill.name)
+            skill = Skill(
+                spec=skill.spec, policy=skill.policy, checker=expert.checker, meta={**skill.meta, "checker": "sim"}
+            )
+        library.add(skill, replace=True)
+    return library
