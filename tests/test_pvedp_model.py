@@ -189,3 +189,32 @@ def test_encoder_feature_map_keeps_room_for_keypoints() -> None:
         fmap = enc.trunk(torch.zeros(1, 3, *cfg.image_size))
     assert tuple(fmap.shape[-2:]) == feature_map_size(cfg.image_size, cfg.encoder.stem_pool) == (5, 6)
     assert enc(torch.zeros(2, 3, *cfg.image_size)).shape == (2, cfg.encoder.feature_dim)
+
+
+def test_hidden_state_entries_do_not_reach_the_network_and_old_weights_still_load() -> None:
+    """``hidden_state=(6, 13)``: the grippers' readings change nothing the U-Net sees; the rest do."""
+    cfg = preset("tiny").model_copy(update={"hidden_state": (6, 13)})
+    m = PVEDPModel(cfg)
+    state = torch.randn(1, cfg.n_obs_steps, cfg.state_dim)
+    imgs = torch.rand(1, cfg.n_obs_steps, 1, 3, *cfg.image_size) * 255
+    other = state.clone()
+    other[..., 13] += 5.0
+    assert torch.equal(m.condition(state, imgs), m.condition(other, imgs))
+    other[..., 12] += 5.0
+    assert not torch.equal(m.condition(state, imgs), m.condition(other, imgs))
+    # the mask is derived from the config, not saved: weights of a model without it load strictly
+    PVEDPModel(preset("tiny")).load_state_dict(m.state_dict(), strict=True)
+    with pytest.raises(ValueError, match="outside the proprioception"):
+        PVEDPConfig.model_validate({**preset("tiny").model_dump(), "hidden_state": (99,)})
+
+
+def test_train_cli_hide_state_grippers_reaches_the_config() -> None:
+    from robomatch_bt.cli.train import GRIPPER_STATE, _state_indices
+
+    assert _state_indices("grippers") == GRIPPER_STATE == (6, 13)
+    assert _state_indices("1, 2") == (1, 2)
+    with pytest.raises(ValueError, match="--hide-state"):
+        _state_indices("left")
+    from skills.pvedp.family import configure
+
+    assert configure("tiny", {"hidden_state": [6, 13]}).hidden_state == (6, 13)

@@ -66,6 +66,13 @@ def register(subparsers: Any) -> None:
         metavar="PX",
         help="random-shift image augmentation: pad by PX pixels, crop back at a random offset (default: the preset's)",
     )
+    p.add_argument(
+        "--hide-state",
+        default=None,
+        metavar="grippers|I,J",
+        help="proprioception entries the policy never sees: 'grippers' (their measured openings, which BC "
+        "otherwise copies as its phase signal) or indices",
+    )
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     p.add_argument(
         "--init", default=None, metavar="SKILL_DIR", help="start from this trained skill's weights and normalisation"
@@ -108,7 +115,23 @@ def _config(args: argparse.Namespace) -> Any:
         overrides["precision"] = args.precision
     if args.shift is not None:
         overrides["shift_px"] = args.shift
+    if args.hide_state:
+        overrides["hidden_state"] = _state_indices(args.hide_state)
     return family.function("configure")(name, overrides)
+
+
+GRIPPER_STATE = (6, 13)
+"""The grippers' measured openings in the proprioception (qpos, ALOHA order)."""
+
+
+def _state_indices(text: str) -> tuple[int, ...]:
+    """``grippers`` or comma-separated proprioception indices."""
+    if text.strip() == "grippers":
+        return GRIPPER_STATE
+    try:
+        return tuple(int(t) for t in text.split(",") if t.strip())
+    except ValueError:
+        raise ValueError(f"--hide-state takes 'grippers' or indices like 6,13; got {text!r}") from None
 
 
 def run(args: argparse.Namespace) -> int:

@@ -126,6 +126,12 @@ class PVEDPConfig(BaseModel):
     fe_ema: bool = True
     quat: bool = True
     """Append both end-effector IMU quaternions (8 numbers) to qpos in the proprioception."""
+    hidden_state: tuple[int, ...] = ()
+    """Proprioception entries the network never sees (zeroed after normalisation, in training and
+    at run time), e.g. ``(6, 13)``: the grippers' measured openings. A BC policy that sees its own
+    gripper closing copies that as its phase signal: one spurious start of a close becomes a whole
+    grasp in the air (measured on grasp_cube: with the right gripper's reading held at "open" the
+    same policy descends to the cube instead)."""
     encoder: EncoderConfig = Field(default_factory=EncoderConfig)
     unet: UNetConfig = Field(default_factory=UNetConfig)
     diffusion: DiffusionConfig = Field(default_factory=DiffusionConfig)
@@ -157,6 +163,9 @@ class PVEDPConfig(BaseModel):
                     f"crop {cam}: (top, left, bottom, right) must be fractions with top < bottom and left < right, "
                     f"got {(top, left, bottom, right)}"
                 )
+        bad = [i for i in self.hidden_state if not 0 <= i < self.state_dim]
+        if bad:
+            raise ValueError(f"hidden_state indices {bad} are outside the proprioception (0..{self.state_dim - 1})")
         if self.diffusion.num_inference_steps > self.diffusion.num_train_timesteps:
             raise ValueError("num_inference_steps cannot exceed num_train_timesteps")
         return self

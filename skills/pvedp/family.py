@@ -7,18 +7,20 @@ from typing import Any
 from skills.pvedp.config import PVEDPConfig, preset
 
 _TRAIN_KEYS = ("batch_size", "precision", "shift_px")
-_MODEL_KEYS = ("cameras", "fe_ema", "quat")
+_MODEL_KEYS = ("cameras", "fe_ema", "quat", "hidden_state")
 
 
 def configure(name: str, overrides: dict[str, Any] | None = None) -> PVEDPConfig:
     """Preset ``name`` with ``overrides`` applied: ``cameras`` (crops of dropped cameras go too),
-    ``fe_ema``, ``quat``, and the training settings ``batch_size``, ``precision``, ``shift_px``."""
+    ``fe_ema``, ``quat``, ``hidden_state``, and the training settings ``batch_size``, ``precision``, ``shift_px``."""
     cfg = preset(name)
     overrides = dict(overrides or {})
     unknown = sorted(set(overrides) - set(_TRAIN_KEYS) - set(_MODEL_KEYS))
     if unknown:
         raise ValueError(f"PVE-DP does not take the setting(s) {unknown}; it takes {sorted(_TRAIN_KEYS + _MODEL_KEYS)}")
     update: dict[str, Any] = {k: overrides[k] for k in _MODEL_KEYS if k in overrides}
+    if "hidden_state" in update:
+        update["hidden_state"] = tuple(int(i) for i in update["hidden_state"])
     if "cameras" in update:
         update["cameras"] = tuple(update["cameras"])
         update["crops"] = {c: v for c, v in cfg.crops.items() if c in update["cameras"]}

@@ -32,6 +32,10 @@ class PVEDPModel(nn.Module):
         self.encoders = nn.ModuleList(ImageEncoder(cfg.encoder, cfg.image_size, cfg.fe_ema) for _ in range(n_enc))
         self.unet = ConditionalUNet1D(cfg.action_dim, cfg.global_cond_dim, cfg.unet)
         self.schedule = DiffusionSchedule(cfg.diffusion)
+        seen = torch.ones(cfg.state_dim)
+        seen[list(cfg.hidden_state)] = 0.0
+        # Not persistent: derived from the config, so weights saved before it existed still load.
+        self.register_buffer("state_seen", seen, persistent=False)
 
     def encode_frames(self, images: Tensor) -> Tensor:
         """(N, n_cams, 3, H, W) float [0, 255] -> (N, n_cams * feature_dim)."""
@@ -45,8 +49,11 @@ class PVEDPModel(nn.Module):
         return feats
 
     def global_cond(self, state: Tensor, frame_features: Tensor) -> Tensor:
-        """state (B, n_obs, S), frame_features (B, n_obs, n_cams * F) -> (B, n_obs * (S + n_cams * F))."""
-        return torch.cat([state, frame_features], dim=-1).flatten(1)
+        """state (B, n_obs, S), frame_features (B, n_obs, n_cams * F) -> (B, n_obs * (S + n_cams * F)).
+
+        The config's ``hidden_state`` entries are zeroed here, the one place training, sampling and
+        the exported engines all pass through."""
+        return torch.cat([state * self.state_seen, frame_features], dim=-1).flatten(1)
 
     def condition(self, state: Tensor, images: Tensor) -> Tensor:
         """state (B, n_obs, S) normalised; images (B, n_obs, n_cams, 3, H, W) float [0, 255]."""
