@@ -113,7 +113,10 @@ Rules:
    can do, or, when nothing in the library serves it, reply with {{"reasoning": "...", "error": "why"}}.
 4. Prefer a plain "sequence" of skills in task order; add "retry" or "fallback" only where they help.
 
-Skill library (one JSON object per line: name, description, args_schema, arms, subtask, task, timeout_s):
+Skill library (one JSON object per line: name, description, args_schema, arms, subtask, task, timeout_s).
+"arms" is what a skill moves, and all it can move: "left" or "right" (one arm), "both" (the two arms),
+"base" (the wheeled base) or "all" (both arms and the base). Children of a "parallel" should move
+different parts.
 {catalogue_text(library)}
 
 {node_guide()}

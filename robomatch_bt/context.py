@@ -48,8 +48,6 @@ class Command:
     arms: str
     action: Action
     node_path: str
-    exclusive: bool = True
-    """The skill is not under a parallel node: acting alone, it may command the whole robot."""
 
 
 def state_record(obs: Observation) -> StateRecord:
@@ -113,8 +111,9 @@ class TickContext:
     def path_of(self, node: py_trees.behaviour.Behaviour) -> str:
         return self.paths.get(id(node), node.name)
 
-    def post(self, arms: str, action: Action, node_path: str, exclusive: bool = True) -> None:
-        self.commands.append(Command(arms, action, node_path, exclusive))
+    def post(self, arms: str, action: Action, node_path: str) -> None:
+        """Offer ``action`` for the joints ``arms`` declares; the executive ignores the rest of it."""
+        self.commands.append(Command(arms, action, node_path))
 
     def transition(
         self,

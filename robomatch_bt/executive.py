@@ -1,10 +1,13 @@
 """The executive: ticks a behaviour tree at the control rate and drives a robot with it.
 
 One control step: observe -> tick the tree (running skills post actions) -> merge the posted
-actions (a skill outside any parallel commands the whole robot; under a parallel, each skill
-its declared ``arms``; joints nobody commands hold their last target, the base stops) -> safety filter -> act. In simulation (a robot with ``step_count``) it runs in lockstep: one
-tick is one control step and a run is deterministic for a seed. On real hardware it keeps a
-wall-clock rate and counts missed deadlines. ``robot.stop()`` runs on every way out of ``run``.
+actions by declared ``arms`` (in or out of a parallel node, each skill commands only what it
+declares: ``left`` / ``right`` that arm's joints and gripper, ``both`` the two arms, ``base`` the
+base, ``all`` everything; joints no running skill declares hold their last target, the base
+stops unless a ``base`` or ``all`` skill drives it) -> safety filter -> act. In simulation (a
+robot with ``step_count``) it runs in lockstep: one tick is one control step and a run is
+deterministic for a seed. On real hardware it keeps a wall-clock rate and counts missed
+deadlines. ``robot.stop()`` runs on every way out of ``run``.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from robomatch_bt.nodes import SkillNode
 from robomatch_bt.safety import SafetyFilter
 from robomatch_bt.stall_guard import StallGuard
 from robomatch_bt.transitions import Listener, TransitionEvent, TransitionLog
+from skills.base import ARMS_WITH_BASE
 from skills.library import SkillLibrary
 
 if TYPE_CHECKING:
@@ -40,8 +44,15 @@ log = logging.getLogger(__name__)
 
 RunStatus = Literal["SUCCESS", "FAILURE", "INTERRUPTED"]
 
-ARM_SLICES: dict[str, slice] = {"left": slice(0, 7), "right": slice(7, 14), "both": slice(0, 14)}
-"""Which entries of ``Action.qpos`` a skill's ``arms`` covers; ``base`` covers ``base_vel``."""
+ARM_SLICES: dict[str, slice] = {
+    "left": slice(0, 7),
+    "right": slice(7, 14),
+    "both": slice(0, 14),
+    "base": slice(0, 0),
+    "all": slice(0, 14),
+}
+"""Which entries of ``Action.qpos`` a skill's ``arms`` covers (grippers included); ``base`` and
+``all`` also cover ``base_vel`` (``ARMS_WITH_BASE``)."""
 
 
 class WatchdogTrip(RuntimeError):
@@ -429,34 +440,33 @@ class Executive:
     def _merge(self, ctx: TickContext, target: FloatArray, cmd: FloatArray) -> None:
         """Write into ``cmd`` (16,) one command from the actions the running skills posted this tick.
 
-        A skill outside any parallel node commands the whole robot (its action is complete:
-        experts and learned policies predict all 16 values). Skills under a parallel node each
-        command only the joints their ``arms`` declare, also once their siblings have finished;
-        joints none of them declares hold their last target and the base stops unless a
-        ``base`` skill runs.
+        Every skill, in or out of a parallel node, commands only what its ``arms`` declare:
+        ``left`` / ``right`` the seven ``Action.qpos`` entries of that arm (gripper included),
+        ``both`` the fourteen of the two arms, ``base`` the base velocity, ``all`` the arms and
+        the base. Whatever a skill returns for anything else is ignored. Joints that no running
+        skill declares hold ``target``, the previous step's command (the measured ``qpos`` at
+        the start of a run); the base velocity is zero unless a ``base`` or ``all`` skill runs.
+        When two running skills declare the same joints, the later one in tick order wins and
+        a warning names both.
         """
         commands = ctx.commands
-        if len(commands) == 1 and commands[0].exclusive:
-            only = commands[0].action
-            cmd[:14] = only.qpos
-            cmd[14:] = only.base_vel
-            return
         cmd[:14] = target
         cmd[14:] = 0.0
         if ctx.roster_changed:
             ctx.roster_changed = False
             self._warn_overlaps(ctx)
         for c in commands:
-            if c.arms == "base":
+            sl = ARM_SLICES[c.arms]
+            cmd[sl] = c.action.qpos[sl]
+            if c.arms in ARMS_WITH_BASE:
                 cmd[14:] = c.action.base_vel
-            else:
-                sl = ARM_SLICES[c.arms]
-                cmd[sl] = c.action.qpos[sl]
 
     def _warn_overlaps(self, ctx: TickContext) -> None:
         seen: dict[int, str] = {}
         for cmd in ctx.commands:
-            idx = range(14, 16) if cmd.arms == "base" else range(14)[ARM_SLICES[cmd.arms]]
+            idx = list(range(14)[ARM_SLICES[cmd.arms]])
+            if cmd.arms in ARMS_WITH_BASE:
+                idx += [14, 15]
             for j in idx:
                 other = seen.get(j)
                 if other is not None and other != cmd.node_path:

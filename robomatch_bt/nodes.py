@@ -70,8 +70,8 @@ class SkillNode(py_trees.behaviour.Behaviour):
     the checker, or on a non-finite action, with the reason in ``feedback_message`` and in the
     transition log. Preempted by a parent (``terminate(INVALID)``), it stops commanding: its
     arms hold their last target and the base stops (the executive's default for uncommanded
-    joints). Outside any parallel node its action commands the whole robot; under one, only
-    the joints its ``arms`` declare.
+    joints). In or out of a parallel node, its action commands only what its ``arms`` declare
+    (narrowed to one arm by an ``arm`` argument); the executive ignores the rest of it.
     """
 
     self_reporting = True
@@ -95,8 +95,6 @@ class SkillNode(py_trees.behaviour.Behaviour):
         self.arms = _arms_for(skill, self.args)
         self.ctx: TickContext | None = None
         self._path = ""
-        self.exclusive = True
-        """False under a parallel node: then it commands only the joints its ``arms`` declare."""
         self._start = 0.0
         self._start_tick = 0
         self._init_error: str | None = None
@@ -110,13 +108,6 @@ class SkillNode(py_trees.behaviour.Behaviour):
     def bind(self, ctx: TickContext) -> None:
         self.ctx = ctx
         self._path = ctx.paths.get(id(self), "")
-        parent = self.parent
-        self.exclusive = True
-        while parent is not None:
-            if isinstance(parent, py_trees.composites.Parallel):
-                self.exclusive = False
-                break
-            parent = parent.parent
 
     def _context(self) -> TickContext:
         if self.ctx is None:
@@ -200,7 +191,7 @@ class SkillNode(py_trees.behaviour.Behaviour):
             return self._fail(f"non-finite or malformed action from {self.skill.name!r} blocked: {exc}", check)
         self._last_action = action
         self._last_output = now
-        ctx.post(self.arms, action, self._path or ctx.path_of(self), self.exclusive)
+        ctx.post(self.arms, action, self._path or ctx.path_of(self))
         return Status.RUNNING
 
     def terminate(self, new_status: Status) -> None:

@@ -12,7 +12,19 @@ from pydantic import BaseModel, ConfigDict
 
 from hardware.interface import DT, Action, Observation
 
-Arms = Literal["left", "right", "both", "base"]
+Arms = Literal["left", "right", "both", "base", "all"]
+"""What a skill moves, and so the only part of the robot the executive lets it command:
+``left`` / ``right`` one arm (its six joints and its gripper), ``both`` the two arms (not the
+base), ``base`` the base velocity only, ``all`` both arms and the base (a whole-robot skill, e.g.
+a whole-task policy on a mobile task, or a subtask that drives while it moves its arms). Joints
+a running skill does not declare hold their last target; the base stops unless a ``base`` or
+``all`` skill commands it."""
+
+ARMS_VALUES: tuple[str, ...] = ("left", "right", "both", "base", "all")
+"""The valid ``SkillSpec.arms`` values, in the order errors list them."""
+
+ARMS_WITH_BASE: frozenset[str] = frozenset({"base", "all"})
+"""``arms`` values that command the base velocity."""
 
 
 class NoArgs(BaseModel):
@@ -29,11 +41,19 @@ class SkillSpec:
     description: str
     args: type[BaseModel] = NoArgs
     arms: Arms = "both"
+    """What it moves (see ``Arms``); the executive never lets it command anything else."""
     subtask: str | None = None
     """The subtask it was trained on (its segment name in demonstrations)."""
     task: str | None = None
     """The simulated task whose scene it expects, if any."""
     timeout_s: float = 30.0
+
+    def __post_init__(self) -> None:
+        if self.arms not in ARMS_VALUES:
+            raise ValueError(
+                f"skill {self.name!r}: arms must be one of {', '.join(ARMS_VALUES)} "
+                f"(what the skill moves; 'all' = both arms and the base), got {self.arms!r}"
+            )
 
     def describe(self) -> dict[str, Any]:
         """The JSON catalogue entry a planner grounds in."""

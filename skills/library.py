@@ -15,7 +15,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from skills.base import Skill, SuccessChecker
+from skills.base import ARMS_VALUES, Skill, SuccessChecker
 
 log = logging.getLogger(__name__)
 
@@ -40,9 +40,14 @@ def write_skill_json(
     checker: str = "sim",
     extra: dict[str, Any] | None = None,
 ) -> Path:
-    """Write the ``skill.json`` that makes ``directory`` a loadable skill of family ``kind``."""
+    """Write the ``skill.json`` that makes ``directory`` a loadable skill of family ``kind``.
+
+    ``arms`` is what the skill moves (``skills.base.Arms``): a whole-task skill on a mobile task,
+    trained on every joint and the base, is ``"all"``."""
     if checker not in ("learned", "sim"):
         raise ValueError(f"checker must be 'learned' or 'sim', got {checker!r}")
+    if arms not in ARMS_VALUES:
+        raise ValueError(f"arms must be one of {', '.join(ARMS_VALUES)}, got {arms!r}")
     path = Path(directory) / SKILL_FILE
     meta = {
         "kind": kind,

@@ -177,12 +177,12 @@ def test_under_a_parallel_a_skill_keeps_to_its_arms_after_its_sibling_finished()
     np.testing.assert_allclose(last.qpos[7:13], -0.2)
 
 
-def test_a_lone_skill_commands_the_whole_robot() -> None:
+def test_a_lone_all_skill_commands_the_whole_robot() -> None:
     def everything(obs: Observation) -> Action:
         return Action(qpos=np.full(14, 0.5), base_vel=np.array([0.1, 0.2]))
 
     robot = FakeRobot(qpos=np.full(14, 0.5))
-    res = Executive(robot, SkillLibrary([make_skill("e", act=everything, arms="base", done=after_steps(3))])).run(
+    res = Executive(robot, SkillLibrary([make_skill("e", act=everything, arms="all", done=after_steps(3))])).run(
         skill("e")
     )
     assert res.status == "SUCCESS"

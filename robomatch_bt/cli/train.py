@@ -185,7 +185,7 @@ def run(args: argparse.Namespace) -> int:
         "steps_data": steps_total,
     }
     timeout_s = 30.0
-    arms = "both"
+    arms = "all" if subtask is None else "both"  # a whole-task policy commands both arms and the base
     try:
         from hardware.sim.tasks import get_task
 

@@ -82,7 +82,7 @@ def load_skill(
     spec = SkillSpec(
         name=name,
         description=str(meta.get("description", "")),
-        arms=meta.get("arms", "both"),
+        arms=meta.get("arms", "all" if subtask is None else "both"),
         subtask=subtask,
         task=meta.get("task"),
         timeout_s=float(meta.get("timeout_s", 30.0)),

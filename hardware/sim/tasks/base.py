@@ -38,7 +38,7 @@ class Subtask:
     description: str
     done: Callable[[SimState], bool]
     """True when this subtask's goal holds (the skill's success checker)."""
-    arms: str = "both"  # left | right | both | base
+    arms: str = "both"  # left | right | both | base | all (both arms and the base)
     timeout_s: float = 30.0
 
 

@@ -132,10 +132,10 @@ class CleanTrash(Task):
                 10.0,
             ),
             Subtask(
-                "move_to_bin", "Drive the base to the bin while holding the trash above it.", move_done, "base", 20.0
+                "move_to_bin", "Drive the base to the bin while holding the trash above it.", move_done, "all", 20.0
             ),
             Subtask("throw_trash", "Drop the held trash into the bin.", in_bin, "right", 8.0),
-            Subtask("return_to_start", "Drive the base back to where it started.", base_home, "base", 20.0),
+            Subtask("return_to_start", "Drive the base back to where it started.", base_home, "all", 20.0),
         ]
 
     def add_to_scene(self, spec: Any) -> None:

@@ -223,7 +223,7 @@ class DeliverTool(Task):
                 "move_to_tool_table",
                 "Drive the base to the tool table and park in front of it.",
                 at_tool_table,
-                "base",
+                "all",
                 20.0,
             ),
             Subtask(
@@ -244,13 +244,13 @@ class DeliverTool(Task):
                 "move_to_workbench",
                 "Carry both tools to the workbench and park in front of it.",
                 at_workbench,
-                "base",
+                "all",
                 25.0,
             ),
             Subtask(
                 "put_tools", "Put the screw and the pouch into the tray on the workbench.", tools_put, "both", 12.0
             ),
-            Subtask("return_to_start", "Drive the base back to where it started.", base_home, "base", 25.0),
+            Subtask("return_to_start", "Drive the base back to where it started.", base_home, "all", 25.0),
         ]
 
     def success(self, state: SimState) -> bool:
