@@ -1,4 +1,4 @@
-"""Watch a run in Rerun: cameras, joints, quaternions, the base path, the robot in 3-D, the tree.
+"""Watch a run in Rerun: every camera, joints, quaternions, the base, the robot in 3-D, the tree, the log.
 
 python examples/visualise.py --out run.rrd     # then: rerun run.rrd
 python examples/visualise.py --spawn           # a live viewer (needs a display)
@@ -25,9 +25,11 @@ def main() -> int:
     parser.add_argument("--spawn", action="store_true", help="feed a live viewer instead of a file")
     args = parser.parse_args()
 
-    sink = RerunSink(None if args.spawn else args.out, spawn=args.spawn, camera_every=2)
-    sim = SimRobot(args.task, seed=args.seed, cameras=("cam_high", "cam_right_wrist"))
-    robot = RecordingRobot(RenderEvery(sim, every=2), sink)  # camera frames at 25 Hz
+    sim = SimRobot(args.task, seed=args.seed, cameras=("cam_high",))
+    # the sink's blueprint shows every camera of the robot; the wrist cameras, which this run
+    # does not render, are rendered for the recording alone at a lower rate and size
+    sink = RerunSink.for_robot(sim, None if args.spawn else args.out, spawn=args.spawn, camera_every=2)
+    robot = RecordingRobot(RenderEvery(sim, every=2), sink)  # cam_high frames at 25 Hz
     with sink, robot:
         result = run_command(args.instruction, robot, sim_expert_library([args.task]), OfflinePlanner(), sink=sink)
     print(f"{result.status}; recording: {args.out if not args.spawn else 'live viewer'}")

@@ -1,5 +1,7 @@
-"""Rerun visualisation of a run: cameras, joint and quaternion series, the base trajectory, the
-robot in 3-D (simulation), the tree's live status, transitions on a subtask timeline, the plan.
+"""Rerun visualisation of a run: every camera, joint positions and targets per arm, base velocity,
+end-effector quaternions, the base trajectory, the robot in 3-D (simulation), the tree's live
+status as named state lanes and as a graph, transitions and the library's log records as text
+logs, and the plan as one document.
 
 Logging is kept at the edge: ``RerunSink`` is fed by a ``RecordingRobot`` (a Robot decorator that
 logs what it observes and commands) and by the executive's transition listeners. With no sink
@@ -7,17 +9,26 @@ nothing is imported or logged, so visualisation off costs nothing.
 
 Entity layout (what the blueprint arranges and what tests read back):
 
-- ``cameras/<name>``            JPEG-compressed images
-- ``robot/qpos``                 14 joint positions (rad; grippers normalised), one series each
-- ``robot/action``               14 commanded joint targets
-- ``robot/ee_quat/<arm>``        end-effector IMU quaternion (w, x, y, z)
-- ``robot/base_vel``             base velocity (v, omega)
-- ``world/base_trajectory``      odometry path (x, y) as a 3-D line strip
-- ``world/geoms/<kind>``         simulated geoms with their poses each tick (boxes, spheres, ...)
-- ``tree/nodes/<path>``          each node's status as a state lane (RUNNING / SUCCESS / FAILURE)
-- ``tree/subtasks``              the running skill as a state lane: the subtask timeline
-- ``tree/transitions``           every transition as a text log line
-- ``plan/instruction``, ``plan/reasoning``, ``plan/tree``  text documents
+- ``cameras/<name>``                 JPEG images of every camera the robot has (a simulated
+                                     robot's cameras the run does not render are rendered for the
+                                     recording at a reduced rate and size: ``viz_cameras``)
+- ``robot/qpos/<arm>``               joint positions of one arm (rad; grippers normalised)
+- ``robot/action/<arm>``             the commanded joint targets of one arm
+- ``robot/base_vel/measured``        base velocity (v, omega) the robot reports
+- ``robot/base_vel/commanded``       base velocity commanded
+- ``robot/ee_quat/<arm>``            end-effector IMU quaternion (w, x, y, z)
+- ``world/base_trajectory``          odometry path (x, y) as a 3-D line strip
+- ``world/geoms/<kind>``             simulated geoms with their poses (boxes, spheres, ...)
+- ``tree/nodes/<labels>``            each node's status as a state lane, named by the labels of
+                                     the node and its ancestors (``viz_tree``); after the run, on
+                                     the tick after the last, every node's final status
+- ``tree/subtasks``                  the running skill as a state lane: the subtask timeline
+- ``tree/graph``                     the tree as a graph, nodes coloured by status
+- ``tree/transitions``               every transition as a text log line
+- ``logs/<logger>``                  the library's log records (``viz_logs``)
+- ``plan/document``                  instruction, what was heard, reasoning and tree: one document
+
+Read a recording back with ``robomatch_bt.viz_reader.Recording``.
 """
 
 from __future__ import annotations
@@ -29,27 +40,97 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from hardware.interface import JOINT_NAMES, Action, Observation, RobotWrapper
+from hardware.interface import CAMERA_NAMES, DT, JOINT_NAMES, Action, Observation, RobotWrapper
+from robomatch_bt.viz_cameras import ExtraCameras, model_cameras
+from robomatch_bt.viz_logs import RerunLogHandler
+from robomatch_bt.viz_reader import read_entities
+from robomatch_bt.viz_tree import GRAPH, STATUS_COLOURS, STATUSES, TreeView
 
 if TYPE_CHECKING:
     from hardware.interface import Robot
 
 log = logging.getLogger(__name__)
 
+__all__ = ["RecordingRobot", "RerunSink", "read_entities", "recorded_cameras", "arm_groups"]
+
 TIMELINE_TICK = "tick"
 TIMELINE_SIM = "sim_time"
 
-_STATUS_COLOURS = {
-    "RUNNING": (66, 135, 245, 255),
-    "SUCCESS": (46, 204, 113, 255),
-    "FAILURE": (231, 76, 60, 255),
-    "INVALID": (149, 165, 166, 255),
-}
+PLAN_DOCUMENT = "plan/document"
+TRANSITIONS = "tree/transitions"
+SUBTASKS = "tree/subtasks"
+QUAT_ARMS = ("left", "right")
+"""The rows of ``Observation.ee_quat``."""
 
 
-def _entity(path: str) -> str:
-    """A tree path like ``root/0/child`` as an entity-path-safe string."""
-    return "/".join(part.replace(" ", "_") for part in path.split("/") if part)
+def arm_groups(joint_names: tuple[str, ...] | list[str]) -> dict[str, list[int]]:
+    """Joint indices per arm, by the name's prefix (``left_waist`` -> ``left``), in joint order."""
+    groups: dict[str, list[int]] = {}
+    for i, name in enumerate(joint_names):
+        arm = name.split("_", 1)[0] if "_" in name else "joints"
+        groups.setdefault(arm, []).append(i)
+    return groups
+
+
+def recorded_cameras(robot: Any) -> tuple[str, ...]:
+    """Every camera the robot has: a simulated robot's model cameras, else its spec's cameras."""
+    model = getattr(robot, "model", None)
+    if model is not None and hasattr(model, "ncam"):
+        names = model_cameras(model)
+        if names:
+            return names
+    spec = getattr(robot, "spec", None)
+    return tuple(getattr(spec, "camera_names", CAMERA_NAMES) or CAMERA_NAMES)
+
+
+def _camera_title(name: str) -> str:
+    """``cam_left_wrist`` -> ``left wrist``; ``cam_high`` stays as it is."""
+    if name.startswith("cam_") and name != "cam_high":
+        return name[4:].replace("_", " ")
+    return name
+
+
+def _rgba(colour: tuple[int, int, int, int]) -> int:
+    r, g, b, a = colour
+    return (r << 24) | (g << 16) | (b << 8) | a
+
+
+class _SeriesBuffer:
+    """Scalar rows gathered per entity and sent as columns, ``every`` rows at a time.
+
+    One ``send_columns`` call per entity and batch instead of one ``log`` call per entity and
+    tick: at 50 Hz with eight series entities the per-call cost of ``log`` was a sixth of the run.
+    Rows carry the ``tick`` and ``sim_time`` they were observed at; ``flush`` sends what is left.
+    """
+
+    def __init__(self, rec: Any, every: int) -> None:
+        self.rec = rec
+        self.every = max(1, int(every))
+        self._rows: dict[str, tuple[list[int], list[float], list[Any]]] = {}
+
+    def add(self, entity: str, tick: int, sim_time: float, values: Any) -> None:
+        ticks, times, rows = self._rows.setdefault(entity, ([], [], []))
+        ticks.append(tick)
+        times.append(sim_time)
+        rows.append(np.asarray(values, dtype=np.float64))
+        if len(rows) >= self.every:
+            self._send(entity)
+
+    def _send(self, entity: str) -> None:
+        import rerun as rr
+
+        ticks, times, rows = self._rows.pop(entity, ([], [], []))
+        if not rows:
+            return
+        self.rec.send_columns(
+            entity,
+            indexes=[rr.TimeColumn(TIMELINE_TICK, sequence=ticks), rr.TimeColumn(TIMELINE_SIM, duration=times)],
+            columns=rr.Scalars.columns(scalars=np.stack(rows)),
+        )
+
+    def flush(self) -> None:
+        for entity in list(self._rows):
+            self._send(entity)
 
 
 class RerunSink:
@@ -59,9 +140,18 @@ class RerunSink:
         path: an ``.rrd`` file to write (parent folders are created).
         spawn: also start (or connect to) a live Rerun viewer.
         application_id: the recording's application id.
-        camera_every: log camera images every N ticks (1 = every tick).
+        camera_every: log the observation's camera images every N ticks (1 = every tick).
         jpeg_quality: JPEG quality of the logged camera images.
         geoms_every: log the simulated scene every N ticks (0 = never).
+        cameras: the cameras the blueprint shows (``recorded_cameras(robot)``; default the
+            RoboMatch robot's three).
+        joint_names: the robot's joints (``robot.spec.joint_names``), plotted one arm per view.
+        extra_camera_every: render a simulated robot's cameras that its observation lacks every
+            N ticks (0 = never), at ``extra_camera_size`` (height, width).
+        log_level: the library's log records at this level and above go into the recording
+            (None = none).
+        series_batch: joint, quaternion and velocity series are sent this many ticks at a time
+            (1 = every tick, for a live viewer that must not lag).
     """
 
     def __init__(
@@ -72,6 +162,12 @@ class RerunSink:
         camera_every: int = 1,
         jpeg_quality: int = 80,
         geoms_every: int = 5,
+        cameras: tuple[str, ...] | list[str] = CAMERA_NAMES,
+        joint_names: tuple[str, ...] | list[str] = JOINT_NAMES,
+        extra_camera_every: int = 10,
+        extra_camera_size: tuple[int, int] = (120, 160),
+        log_level: int | None = logging.INFO,
+        series_batch: int = 25,
     ) -> None:
         import rerun as rr
 
@@ -82,7 +178,14 @@ class RerunSink:
         self.camera_every = max(1, int(camera_every))
         self.jpeg_quality = int(jpeg_quality)
         self.geoms_every = int(geoms_every)
+        self.cameras = tuple(cameras)
+        self.joint_names = tuple(joint_names)
+        self.arms = arm_groups(self.joint_names)
+        self.extra_camera_every = int(extra_camera_every)
+        self.extra_camera_size = (int(extra_camera_size[0]), int(extra_camera_size[1]))
+        self.dt = DT
         self.rec = rr.RecordingStream(application_id)
+        self.series = _SeriesBuffer(self.rec, series_batch)
         blueprint = self.blueprint()
         if self.path is not None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -91,36 +194,81 @@ class RerunSink:
             if self.path is not None:
                 log.warning("Rerun can write a file or feed a viewer from one stream; using the viewer")
             self.rec.spawn(default_blueprint=blueprint)
+        self.tree = TreeView()
         self._tick = 0
+        self._last_tick = 0
+        self._sim_time = 0.0
+        self._now = 0.0
         self._trajectory: list[tuple[float, float, float]] = []
         self._geom_cache: dict[str, Any] | None = None
         self._series_named = False
+        self._configured_lanes: set[str] = set()
+        self._instruction: str | None = None
+        self._heard: str | None = None
+        self._plans: list[tuple[str, dict[str, Any] | None]] = []
         self._closed = False
         self._log_static()
+        self.logs: RerunLogHandler | None = None
+        if log_level is not None:
+            self.logs = RerunLogHandler(self.rec, level=int(log_level))
+            self.logs.attach()
+
+    @classmethod
+    def for_robot(cls, robot: Any, path: str | Path | None = None, **options: Any) -> RerunSink:
+        """A sink whose blueprint shows ``robot``'s cameras and joints."""
+        spec = getattr(robot, "spec", None)
+        options.setdefault("cameras", recorded_cameras(robot))
+        if spec is not None and getattr(spec, "joint_names", None):
+            options.setdefault("joint_names", tuple(spec.joint_names))
+        sink = cls(path, **options)
+        if spec is not None and getattr(spec, "dt", None):
+            sink.dt = float(spec.dt)
+        return sink
 
     # -- layout ----------------------------------------------------------------------------
     def blueprint(self) -> Any:
         import rerun.blueprint as rrb
 
+        arms = list(self.arms)
+        cameras = [rrb.Spatial2DView(origin=f"cameras/{c}", name=_camera_title(c)) for c in self.cameras]
+        joints = rrb.Horizontal(
+            *[rrb.TimeSeriesView(origin=f"robot/qpos/{a}", name=f"{a} arm joint positions") for a in arms],
+            name="joint positions",
+        )
+        quaternions = rrb.Horizontal(
+            *[rrb.TimeSeriesView(origin=f"robot/ee_quat/{a}", name=f"{a} end-effector quaternion") for a in QUAT_ARMS],
+            name="end-effector quaternions",
+        )
+        targets = rrb.Horizontal(
+            *[rrb.TimeSeriesView(origin=f"robot/action/{a}", name=f"{a} arm joint targets") for a in arms],
+            name="joint targets",
+        )
         return rrb.Blueprint(
             rrb.Horizontal(
                 rrb.Vertical(
                     rrb.Spatial3DView(origin="world", name="robot"),
-                    rrb.Horizontal(
-                        rrb.Spatial2DView(origin="cameras/cam_high", name="cam_high"),
-                        rrb.Spatial2DView(origin="cameras/cam_left_wrist", name="left wrist"),
-                        rrb.Spatial2DView(origin="cameras/cam_right_wrist", name="right wrist"),
-                    ),
+                    rrb.Horizontal(*cameras, name="cameras"),
                     row_shares=[2, 1],
                 ),
                 rrb.Vertical(
-                    rrb.StateTimelineView(origin="tree", name="behaviour tree"),
-                    rrb.TimeSeriesView(origin="robot/qpos", name="joint positions"),
-                    rrb.TimeSeriesView(origin="robot/ee_quat", name="end-effector quaternions"),
                     rrb.Tabs(
-                        rrb.TextLogView(origin="tree/transitions", name="transitions"),
-                        rrb.TextDocumentView(origin="plan", name="plan"),
+                        rrb.StateTimelineView(
+                            origin="tree", contents=["+ $origin/nodes/**", f"+ /{SUBTASKS}"], name="behaviour tree"
+                        ),
+                        rrb.GraphView(origin=GRAPH, name="tree graph"),
                     ),
+                    joints,
+                    rrb.Tabs(
+                        targets,
+                        rrb.TimeSeriesView(origin="robot/base_vel", name="base velocity"),
+                        quaternions,
+                    ),
+                    rrb.Tabs(
+                        rrb.TextLogView(origin=TRANSITIONS, name="transitions"),
+                        rrb.TextLogView(origin="logs", name="log"),
+                        rrb.TextDocumentView(origin=PLAN_DOCUMENT, contents="$origin", name="plan"),
+                    ),
+                    row_shares=[4, 4, 4, 2],
                 ),
                 column_shares=[3, 2],
             ),
@@ -133,51 +281,148 @@ class RerunSink:
 
     def set_time(self, tick: int, sim_time: float | None = None) -> None:
         self._tick = int(tick)
+        self._last_tick = max(self._last_tick, self._tick)
         self.rec.set_time(TIMELINE_TICK, sequence=self._tick)
         if sim_time is not None:
+            self._now = float(sim_time)
+            self._sim_time = max(self._sim_time, self._now)
             self.rec.set_time(TIMELINE_SIM, duration=float(sim_time))
 
-    # -- what a run produces ---------------------------------------------------------------
+    # -- the plan --------------------------------------------------------------------------
     def log_plan(self, instruction: str | None, reasoning: str, tree: dict[str, Any] | None) -> None:
-        rr = self._rr
+        """A plan (or a replan): the plan document, the tree graph and the lanes' names and colours."""
         if instruction:
-            self.rec.log("plan/instruction", rr.TextDocument(instruction))
-        self.rec.log("plan/reasoning", rr.TextDocument(reasoning or "(no reasoning given)", media_type="text/markdown"))
-        if tree is not None:
-            body = "```json\n" + json.dumps(tree, indent=2) + "\n```"
-            self.rec.log("plan/tree", rr.TextDocument(body, media_type="text/markdown"))
+            self._instruction = instruction
+        self._plans.append((reasoning or "(no reasoning given)", tree))
+        self.tree.set_tree(tree)
+        self._log_document()
+        self._configure_subtasks()
+        self._log_graph(edges=True)
+
+    def log_speech(self, heard: str) -> None:
+        """What was heard (markdown), shown in the plan document above the plan."""
+        self._heard = heard
+        self._log_document()
+
+    def _log_document(self) -> None:
+        rr = self._rr
+        parts = ["# Plan"]
+        if self._instruction:
+            parts.append(f"**Instruction:** {self._instruction}")
+        if self._heard:
+            parts.append(f"**Heard:** {self._heard}")
+        if self._plans:
+            reasoning, tree = self._plans[-1]
+            title = "Reasoning" if len(self._plans) == 1 else f"Reasoning (plan {len(self._plans)})"
+            parts += [f"## {title}", reasoning]
+            if tree is not None:
+                outline = [f"{'  ' * n.depth}- **{n.name}** ({n.kind}, `{n.path}`)" for n in self.tree.nodes.values()]
+                parts += ["## Tree", "\n".join(outline), "```json\n" + json.dumps(tree, indent=2) + "\n```"]
+            if len(self._plans) > 1:
+                parts.append("## Earlier plans")
+                parts += [f"{i + 1}. {r.splitlines()[0] if r else ''}" for i, (r, _) in enumerate(self._plans[:-1])]
+        self.rec.log(PLAN_DOCUMENT, rr.TextDocument("\n\n".join(parts), media_type="text/markdown"))
+
+    def _configure_lane(self, lane: str) -> None:
+        if lane in self._configured_lanes:
+            return
+        self._configured_lanes.add(lane)
+        rr = self._rr
+        colours = np.array([_rgba(STATUS_COLOURS[s]) for s in STATUSES], dtype=np.uint32)
+        self.rec.log(lane, rr.StateConfiguration(values=list(STATUSES), colors=colours), static=True)
+
+    def _configure_subtasks(self) -> None:
+        """The subtask lane: a skill's end and the run's end in the status colours."""
+        rr = self._rr
+        values, colours = [], []
+        for status in ("SUCCESS", "FAILURE", "INVALID"):
+            values.append(f"run {status}")
+            colours.append(_rgba(STATUS_COLOURS[status]))
+            for skill in self.tree.skills:
+                values.append(f"{skill}: {status}")
+                colours.append(_rgba(STATUS_COLOURS[status]))
+        self.rec.log(
+            SUBTASKS, rr.StateConfiguration(values=values, colors=np.array(colours, dtype=np.uint32)), static=True
+        )
+
+    def _log_graph(self, edges: bool = False) -> None:
+        if not self.tree.nodes:
+            return
+        rr = self._rr
+        ids, labels, positions, colours = self.tree.graph()
+        self.rec.log(
+            GRAPH,
+            rr.GraphNodes(
+                node_ids=ids,
+                labels=labels,
+                positions=np.asarray(positions, dtype=np.float32),
+                colors=np.array([_rgba(c) for c in colours], dtype=np.uint32),
+                show_labels=True,
+            ),
+        )
+        if edges:
+            self.rec.log(GRAPH, rr.GraphEdges(edges=self.tree.edges(), graph_type="directed"))
+
+    # -- the robot -------------------------------------------------------------------------
+    def _name_series(self) -> None:
+        rr = self._rr
+        for arm, idx in self.arms.items():
+            names = [self.joint_names[i] for i in idx]
+            self.rec.log(f"robot/qpos/{arm}", rr.SeriesLines(names=names), static=True)
+            self.rec.log(f"robot/action/{arm}", rr.SeriesLines(names=[f"{n} target" for n in names]), static=True)
+        for arm in QUAT_ARMS:
+            self.rec.log(f"robot/ee_quat/{arm}", rr.SeriesLines(names=[f"{arm} {c}" for c in "wxyz"]), static=True)
+        self.rec.log("robot/base_vel/measured", rr.SeriesLines(names=["v (m/s)", "omega (rad/s)"]), static=True)
+        self.rec.log(
+            "robot/base_vel/commanded",
+            rr.SeriesLines(names=["v commanded (m/s)", "omega commanded (rad/s)"], widths=1.0),
+            static=True,
+        )
+        self._series_named = True
 
     def log_observation(self, obs: Observation, images: bool = True) -> None:
         rr = self._rr
         if not self._series_named:
-            self.rec.log("robot/qpos", rr.SeriesLines(names=list(JOINT_NAMES)), static=True)
-            self.rec.log("robot/action", rr.SeriesLines(names=list(JOINT_NAMES)), static=True)
-            for arm in ("left", "right"):
-                self.rec.log(f"robot/ee_quat/{arm}", rr.SeriesLines(names=[f"{arm} {c}" for c in "wxyz"]), static=True)
-            self.rec.log("robot/base_vel", rr.SeriesLines(names=["v (m/s)", "omega (rad/s)"]), static=True)
-            self._series_named = True
-        self.rec.log("robot/qpos", rr.Scalars(np.asarray(obs.qpos, dtype=np.float64)))
-        for a, arm in enumerate(("left", "right")):
-            self.rec.log(f"robot/ee_quat/{arm}", rr.Scalars(np.asarray(obs.ee_quat[a], dtype=np.float64)))
-        self.rec.log("robot/base_vel", rr.Scalars(np.asarray(obs.base_vel, dtype=np.float64)))
+            self._name_series()
+        tick, now = self._tick, self._now
+        qpos = np.asarray(obs.qpos, dtype=np.float64)
+        for arm, idx in self.arms.items():
+            if max(idx) < qpos.shape[0]:
+                self.series.add(f"robot/qpos/{arm}", tick, now, qpos[idx])
+        for a, arm in enumerate(QUAT_ARMS):
+            self.series.add(f"robot/ee_quat/{arm}", tick, now, obs.ee_quat[a])
+        self.series.add("robot/base_vel/measured", tick, now, obs.base_vel)
         x, y = float(obs.base_pose[0]), float(obs.base_pose[1])
         if not self._trajectory or np.hypot(x - self._trajectory[-1][0], y - self._trajectory[-1][1]) > 0.005:
             self._trajectory.append((x, y, 0.01))
             if len(self._trajectory) % 10 == 1:
                 self.rec.log("world/base_trajectory", rr.LineStrips3D([self._trajectory], radii=0.01))
         if images and obs.images and self._tick % self.camera_every == 0:
-            import cv2
+            self.log_images(obs.images)
 
-            for cam, img in obs.images.items():
-                ok, buf = cv2.imencode(
-                    ".jpg", np.ascontiguousarray(img[..., ::-1]), [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality]
-                )
-                if ok:
-                    self.rec.log(f"cameras/{cam}", rr.EncodedImage(contents=buf.tobytes(), media_type="image/jpeg"))
+    def log_images(self, images: dict[str, Any]) -> None:
+        """Camera frames (RGB uint8, H x W x 3) as JPEG at ``cameras/<name>``."""
+        import cv2
+
+        rr = self._rr
+        for cam, img in images.items():
+            ok, buf = cv2.imencode(
+                ".jpg", np.ascontiguousarray(img[..., ::-1]), [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality]
+            )
+            if ok:
+                self.rec.log(f"cameras/{cam}", rr.EncodedImage(contents=buf.tobytes(), media_type="image/jpeg"))
 
     def log_action(self, action: Action) -> None:
-        self.rec.log("robot/action", self._rr.Scalars(np.asarray(action.qpos, dtype=np.float64)))
+        if not self._series_named:
+            self._name_series()
+        tick, now = self._tick, self._now
+        qpos = np.asarray(action.qpos, dtype=np.float64)
+        for arm, idx in self.arms.items():
+            if max(idx) < qpos.shape[0]:
+                self.series.add(f"robot/action/{arm}", tick, now, qpos[idx])
+        self.series.add("robot/base_vel/commanded", tick, now, action.base_vel)
 
+    # -- the tree --------------------------------------------------------------------------
     def log_transition(self, event: Any) -> None:
         """Log one transition event (a ``TransitionEvent`` or anything with the same fields)."""
         rr = self._rr
@@ -185,21 +430,25 @@ class RerunSink:
         if tick is not None:
             self.set_time(int(tick), getattr(event, "sim_time", None))
         path = str(getattr(event, "node_path", "") or getattr(event, "node_name", "node"))
+        name = getattr(event, "node_name", None)
         to_status = str(getattr(event, "to_status", ""))
         skill = getattr(event, "skill", None)
         reason = getattr(event, "reason", "") or ""
-        self.rec.log(f"tree/nodes/{_entity(path)}", rr.StateChange(state=to_status))
+        lane = self.tree.record(path, name, to_status)
+        self._configure_lane(lane)
+        self.rec.log(lane, rr.StateChange(state=to_status))
         if skill:
             if to_status == "RUNNING":
-                self.rec.log("tree/subtasks", rr.StateChange(state=str(skill)))
+                self.rec.log(SUBTASKS, rr.StateChange(state=str(skill)))
             elif to_status in ("SUCCESS", "FAILURE", "INVALID"):
-                self.rec.log("tree/subtasks", rr.StateChange(state=f"{skill}: {to_status}"))
+                self.rec.log(SUBTASKS, rr.StateChange(state=f"{skill}: {to_status}"))
+        self._log_graph()
         level = "ERROR" if to_status == "FAILURE" else "INFO"
-        label = skill or getattr(event, "node_name", path)
+        label = skill or name or path
         text = f"{label} {getattr(event, 'from_status', '?')} -> {to_status}"
         if reason:
             text += f" ({reason})"
-        self.rec.log("tree/transitions", rr.TextLog(text, level=level))
+        self.rec.log(TRANSITIONS, rr.TextLog(text, level=level))
 
     def log_sim_scene(self, model: Any, data: Any) -> None:
         """The simulated robot and its scene: every visible geom with its current pose."""
@@ -275,18 +524,49 @@ class RerunSink:
         return out
 
     def log_result(self, result: Any) -> None:
+        """The run's end, on the tick after the last: every node's final status, the run's status.
+
+        Logged after the last tick, and held a while after it, so the final states have room on
+        the timeline: a state logged on the last tick has no width there and the run never
+        visibly ends.
+        """
         rr = self._rr
-        status = getattr(result, "status", "?")
-        self.rec.log("tree/transitions", rr.TextLog(f"run finished: {status}", level="INFO"))
+        self.series.flush()
+        status = str(getattr(result, "status", "?"))
+        ticks = getattr(result, "ticks", None)
+        end = max(self._last_tick, int(ticks) if isinstance(ticks, int | np.integer) else 0) + 1
+        sim_time = getattr(result, "sim_time", None)
+        end_time = (float(sim_time) if isinstance(sim_time, int | float) else self._sim_time) + self.dt
+        self.set_time(end, end_time)
+        finals = self.tree.final_statuses()
+        for lane, final in finals.items():
+            self._configure_lane(lane)
+            self.rec.log(lane, rr.StateChange(state=final))
+        self._log_graph()
+        self.rec.log(SUBTASKS, rr.StateChange(state=f"run {status}"))
+        reason = getattr(result, "reason", "") or ""
+        text = f"run finished: {status}" + (f" ({reason})" if reason else "")
+        self.rec.log(TRANSITIONS, rr.TextLog(text, level="INFO" if status == "SUCCESS" else "WARN"))
+        # The timeline ends at the last thing logged: hold the final states a little longer
+        # (a twentieth of the run, at least half a second) so they show as bars, not slivers.
+        pad = max(25, end // 20)
+        self.set_time(end + pad, end_time + pad * self.dt)
+        for lane, final in finals.items():
+            self.rec.log(lane, rr.StateChange(state=final))
+        self.rec.log(SUBTASKS, rr.StateChange(state=f"run {status}"))
 
     def flush(self) -> None:
+        self.series.flush()
         self.rec.flush()
 
     def close(self) -> None:
         if self._closed:
             return
         self._closed = True
+        if self.logs is not None:
+            self.logs.detach()
         try:
+            self.series.flush()
             self.rec.flush()
         finally:
             self.rec.disconnect()
@@ -302,13 +582,26 @@ class RecordingRobot(RobotWrapper):
     """A Robot decorator that logs every observation and command to a ``RerunSink``.
 
     The wrapped robot is driven exactly as before; the sink only reads. For a simulated robot
-    (one with ``model`` and ``data``) the 3-D scene is logged too.
+    (one with ``model`` and ``data``) the 3-D scene is logged too, and the cameras of its model
+    that its observations lack are rendered for the recording alone (every
+    ``sink.extra_camera_every`` ticks, at ``sink.extra_camera_size``), so every camera view of
+    the recording has frames while the observation the skills see stays as it was.
     """
 
     def __init__(self, robot: Robot, sink: RerunSink) -> None:
         super().__init__(robot)
         self.sink = sink
         self._ticks = 0
+        # The cameras the robot itself renders (on some ticks only, under ``RenderEvery``):
+        # those are never rendered again for the recording.
+        self._observed: set[str] = set(getattr(robot, "cameras", ()) or ())
+        self.extra: ExtraCameras | None = None
+        model, data = getattr(robot, "model", None), getattr(robot, "data", None)
+        if model is not None and data is not None and sink.extra_camera_every > 0 and hasattr(model, "ncam"):
+            wanted = tuple(c for c in sink.cameras if c in model_cameras(model))
+            self.extra = ExtraCameras(
+                model, data, every=sink.extra_camera_every, size=sink.extra_camera_size, cameras=wanted
+            )
 
     def observe(self) -> Observation:
         obs = self.robot.observe()
@@ -318,6 +611,11 @@ class RecordingRobot(RobotWrapper):
             model, data = getattr(self.robot, "model", None), getattr(self.robot, "data", None)
             if model is not None and data is not None:
                 self.sink.log_sim_scene(model, data)
+            if self.extra is not None:
+                self._observed.update(obs.images or {})
+                frames = self.extra.frames(self._ticks, self._observed)
+                if frames:
+                    self.sink.log_images(frames)
         except Exception:  # visualisation must never stop a robot
             log.exception("Rerun logging failed; the run goes on")
         return obs
@@ -330,10 +628,7 @@ class RecordingRobot(RobotWrapper):
             log.exception("Rerun logging failed; the run goes on")
         self._ticks += 1
 
-
-def read_entities(path: str | Path) -> set[str]:
-    """Entity paths stored in an ``.rrd`` file, read back with rerun-sdk's own reader."""
-    from rerun.chunk import RrdReader
-
-    chunks = RrdReader(str(path)).stream().to_chunks()
-    return {str(chunk.entity_path).lstrip("/") for chunk in chunks}
+    def disconnect(self) -> None:
+        if self.extra is not None:
+            self.extra.close()
+        self.robot.disconnect()

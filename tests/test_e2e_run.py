@@ -51,7 +51,7 @@ def test_clean_trash_from_a_sentence_with_rerun_recording(tmp_path: Path, capsys
     successes = [e.skill for e in events if e.skill and e.to_status == "SUCCESS"]
     assert successes == ["grasp_trash", "move_to_bin", "throw_trash", "return_to_start"]
     entities = read_entities(rrd)
-    for expected in ("cameras/cam_high", "robot/qpos", "robot/ee_quat/left", "tree/subtasks", "tree/transitions"):
+    for expected in ("cameras/cam_high", "robot/qpos/left", "robot/ee_quat/left", "tree/subtasks", "tree/transitions"):
         assert expected in entities
     assert any(e.startswith("world/geoms/") for e in entities), "the simulated robot in 3-D is missing"
     assert any(e.startswith("tree/nodes/") for e in entities)
@@ -131,4 +131,4 @@ def test_sigint_to_the_cli_process_leaves_complete_logs(tmp_path: Path) -> None:
     assert summary["status"] == "INTERRUPTED"
     events = read_transitions(Path(summary["transitions_file"]))
     assert len(events) >= 2
-    assert "robot/qpos" in read_entities(rrd)
+    assert "robot/qpos/left" in read_entities(rrd)

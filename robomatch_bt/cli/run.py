@@ -141,18 +141,11 @@ def hear(args: argparse.Namespace, library: Any, planner: Any) -> Any:
 
 
 def log_speech(sink: Any, transcript: Any) -> None:
-    """The transcript, its confidence and the audio duration into the Rerun recording (``plan/speech``)."""
-    import rerun as rr
-
+    """The transcript, its confidence and the audio duration into the Rerun recording's plan document."""
     conf = "unknown" if transcript.confidence is None else f"{transcript.confidence:.2f}"
-    sink.rec.log(
-        "plan/speech",
-        rr.TextDocument(
-            f"**heard:** {transcript.text}\n\nconfidence {conf}, {transcript.duration_s:.2f} s of audio, "
-            f"{transcript.backend}, from {transcript.source or 'audio'}",
-            media_type="text/markdown",
-        ),
-        static=True,
+    sink.log_speech(
+        f"{transcript.text} (confidence {conf}, {transcript.duration_s:.2f} s of audio, "
+        f"{transcript.backend}, from {transcript.source or 'audio'})"
     )
 
 
@@ -288,7 +281,8 @@ def run_cli(args: argparse.Namespace) -> int:
     if args.rerun or args.spawn:
         from robomatch_bt.viz import RecordingRobot, RerunSink
 
-        sink = RerunSink(args.rerun, spawn=args.spawn, camera_every=2)
+        # every camera the robot has; those the run does not render come at a lower rate and size
+        sink = RerunSink.for_robot(robot, args.rerun, spawn=args.spawn, camera_every=2)
     driven: Robot = robot
     if task is not None and not learned:
         every = 2 if sink is not None else (5 if args.strip else 0)
