@@ -34,7 +34,7 @@ from robomatch_bt.nodes import SkillNode
 from robomatch_bt.safety import SafetyFilter
 from robomatch_bt.stall_guard import StallGuard
 from robomatch_bt.transitions import Listener, TransitionEvent, TransitionLog
-from skills.base import ARMS_WITH_BASE
+from skills.base import ARM_SLICES, ARMS_WITH_BASE
 from skills.library import SkillLibrary
 
 if TYPE_CHECKING:
@@ -43,16 +43,6 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 RunStatus = Literal["SUCCESS", "FAILURE", "INTERRUPTED"]
-
-ARM_SLICES: dict[str, slice] = {
-    "left": slice(0, 7),
-    "right": slice(7, 14),
-    "both": slice(0, 14),
-    "base": slice(0, 0),
-    "all": slice(0, 14),
-}
-"""Which entries of ``Action.qpos`` a skill's ``arms`` covers (grippers included); ``base`` and
-``all`` also cover ``base_vel`` (``ARMS_WITH_BASE``)."""
 
 
 class WatchdogTrip(RuntimeError):

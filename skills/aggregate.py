@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from hardware.interface import DT, Action, Observation
-from skills.base import NoArgs, Skill
+from skills.base import NoArgs, Skill, restrict_to_arms
 from skills.evaluate import run_expert_prefix, wilson_interval
 
 __all__ = ["CorrectedRollout", "RoundResult", "collect_corrections", "wilson_interval"]
@@ -166,13 +166,15 @@ def _corrected_rollout(
     )
     if not ok:
         return _Recorded(CorrectedRollout(seed, False, 0, prefix_ok=False))
+    hold = prefix[-1][1] if prefix else Action(qpos=obs.qpos.copy(), base_vel=np.zeros(2))
     skill.policy.reset(NoArgs())
     snapshots = []
     own: list[tuple[Observation, Action]] = []
     success, run = False, 0
     for _ in range(limit):
         snapshots.append(robot.snapshot())
-        action = skill.policy.act(obs)
+        # as in a tree: the skill moves only what it declares, the rest holds its last command
+        action = hold = restrict_to_arms(skill.policy.act(obs), skill.spec.arms, hold)
         own.append((obs, action))
         robot.act(action)
         obs = robot.observe()

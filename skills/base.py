@@ -8,6 +8,7 @@ import copy
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict
 
 from hardware.interface import DT, Action, Observation
@@ -25,6 +26,28 @@ ARMS_VALUES: tuple[str, ...] = ("left", "right", "both", "base", "all")
 
 ARMS_WITH_BASE: frozenset[str] = frozenset({"base", "all"})
 """``arms`` values that command the base velocity."""
+
+ARM_SLICES: dict[str, slice] = {
+    "left": slice(0, 7),
+    "right": slice(7, 14),
+    "both": slice(0, 14),
+    "base": slice(0, 0),
+    "all": slice(0, 14),
+}
+"""Which entries of ``Action.qpos`` a skill's ``arms`` covers (grippers included); ``base`` and
+``all`` also cover ``base_vel`` (``ARMS_WITH_BASE``)."""
+
+
+def restrict_to_arms(action: Action, arms: str, hold: Action) -> Action:
+    """What a skill declaring ``arms`` may command: its joints from ``action``, every other joint
+    from ``hold`` (the last command), the base stopped unless ``arms`` drives it. The rule the
+    executive applies in a tree, for code that runs one skill on a robot by itself
+    (``robomatch eval``, aggregation)."""
+    qpos = np.array(hold.qpos, dtype=np.float64)
+    sl = ARM_SLICES[arms]
+    qpos[sl] = action.qpos[sl]
+    base = np.array(action.base_vel, dtype=np.float64) if arms in ARMS_WITH_BASE else np.zeros(2)
+    return Action(qpos=qpos, base_vel=base)
 
 
 class NoArgs(BaseModel):

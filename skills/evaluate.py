@@ -20,7 +20,7 @@ import numpy as np
 
 from hardware.interface import DT, Action, Observation
 from hardware.sim.sweep import SeedJob, SeedResult, run_sweep
-from skills.base import NoArgs, Skill, reset_checker
+from skills.base import NoArgs, Skill, reset_checker, restrict_to_arms
 
 if TYPE_CHECKING:
     from hardware.sim.robot import SimRobot
@@ -264,8 +264,10 @@ class SkillEvalJob(SeedJob):
         t0 = time.perf_counter()
         obs = robot.reset(int(seed))
         prefix_ok = True
+        last = [Action(qpos=obs.qpos.copy(), base_vel=np.zeros(2))]
         if self._sub is not None:
-            obs, prefix_ok = run_expert_prefix(robot, obs, self._idx)
+            obs, prefix_ok = run_expert_prefix(robot, obs, self._idx, on_step=lambda o, a: last.__setitem__(0, a))
+        hold, arms = last[0], skill.spec.arms
         outcome = EpisodeOutcome(int(seed), False, 0, prefix_ok)
         chunk_ms: list[float] = []
         if prefix_ok:
@@ -282,7 +284,9 @@ class SkillEvalJob(SeedJob):
             while steps < self._limit:
                 steps += 1
                 try:
-                    robot.act(policy.act(obs))
+                    # as in a tree: the skill moves only what it declares, the rest holds
+                    hold = restrict_to_arms(policy.act(obs), arms, hold)
+                    robot.act(hold)
                 except SimulationDiverged as exc:  # the attempt fails; the sweep goes on
                     log.warning("seed %d: %s", seed, exc)
                     outcome.diverged = True

@@ -196,3 +196,30 @@ def test_a_spec_with_an_unknown_arms_value_names_the_valid_ones() -> None:
     assert SkillSpec("whole_task", "the whole task", arms="all").arms == "all"
     with pytest.raises(ValueError, match="left, right, both, base, all"):
         SkillSpec("waver", "wave", arms="arm")  # type: ignore[arg-type]
+
+
+def test_robomatch_eval_applies_the_same_rule_as_a_tree() -> None:
+    """A right-arm skill evaluated alone (``robomatch eval``'s job) returning zeros for every joint:
+    the left arm keeps its pose and the base does not move, as in a tree."""
+    from skills.evaluate import SkillEvalJob
+
+    seen: list[Observation] = []
+
+    def zeros_and_drive(obs: Observation) -> Action:
+        seen.append(obs)
+        return Action(qpos=np.zeros(14), base_vel=np.array([0.3, 0.5]))
+
+    job = SkillEvalJob(
+        skill=make_skill("r", act=zeros_and_drive, arms="right"), task="transfer_cube", cameras=(), timeout_s=0.6
+    )
+    job.setup()
+    try:
+        job.run(0)
+    finally:
+        job.close()
+    first, last = seen[0], seen[-1]
+    assert len(seen) == 30
+    assert np.linalg.norm(last.ee_pose["left"].pos - first.ee_pose["left"].pos) < 0.005
+    assert abs(last.qpos[6] - first.qpos[6]) < 0.01  # left gripper unchanged
+    assert np.linalg.norm(last.ee_pose["right"].pos - first.ee_pose["right"].pos) > 0.05  # the right arm obeys
+    assert np.allclose(last.base_pose, first.base_pose, atol=1e-6)
