@@ -84,7 +84,10 @@ def _json_candidates(text: str) -> tuple[list[tuple[Any, int, int]], list[str]]:
 
 
 def _looks_like_plan(obj: Any) -> bool:
-    return isinstance(obj, dict) and ("tree" in obj or "error" in obj or obj.get("type") in NODE_SPECS)
+    if not isinstance(obj, dict):
+        return False
+    kind = obj.get("type")  # a model may write anything here, a list included (unhashable)
+    return "tree" in obj or "error" in obj or (isinstance(kind, str) and kind in NODE_SPECS)
 
 
 def extract_plan(text: str) -> Extracted:

@@ -70,6 +70,8 @@ def test_extraction_failures_say_what_was_found() -> None:
         extract_plan('{"steps": ["grasp_cube"]}')
     with pytest.raises(ExtractionError, match="'tree' is missing or null"):
         extract_plan('{"reasoning": "x", "tree": null}')
+    with pytest.raises(ExtractionError):  # not a TypeError: the error goes back to the model
+        extract_plan('{"type": [1]}')
 
 
 def test_thinking_without_an_answer_tag() -> None:
