@@ -3,18 +3,32 @@
 Written layout (all episodes in one data file and one video file per camera, which is what
 v3.0 does for datasets under its 100 MB / 200 MB file limits)::
 
-    meta/info.json                         codebase_version "v3.0", fps, features, paths, totals
-    meta/stats.json                        per-feature mean / std / min / max / count
-    meta/tasks.parquet                     task_index, task
-    meta/subtasks.parquet                  subtask_index, subtask (our marks)
-    meta/episodes/chunk-000/file-000.parquet  one row per episode: length, index ranges, video spans
+    meta/info.json                         codebase_version "v3.0", fps (int), features, paths, totals
+    meta/stats.json                        per feature: min max mean std count q01 q10 q50 q90 q99
+    meta/tasks.parquet                     index: task text; column task_index (a pandas index)
+    meta/subtasks.parquet                  index: subtask name; column subtask_index (our marks)
+    meta/episodes/chunk-000/file-000.parquet  one row per episode: length, index ranges, video spans,
+                                           stats/<feature>/<stat> (that episode's statistics)
     data/chunk-000/file-000.parquet        one row per frame
     videos/observation.images.<cam>/chunk-000/file-000.mp4
+
+It follows what LeRobot 0.4.4's own writer produces, so ``LeRobotDataset`` and LeRobot's episode
+tools treat the export as one of theirs: ``ds[i]["task"]`` is the task text and
+``meta.get_task_index(text)`` finds it (the text is the parquet's pandas index, written here with
+pyarrow alone); statistics are computed per episode and ``stats.json`` aggregates them the way
+LeRobot does (min/max over episodes, mean and std pooled, each quantile the count-weighted mean of
+the episodes' quantiles); quantiles come from a 5000-bin histogram per dimension, linearly
+interpolated in the bin. Camera statistics are per channel in [0, 1], shape (3, 1, 1), over frames
+sampled evenly across the episode (every frame below 100 frames, then ``n ** 0.75``, at most
+10 000), each reduced by a whole factor to about 150 px when its longer side is 300 px or more;
+their ``count`` is the number of sampled frames. Video features are ``[H, W, 3]`` named
+``height, width, channels``.
 
 Frames carry ``observation.state`` (14 joints), ``observation.ee_quat`` (8), ``observation.base_pose``
 (3), ``observation.base_vel`` (2), ``action`` (16: joint targets then base (v, omega), the
 ``Action.vector`` layout), ``timestamp`` (s from the episode's start), ``frame_index``,
-``episode_index``, ``index``, ``task_index`` and ``subtask_index`` (-1 after the last mark).
+``episode_index``, ``index``, ``task_index`` and ``subtask_index`` (-1 after the last mark; LeRobot's
+reader looks -1 up as the last row of ``subtasks.parquet``, so such frames read back with a subtask).
 Videos are MPEG-4 Part 2 (``mp4v``) written with OpenCV, readable by OpenCV, PyAV and torchcodec.
 """
 
@@ -40,6 +54,9 @@ log = logging.getLogger(__name__)
 CODEBASE_VERSION = "v3.0"
 DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 VIDEO_PATH = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
+QUANTILES = (0.01, 0.10, 0.50, 0.90, 0.99)
+QUANTILE_KEYS = tuple(f"q{round(q * 100):02d}" for q in QUANTILES)  # q01 q10 q50 q90 q99
+HISTOGRAM_BINS = 5000
 
 _VECTORS: dict[str, tuple[str, list[str]]] = {
     "observation.state": ("qpos", list(JOINT_NAMES)),
@@ -51,6 +68,10 @@ _VECTORS: dict[str, tuple[str, list[str]]] = {
     "observation.base_vel": ("base_vel", ["v", "omega"]),
     "action": ("action", [*JOINT_NAMES, "base_v", "base_omega"]),
 }
+# in LeRobot's order: the dataset's own features first (subtask_index), then the ones every dataset has
+_SCALARS = ("subtask_index", "timestamp", "frame_index", "episode_index", "index", "task_index")
+
+Stats = dict[str, NDArray[Any]]
 
 
 def _vector(r: EpisodeReader, key: str) -> NDArray[np.float32]:
@@ -60,18 +81,131 @@ def _vector(r: EpisodeReader, key: str) -> NDArray[np.float32]:
     return arr.reshape(len(r), -1).astype(np.float32)
 
 
-def _stats(x: NDArray[Any]) -> dict[str, Any]:
+def _quantile(counts: NDArray[np.int64], edges: NDArray[np.float64], target: float) -> float:
+    """The value below which ``target`` of the histogram's samples lie, interpolated inside its bin."""
+    cum = np.cumsum(counts)
+    i = int(np.searchsorted(cum, target))
+    if i == 0:
+        return float(edges[0])
+    if i >= len(cum):
+        return float(edges[-1])
+    below = cum[i - 1]
+    inside = cum[i] - below
+    if inside == 0:
+        return float(edges[i])
+    return float(edges[i] + (target - below) / inside * (edges[i + 1] - edges[i]))
+
+
+def _stats(x: NDArray[Any]) -> Stats:
+    """min, max, mean, std, count and the quantiles of ``x`` (samples, dims), per dimension.
+
+    min and max keep ``x``'s dtype (integers stay integers, as in LeRobot's files); the rest are float64.
+    With fewer than two samples every quantile is the mean.
+    """
+    n = x.shape[0]
+    xf = x.astype(np.float64)
+    mean = xf.mean(axis=0)
+    std = np.sqrt(np.maximum((xf * xf).mean(axis=0) - mean**2, 0.0))
+    out: Stats = {"min": x.min(axis=0), "max": x.max(axis=0), "mean": mean, "std": std, "count": np.array([n])}
+    if n < 2:
+        for k in QUANTILE_KEYS:
+            out[k] = mean.copy()
+        return out
+    lo, hi = xf.min(axis=0), xf.max(axis=0)
+    qs = np.empty((len(QUANTILES), x.shape[1]))
+    for d in range(x.shape[1]):
+        edges = np.linspace(lo[d] - 1e-10, hi[d] + 1e-10, HISTOGRAM_BINS + 1)
+        counts, _ = np.histogram(xf[:, d], bins=edges)
+        for j, q in enumerate(QUANTILES):
+            qs[j, d] = _quantile(counts, edges, q * n)
+    for j, k in enumerate(QUANTILE_KEYS):
+        out[k] = qs[j]
+    return out
+
+
+def _aggregate(per_episode: list[Stats]) -> Stats:
+    """One feature's dataset statistics from its episodes' (LeRobot's ``aggregate_stats`` rule)."""
+    counts = np.stack([s["count"] for s in per_episode]).astype(np.float64)  # (episodes, 1)
+    total = counts.sum(axis=0)
+    means = np.stack([s["mean"] for s in per_episode])
+    w = counts.reshape(counts.shape[0], *([1] * (means.ndim - 1)))
+    mean = (means * w).sum(axis=0) / total
+    var = np.stack([s["std"] ** 2 + (s["mean"] - mean) ** 2 for s in per_episode])
+    out: Stats = {
+        "min": np.stack([s["min"] for s in per_episode]).min(axis=0),
+        "max": np.stack([s["max"] for s in per_episode]).max(axis=0),
+        "mean": mean,
+        "std": np.sqrt((var * w).sum(axis=0) / total),
+        "count": np.array([int(total[0])]),
+    }
+    for k in QUANTILE_KEYS:
+        out[k] = (np.stack([s[k] for s in per_episode]) * w).sum(axis=0) / total
+    return out
+
+
+def _image_sample_indices(n: int) -> set[int]:
+    """Which of an episode's ``n`` frames enter its image statistics (LeRobot's sampling)."""
+    wanted = n if n < 100 else max(100, min(int(n**0.75), 10_000))
+    return {int(i) for i in np.round(np.linspace(0, n - 1, wanted))}
+
+
+def _downsample(img: NDArray[np.uint8]) -> NDArray[np.uint8]:
+    h, w = img.shape[:2]
+    if max(h, w) < 300:
+        return img
+    f = int(max(h, w) / 150)
+    return img[::f, ::f]
+
+
+def _image_stats(frames: list[NDArray[np.uint8]]) -> Stats:
+    """Per-channel statistics in [0, 1], shape (3, 1, 1); ``count`` is the number of frames."""
+    s = _stats(np.stack(frames).reshape(-1, 3))
     return {
-        "mean": x.mean(axis=0).tolist(),
-        "std": x.std(axis=0).tolist(),
-        "min": x.min(axis=0).tolist(),
-        "max": x.max(axis=0).tolist(),
-        "count": [int(x.shape[0])],
+        k: np.array([len(frames)]) if k == "count" else (v.astype(np.float64) / 255.0).reshape(3, 1, 1)
+        for k, v in s.items()
     }
 
 
 def _list_column(arr: NDArray[np.float32]) -> pa.Array:
     return pa.FixedSizeListArray.from_arrays(pa.array(arr.reshape(-1), type=pa.float32()), arr.shape[1])
+
+
+def _write_indexed(names: list[str], column: str, path: Path) -> None:
+    """Write ``names`` as a pandas string index with one int64 column ``column`` (0, 1, ...).
+
+    This is the file ``pandas.DataFrame({column: range(n)}, index=names).to_parquet(path)`` writes,
+    made with pyarrow alone: pandas (and so LeRobot) reads the names back as the index.
+    """
+    pandas_meta = {
+        "index_columns": ["__index_level_0__"],
+        "column_indexes": [
+            {
+                "name": None,
+                "field_name": None,
+                "pandas_type": "unicode",
+                "numpy_type": "object",
+                "metadata": {"encoding": "UTF-8"},
+            }
+        ],
+        "columns": [
+            {"name": column, "field_name": column, "pandas_type": "int64", "numpy_type": "int64", "metadata": None},
+            {
+                "name": None,
+                "field_name": "__index_level_0__",
+                "pandas_type": "unicode",
+                "numpy_type": "object",
+                "metadata": None,
+            },
+        ],
+        "creator": {"library": "pyarrow", "version": pa.__version__},
+        "pandas_version": "2.2.3",
+    }
+    schema = pa.schema(
+        [pa.field(column, pa.int64()), pa.field("__index_level_0__", pa.string())],
+        metadata={b"pandas": json.dumps(pandas_meta).encode()},
+    )
+    table = pa.table([pa.array(range(len(names)), pa.int64()), pa.array(names, pa.string())], schema=schema)
+    pq.write_table(table, path)
 
 
 def export_lerobot(
@@ -94,13 +228,16 @@ def export_lerobot(
 
 def _export(readers: list[EpisodeReader], out: Path, robot_type: str) -> Path:
     first = readers[0]
-    fps = float(first.meta["fps"])
+    fps_f = float(first.meta["fps"])
+    if fps_f != round(fps_f) or fps_f < 1:
+        raise ValueError(f"{first.path.name} was recorded at {fps_f} fps; LeRobot needs a whole number of fps")
+    fps = round(fps_f)
     cams = first.cameras
     for r in readers:
-        if r.cameras != cams or float(r.meta["fps"]) != fps:
+        if r.cameras != cams or float(r.meta["fps"]) != fps_f:
             raise ValueError(
                 f"{r.path.name} has cameras {r.cameras} at {r.meta['fps']} fps but {first.path.name} has "
-                f"{cams} at {fps} fps; export episodes of one configuration together"
+                f"{cams} at {fps_f} fps; export episodes of one configuration together"
             )
     shapes = {c: first.image(c, 0).shape for c in cams}
     tasks = sorted({str(r.meta["task"]) for r in readers})
@@ -108,104 +245,101 @@ def _export(readers: list[EpisodeReader], out: Path, robot_type: str) -> Path:
     (out / "meta" / "episodes" / "chunk-000").mkdir(parents=True)
     (out / "data" / "chunk-000").mkdir(parents=True)
 
-    columns: dict[str, list[Any]] = {k: [] for k in _VECTORS}
-    scalars: dict[str, list[NDArray[Any]]] = {
-        k: [] for k in ("timestamp", "frame_index", "episode_index", "index", "task_index", "subtask_index")
-    }
-    episodes: dict[str, list[Any]] = {"episode_index": [], "tasks": [], "length": []}
+    columns: dict[str, list[NDArray[np.float32]]] = {k: [] for k in _VECTORS}
+    scalars: dict[str, list[NDArray[Any]]] = {k: [] for k in _SCALARS}
+    ep_stats: list[dict[str, Stats]] = []
     offset = 0
     for ep, r in enumerate(readers):
         n = len(r)
+        stats_ep: dict[str, Stats] = {}
         for k in _VECTORS:
-            columns[k].append(_vector(r, k))
+            v = _vector(r, k)
+            columns[k].append(v)
+            stats_ep[k] = _stats(v)
         sub = np.full(n, -1, dtype=np.int64)
         for name, start, end in r.segments():
             sub[start:end] = subtasks.index(name)
-        scalars["timestamp"].append((np.arange(n) / fps).astype(np.float32))
-        scalars["frame_index"].append(np.arange(n, dtype=np.int64))
-        scalars["episode_index"].append(np.full(n, ep, dtype=np.int64))
-        scalars["index"].append(np.arange(offset, offset + n, dtype=np.int64))
-        scalars["task_index"].append(np.full(n, tasks.index(str(r.meta["task"])), dtype=np.int64))
-        scalars["subtask_index"].append(sub)
-        episodes["episode_index"].append(ep)
-        episodes["tasks"].append([str(r.meta["task"])])
-        episodes["length"].append(n)
-        episodes.setdefault("data/chunk_index", []).append(0)
-        episodes.setdefault("data/file_index", []).append(0)
-        episodes.setdefault("dataset_from_index", []).append(offset)
-        episodes.setdefault("dataset_to_index", []).append(offset + n)
-        episodes.setdefault("meta/episodes/chunk_index", []).append(0)
-        episodes.setdefault("meta/episodes/file_index", []).append(0)
-        episodes.setdefault("source_file", []).append(r.path.name)
-        episodes.setdefault("subtask_marks", []).append(json.dumps(r.marks))
+        ep_scalars: dict[str, NDArray[Any]] = {
+            "timestamp": (np.arange(n) / fps).astype(np.float32),
+            "frame_index": np.arange(n, dtype=np.int64),
+            "episode_index": np.full(n, ep, dtype=np.int64),
+            "index": np.arange(offset, offset + n, dtype=np.int64),
+            "task_index": np.full(n, tasks.index(str(r.meta["task"])), dtype=np.int64),
+            "subtask_index": sub,
+        }
+        for k, col in ep_scalars.items():
+            scalars[k].append(col)
+            stats_ep[k] = _stats(col.reshape(-1, 1))
+        ep_stats.append(stats_ep)
         offset += n
     total = offset
 
     table: dict[str, pa.Array] = {k: _list_column(np.concatenate(v)) for k, v in columns.items()}
-    for k, v in scalars.items():
-        table[k] = pa.array(np.concatenate(v))
-    data_file = out / DATA_PATH.format(chunk_index=0, file_index=0)
-    pq.write_table(pa.table(table), data_file)
+    for k, parts in scalars.items():
+        table[k] = pa.array(np.concatenate(parts))
+    pq.write_table(pa.table(table), out / DATA_PATH.format(chunk_index=0, file_index=0))
 
-    stats: dict[str, Any] = {k: _stats(np.concatenate(v)) for k, v in columns.items()}
-    for k in ("timestamp", "frame_index", "episode_index", "index", "task_index"):
-        stats[k] = _stats(np.concatenate(scalars[k]).reshape(-1, 1))
-
+    spans: dict[str, list[tuple[float, float]]] = {}
     for cam in cams:
         key = f"observation.images.{cam}"
         video = out / VIDEO_PATH.format(video_key=key, chunk_index=0, file_index=0)
         video.parent.mkdir(parents=True)
         h, w = shapes[cam][:2]
-        writer = cv2.VideoWriter(str(video), cv2.VideoWriter.fourcc(*"mp4v"), fps, (w, h))
+        writer = cv2.VideoWriter(str(video), cv2.VideoWriter.fourcc(*"mp4v"), float(fps), (w, h))
         if not writer.isOpened():
             raise RuntimeError(f"OpenCV could not open an mp4v video writer for {video}")
-        pixel_sum = np.zeros(3)
-        pixel_sq = np.zeros(3)
-        lo, hi = np.full(3, 1.0), np.zeros(3)
+        spans[key] = []
         t0 = 0.0
         try:
-            for r in readers:
-                for img in r.iter_images(cam):
+            for ep, r in enumerate(readers):
+                keep = _image_sample_indices(len(r))
+                sampled = []
+                for i, img in enumerate(r.iter_images(cam)):
                     writer.write(cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
-                    # statistics on every 4th pixel each way: the same per-channel figures at 1/16 the cost
-                    x = img[::4, ::4].reshape(-1, 3).astype(np.float32) / 255.0
-                    pixel_sum += x.mean(axis=0)
-                    pixel_sq += (x * x).mean(axis=0)
-                    lo, hi = np.minimum(lo, x.min(axis=0)), np.maximum(hi, x.max(axis=0))
-                episodes.setdefault(f"videos/{key}/chunk_index", []).append(0)
-                episodes.setdefault(f"videos/{key}/file_index", []).append(0)
-                episodes.setdefault(f"videos/{key}/from_timestamp", []).append(t0)
+                    if i in keep:
+                        sampled.append(_downsample(img))
+                ep_stats[ep][key] = _image_stats(sampled)
+                spans[key].append((t0, t0 + len(r) / fps))
                 t0 += len(r) / fps
-                episodes.setdefault(f"videos/{key}/to_timestamp", []).append(t0)
         finally:
             writer.release()
-        mean = pixel_sum / total
-        std = np.sqrt(np.maximum(pixel_sq / total - mean**2, 0.0))
-        stats[key] = {
-            "mean": [[[float(m)]] for m in mean],
-            "std": [[[float(s)]] for s in std],
-            "min": [[[float(m)]] for m in lo],
-            "max": [[[float(m)]] for m in hi],
-            "count": [total],
-        }
 
+    # one row per episode, columns in the order LeRobot's writer gives them
+    episodes: dict[str, list[Any]] = {
+        "episode_index": list(range(len(readers))),
+        "tasks": [[str(r.meta["task"])] for r in readers],
+        "length": [len(r) for r in readers],
+        "data/chunk_index": [0] * len(readers),
+        "data/file_index": [0] * len(readers),
+        "dataset_from_index": [int(s[0]) for s in scalars["index"]],
+        "dataset_to_index": [int(s[-1]) + 1 for s in scalars["index"]],
+    }
+    for key, sp in spans.items():
+        episodes[f"videos/{key}/chunk_index"] = [0] * len(readers)
+        episodes[f"videos/{key}/file_index"] = [0] * len(readers)
+        episodes[f"videos/{key}/from_timestamp"] = [a for a, _ in sp]
+        episodes[f"videos/{key}/to_timestamp"] = [b for _, b in sp]
+    order = [f"observation.images.{cam}" for cam in cams] + [*_VECTORS, *_SCALARS]
+    for feature in order:  # info.json's feature order, as LeRobot's writer gives it
+        for stat in ep_stats[0][feature]:
+            episodes[f"stats/{feature}/{stat}"] = [s[feature][stat].tolist() for s in ep_stats]
+    episodes["meta/episodes/chunk_index"] = [0] * len(readers)
+    episodes["meta/episodes/file_index"] = [0] * len(readers)
+    episodes["source_file"] = [r.path.name for r in readers]
+    episodes["subtask_marks"] = [json.dumps(r.marks) for r in readers]
     pq.write_table(pa.table(episodes), out / "meta" / "episodes" / "chunk-000" / "file-000.parquet")
-    pq.write_table(
-        pa.table({"task_index": pa.array(range(len(tasks)), pa.int64()), "task": pa.array(tasks)}),
-        out / "meta" / "tasks.parquet",
-    )
-    pq.write_table(
-        pa.table({"subtask_index": pa.array(range(len(subtasks)), pa.int64()), "subtask": pa.array(subtasks)}),
-        out / "meta" / "subtasks.parquet",
-    )
+    _write_indexed(tasks, "task_index", out / "meta" / "tasks.parquet")
+    _write_indexed(subtasks, "subtask_index", out / "meta" / "subtasks.parquet")
+
+    stats = {f: {k: v.tolist() for k, v in _aggregate([s[f] for s in ep_stats]).items()} for f in order}
 
     features: dict[str, Any] = {}
     for cam in cams:
         h, w = shapes[cam][:2]
         features[f"observation.images.{cam}"] = {
             "dtype": "video",
-            "shape": [3, h, w],
-            "names": ["channels", "height", "width"],
+            "shape": [h, w, 3],
+            "names": ["height", "width", "channels"],
             "info": {
                 "video.height": h,
                 "video.width": w,
@@ -219,8 +353,9 @@ def _export(readers: list[EpisodeReader], out: Path, robot_type: str) -> Path:
         }
     for k, (_, names) in _VECTORS.items():
         features[k] = {"dtype": "float32", "shape": [len(names)], "names": names}
+    features["subtask_index"] = {"dtype": "int64", "shape": [1], "names": None}
     features["timestamp"] = {"dtype": "float32", "shape": [1], "names": None}
-    for k in ("frame_index", "episode_index", "index", "task_index", "subtask_index"):
+    for k in ("frame_index", "episode_index", "index", "task_index"):
         features[k] = {"dtype": "int64", "shape": [1], "names": None}
     info = {
         "codebase_version": CODEBASE_VERSION,
@@ -238,7 +373,7 @@ def _export(readers: list[EpisodeReader], out: Path, robot_type: str) -> Path:
         "features": features,
         "source_format": {"name": "robomatch-episode", "version": int(first.meta["version"])},
     }
-    (out / "meta" / "info.json").write_text(json.dumps(info, indent=2))
-    (out / "meta" / "stats.json").write_text(json.dumps(stats, indent=2))
+    (out / "meta" / "info.json").write_text(json.dumps(info, indent=4))
+    (out / "meta" / "stats.json").write_text(json.dumps(stats, indent=4))
     log.info("exported %d episodes (%d frames) to %s", len(readers), total, out)
     return out
