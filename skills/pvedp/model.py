@@ -25,6 +25,9 @@ def images_to_tensor(images: Tensor) -> Tensor:
 class PVEDPModel(nn.Module):
     """The whole PVE-DP network; normalisation lives outside it (``MinMaxNormalizer``)."""
 
+    state_seen: Tensor
+    """(S,) 1 for the proprioception entries the network sees, 0 for the config's ``hidden_state``."""
+
     def __init__(self, cfg: PVEDPConfig) -> None:
         super().__init__()
         self.cfg = cfg
