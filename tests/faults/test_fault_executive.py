@@ -218,7 +218,7 @@ def test_retry_commands_the_robot_in_every_tick_between_attempts(tmp_path: Path)
         return moving(obs)
 
     robot = TimelineRobot()
-    flaky = make_skill("flaky", fails_on_third, lambda obs: attempt["calls"] >= 6)
+    flaky = make_skill("flaky", fails_on_third, lambda obs: attempt["calls"] >= 6, arms="all")  # it drives
     result = run_logged(tmp_path, robot, [flaky], retry(skill("flaky"), attempts=2))
     assert result.status == "SUCCESS"
     assert [s.status for s in result.subtasks] == ["FAILURE", "SUCCESS"]
