@@ -12,8 +12,7 @@ the blueprint stored with it. ``Recording`` builds on that alone::
     sorted(rec.entities)                          # every entity path that holds data
     rec.rows("cameras/cam_left_wrist")            # how many frames
     rec.values("tree/nodes/clean_trash", "StateChange:state")   # [(tick, "RUNNING"), ...]
-    for view in rec.views():                      # the blueprint: name, kind, origin, contents
-        print(view.name, view.kind, view.origin, sorted(rec.view_entities(view)))
+    [(v.name, v.kind, v.origin, sorted(rec.view_entities(v))) for v in rec.views()]  # the blueprint
 
 Entity paths are given without the leading ``/``. Components are named as rerun 0.46 names
 them, ``Archetype:field`` (``Scalars:scalars``, ``TextLog:text``, ``EncodedImage:blob``). A file
