@@ -17,6 +17,10 @@ Layout (``format_version`` 2; version 1 files, which lack ``step_source``, read 
     /step_source                        (T,) uint8 who chose each action: 0 demonstration,
                                         1 policy, 2 correction (an expert or operator taking over
                                         from a policy: the data aggregation rounds record these)
+    /sim/object_poses/<name>            (T, 7) simulation only, optional: each object's position
+                                        then w-first quaternion (privileged state: training-time
+                                        targets such as an auxiliary "where is the cube" loss,
+                                        never a policy input)
     root attrs: sim, compress (bool, as ALOHA), image_codec, format, format_version, task,
                 instruction, fps, spec (JSON), n_steps, mean_rate_hz, low_rate, complete
 
@@ -236,6 +240,7 @@ class EpisodeWriter:
         }
         self._t: list[float] = []
         self._source: list[int] = []
+        self._poses: dict[str, list[FloatArray]] = {}
         self._marks: list[tuple[str, int]] = []
         self._closed = False
         workers = min(len(cameras) if cameras else 3, os.cpu_count() or 1) if encode_threads is None else encode_threads
@@ -328,7 +333,21 @@ class EpisodeWriter:
         low["action"].append(np.asarray(action.qpos, dtype=np.float64))
         low["base_action"].append(np.asarray(action.base_vel, dtype=np.float64))
         self._source.append(STEP_SOURCES.index(source))
+        self._add_poses(obs)
         self._t.append(float(obs.t))
+
+    def _add_poses(self, obs: Observation) -> None:
+        """The simulator's object poses, kept only while every step so far has had the same objects."""
+        poses = obs.sim.object_poses if obs.sim is not None else {}
+        if not self._t:
+            self._poses = {k: [] for k in poses}
+        elif set(poses) != set(self._poses):
+            if self._poses:
+                log.warning("step %d: object set changed; this episode records no object poses", len(self._t))
+            self._poses = {}
+            return
+        for name, arr in self._poses.items():
+            arr.append(np.asarray(poses[name], dtype=np.float64).reshape(7))
 
     def mark_subtask_end(self, name: str) -> None:
         """Mark the last added step as the end (inclusive) of subtask ``name``."""
@@ -354,6 +373,10 @@ class EpisodeWriter:
         ts = np.asarray(self._t, dtype=np.float64)
         f.create_dataset("timestamps", data=ts)
         f.create_dataset("step_source", data=np.asarray(self._source, dtype=np.uint8))
+        if self._poses and len(self._t):
+            group = f.create_group("sim/object_poses")
+            for name, arr in self._poses.items():
+                group.create_dataset(name, data=np.asarray(arr).reshape(-1, 7))
         for stream in self._streams.values():
             stream.finish()
         if self.compress == "jpeg":
@@ -525,6 +548,9 @@ class EpisodeReader:
             else np.zeros(len(self.timestamps), dtype=np.uint8)
         )
         """Per step, the index into ``STEP_SOURCES`` of who chose the action."""
+        poses = f.get("sim/object_poses")
+        self.object_poses: dict[str, FloatArray] = {k: poses[k][()] for k in poses} if poses is not None else {}
+        """Simulation only (else empty): object name -> (T, 7) position then w-first quaternion."""
         self.cameras: tuple[str, ...] = tuple(json.loads(a["cameras"]))
         self.compressed = bool(a["compress"])
         self._compress_len: NDArray[np.int64] | None = f["compress_len"][()] if self.compressed else None
@@ -550,6 +576,7 @@ class EpisodeReader:
             or self.qpos.shape != (n, 14)
             or self.action.shape != (n, 14)
             or self.step_source.shape != (n,)
+            or any(v.shape != (n, 7) for v in self.object_poses.values())
         ):
             raise EpisodeFormatError(f"{self.path} has inconsistent array lengths (n_steps={int(a['n_steps'])})")
 

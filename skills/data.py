@@ -46,6 +46,9 @@ class Segment:
     """(T, 16) joint targets then base (v, omega), the ``Action.vector()`` layout."""
     images: NDArray[np.uint8]
     """(T, n_cams, H, W, 3) frames resized to the policy's image size."""
+    aux: NDArray[np.float32] | None = None
+    """(T, 3 K) training-only targets: the positions of the K requested objects (simulated
+    episodes' recorded poses), or None when none were asked for."""
 
     def __len__(self) -> int:
         return self.end - self.start
@@ -120,10 +123,12 @@ def load_segments(
     subtask: str | None = None,
     quat: bool = True,
     crops: dict[str, Crop] | None = None,
+    aux_objects: Sequence[str] = (),
 ) -> list[Segment]:
     """Read episodes into segments: the ``subtask`` segment of each (skipping episodes without
     it), or, with ``subtask=None``, each whole episode. Frames are cut to ``crops[camera]``
-    (when given) and resized to ``image_size``."""
+    (when given) and resized to ``image_size``. ``aux_objects`` adds each named object's
+    recorded position as training targets (an episode without them is an error)."""
     crops = crops or {}
     segments: list[Segment] = []
     for p in paths:
@@ -144,6 +149,7 @@ def load_segments(
                 raise KeyError(f"episode {p} has no camera(s) {missing}; it has {list(r.cameras)}")
             state = proprio(r.qpos, r.ee_quat, quat)
             action = np.concatenate([r.action, r.base_action], axis=1)
+            aux = object_positions(r, aux_objects) if aux_objects else None
             for name, s, e in spans:
                 frames = np.zeros((e - s, len(cameras), *image_size, 3), dtype=np.uint8)
                 for i in range(s, e):
@@ -158,12 +164,25 @@ def load_segments(
                         state=state[s:e].astype(np.float32),
                         action=action[s:e].astype(np.float32),
                         images=frames,
+                        aux=aux[s:e] if aux is not None else None,
                     )
                 )
     if not segments:
         what = f"a {subtask!r} segment" if subtask else "any steps"
         raise ValueError(f"none of the {len(paths)} episodes has {what}")
     return segments
+
+
+def object_positions(reader: EpisodeReader, names: Sequence[str]) -> NDArray[np.float32]:
+    """(T, 3 K) positions of the named objects from a simulated episode's recorded poses."""
+    missing = [n for n in names if n not in reader.object_poses]
+    if missing:
+        have = sorted(reader.object_poses)
+        raise ValueError(
+            f"episode {reader.path} has no recorded pose for {missing} (it has {have or 'none'}): auxiliary "
+            "object targets need simulated episodes recorded with object poses (robomatch collect records them)"
+        )
+    return np.concatenate([reader.object_poses[n][:, :3] for n in names], axis=1).astype(np.float32)
 
 
 def fingerprint(paths: Sequence[Path], subtask: str | None, extra: dict[str, Any] | None = None) -> str:
@@ -196,6 +215,12 @@ class WindowDataset:
         self.state = np.concatenate([s.state for s in segments])
         self.action = np.concatenate([s.action for s in segments])
         self.images = np.concatenate([s.images for s in segments])
+        with_aux = [s.aux is not None for s in segments]
+        if any(with_aux) and not all(with_aux):
+            raise ValueError("either every segment has auxiliary targets or none does")
+        self.aux: NDArray[np.float32] | None = (
+            np.concatenate([s.aux for s in segments if s.aux is not None]) if all(with_aux) else None
+        )
         lengths = np.array([len(s) for s in segments])
         starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
         self._seg_start = np.repeat(starts, lengths)
@@ -212,13 +237,20 @@ class WindowDataset:
         """A ``MinMaxNormalizer`` (state, action) applied to every batch."""
         self.normalizer = normalizer
 
+    @property
+    def has_aux(self) -> bool:
+        return self.aux is not None
+
     def fit_stats(self) -> dict[str, FloatArray]:
-        """The arrays min-max statistics are fitted on."""
-        return {"state": self.state.astype(np.float64), "action": self.action.astype(np.float64)}
+        """The arrays min-max statistics are fitted on (``aux`` too when the segments have it)."""
+        stats = {"state": self.state.astype(np.float64), "action": self.action.astype(np.float64)}
+        if self.aux is not None:
+            stats["aux"] = self.aux.astype(np.float64)
+        return stats
 
     def batch(self, indices: NDArray[np.int64]) -> dict[str, NDArray[Any]]:
         """Windows at flat step ``indices``: state (B, n_obs, S), images (B, n_obs, n_cams, H, W, 3),
-        action (B, horizon, 16)."""
+        action (B, horizon, 16) and, with auxiliary targets, aux (B, 3 K) at the newest step."""
         idx = self._index[indices][:, None]
         lo = self._seg_start[indices][:, None]
         hi = self._seg_last[indices][:, None]
@@ -229,7 +261,13 @@ class WindowDataset:
         if self.normalizer is not None:
             state = self.normalizer.normalize("state", state).astype(np.float32)
             action = self.normalizer.normalize("action", action).astype(np.float32)
-        return {"state": state, "images": self.images[obs_idx], "action": action}
+        out = {"state": state, "images": self.images[obs_idx], "action": action}
+        if self.aux is not None:
+            aux = self.aux[idx[:, 0]]
+            if self.normalizer is not None and "aux" in self.normalizer.stats:
+                aux = self.normalizer.normalize("aux", aux).astype(np.float32)
+            out["aux"] = aux
+        return out
 
     def __getitem__(self, i: int) -> dict[str, NDArray[Any]]:
         b = self.batch(np.array([i]))

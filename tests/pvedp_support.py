@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from hardware.episodes import EpisodeWriter
-from hardware.interface import Action, Observation
+from hardware.interface import Action, Observation, SimState
 
 SUBTASKS = ("reach", "lift")
 
@@ -27,8 +27,17 @@ def frame(progress: float, done: bool, size: tuple[int, int] = (48, 64)) -> np.n
     return img
 
 
-def write_demo(directory: Path, steps: int = 40, seed: int = 0, cameras: tuple[str, ...] = ("cam_high",)) -> Path:
-    """One episode: qpos follows a smooth seeded curve, the action is the next qpos, two subtasks."""
+def write_demo(
+    directory: Path,
+    steps: int = 40,
+    seed: int = 0,
+    cameras: tuple[str, ...] = ("cam_high",),
+    with_poses: bool = False,
+) -> Path:
+    """One episode: qpos follows a smooth seeded curve, the action is the next qpos, two subtasks.
+
+    ``with_poses`` records a simulator state whose object ``square`` sits at x = the bright
+    square's column progress (0..1), y = z = 0: what the frames show, as a privileged pose."""
     rng = np.random.default_rng(seed)
     phase = rng.uniform(0, 1)
     w = EpisodeWriter(directory, task="synthetic", instruction="reach then lift", fps=50.0, durable=False)
@@ -59,6 +68,9 @@ def write_demo(directory: Path, steps: int = 40, seed: int = 0, cameras: tuple[s
             base_vel=np.zeros(2),
             base_pose=np.zeros(3),
             images={cam: frame((t % split) / split, done) for cam in cameras},
+            sim=SimState(object_poses={"square": np.array([(t % split) / split, 0, 0, 1, 0, 0, 0])})
+            if with_poses
+            else None,
         )
         w.add(obs, Action(qpos=q_next))
         if t == split - 1:

@@ -86,6 +86,19 @@ def _plot(out: Path, rows: list[dict[str, Any]]) -> None:
     plt.close(fig)
 
 
+def _carried_settings(cfg: Any) -> list[str]:
+    """The ``robomatch train`` flags that rebuild the skill's own settings beyond its preset
+    (hidden state, auxiliary objects, image shift), so a round fine-tunes the same model."""
+    flags: list[str] = []
+    if getattr(cfg, "hidden_state", ()):
+        flags += ["--hide-state", ",".join(str(i) for i in cfg.hidden_state)]
+    if getattr(cfg, "aux_objects", ()):
+        flags += ["--aux-objects", ",".join(cfg.aux_objects), "--aux-weight", str(cfg.train.aux_weight)]
+    if getattr(getattr(cfg, "train", None), "shift_px", 0):
+        flags += ["--shift", str(cfg.train.shift_px)]
+    return flags
+
+
 def run(args: argparse.Namespace) -> int:
     import torch
     from tqdm import tqdm
@@ -156,6 +169,7 @@ def run(args: argparse.Namespace) -> int:
         train_args = ["train", "--subtask", str(skill.spec.subtask), "--out", str(next_skill)]
         train_args += ["--init", str(current), "--steps", str(args.steps), "--name", skill.name]
         train_args += ["--config", str(policy_cfg.name), "--cameras", ",".join(policy_cfg.cameras)]
+        train_args += _carried_settings(policy_cfg)
         for d in data:
             train_args += ["--data", d]
         if args.no_progress:

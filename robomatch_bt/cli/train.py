@@ -73,6 +73,16 @@ def register(subparsers: Any) -> None:
         help="proprioception entries the policy never sees: 'grippers' (their measured openings, which BC "
         "otherwise copies as its phase signal) or indices",
     )
+    p.add_argument(
+        "--aux-objects",
+        default=None,
+        metavar="NAME[,NAME]",
+        help="training-time auxiliary loss: regress these objects' positions (recorded in simulated episodes) "
+        "from the camera features, so the encoder learns where they are (e.g. cube)",
+    )
+    p.add_argument(
+        "--aux-weight", type=float, default=None, help="weight of the auxiliary loss beside the denoising loss (1)"
+    )
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     p.add_argument(
         "--init", default=None, metavar="SKILL_DIR", help="start from this trained skill's weights and normalisation"
@@ -117,6 +127,10 @@ def _config(args: argparse.Namespace) -> Any:
         overrides["shift_px"] = args.shift
     if args.hide_state:
         overrides["hidden_state"] = _state_indices(args.hide_state)
+    if args.aux_objects:
+        overrides["aux_objects"] = tuple(n.strip() for n in args.aux_objects.split(",") if n.strip())
+    if args.aux_weight is not None:
+        overrides["aux_weight"] = args.aux_weight
     return family.function("configure")(name, overrides)
 
 
@@ -167,8 +181,15 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     name = args.name or subtask or f"{task}_e2e"
     try:
+        aux_objects = tuple(getattr(cfg, "aux_objects", ()))
         segments = load_segments(
-            paths, cfg.cameras, cfg.image_size, subtask=subtask, quat=cfg.quat, crops=dict(cfg.crops)
+            paths,
+            cfg.cameras,
+            cfg.image_size,
+            subtask=subtask,
+            quat=cfg.quat,
+            crops=dict(cfg.crops),
+            aux_objects=aux_objects,
         )
     except (KeyError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -196,7 +217,10 @@ def run(args: argparse.Namespace) -> int:
         pass
     if not args.checker_only:
         train = family.function("train")
-        fp = fingerprint(paths, subtask, {"cameras": list(cfg.cameras), "quat": cfg.quat})
+        selection: dict[str, Any] = {"cameras": list(cfg.cameras), "quat": cfg.quat}
+        if aux_objects:
+            selection["aux_objects"] = list(aux_objects)
+        fp = fingerprint(paths, subtask, selection)
         ds = WindowDataset(segments, cfg.n_obs_steps, cfg.horizon)
         try:
             result = train(

@@ -100,6 +100,9 @@ class TrainConfig(BaseModel):
     """Random-shift augmentation (DrQ's): every training image is edge-padded by this many pixels
     and cropped back to its size at a random offset, so the policy does not learn the exact pixel
     position of an object. 0 is off."""
+    aux_weight: float = Field(default=1.0, ge=0.0)
+    """Weight of the auxiliary object-position loss (``PVEDPConfig.aux_objects``) beside the
+    denoising loss; both are MSEs of [-1, 1]-normalised quantities."""
     precision: Literal["fp32", "bf16"] = "fp32"
     """``bf16``: the loss under ``torch.autocast`` (bf16 matrix units: AMX on this CPU) with
     channels-last convolutions; weights, optimiser and EMA stay fp32. ``benchmarks/train_throughput.py``
@@ -132,6 +135,12 @@ class PVEDPConfig(BaseModel):
     gripper closing copies that as its phase signal: one spurious start of a close becomes a whole
     grasp in the air (measured on grasp_cube: with the right gripper's reading held at "open" the
     same policy descends to the cube instead)."""
+    aux_objects: tuple[str, ...] = ()
+    """Training-time auxiliary targets: each named object's position (m), recorded in simulated
+    episodes (``/sim/object_poses``), regressed linearly from the camera features of the newest
+    observation step. The denoising loss alone lets a small encoder ignore where the object is
+    (measured on grasp_cube: the policy drifted 6-20 cm off the cube on the way down); this loss
+    makes the features carry it. Only training needs the poses: at run time the head is unused."""
     encoder: EncoderConfig = Field(default_factory=EncoderConfig)
     unet: UNetConfig = Field(default_factory=UNetConfig)
     diffusion: DiffusionConfig = Field(default_factory=DiffusionConfig)
@@ -182,6 +191,11 @@ class PVEDPConfig(BaseModel):
     def obs_feature_dim(self) -> int:
         """Conditioning per observation step: state plus every camera's feature vector."""
         return self.state_dim + len(self.cameras) * self.encoder.feature_dim
+
+    @property
+    def aux_dim(self) -> int:
+        """Auxiliary targets: x, y, z of each of ``aux_objects``."""
+        return 3 * len(self.aux_objects)
 
     @property
     def global_cond_dim(self) -> int:

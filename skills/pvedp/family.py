@@ -6,13 +6,14 @@ from typing import Any
 
 from skills.pvedp.config import PVEDPConfig, preset
 
-_TRAIN_KEYS = ("batch_size", "precision", "shift_px")
-_MODEL_KEYS = ("cameras", "fe_ema", "quat", "hidden_state")
+_TRAIN_KEYS = ("batch_size", "precision", "shift_px", "aux_weight")
+_MODEL_KEYS = ("cameras", "fe_ema", "quat", "hidden_state", "aux_objects")
 
 
 def configure(name: str, overrides: dict[str, Any] | None = None) -> PVEDPConfig:
     """Preset ``name`` with ``overrides`` applied: ``cameras`` (crops of dropped cameras go too),
-    ``fe_ema``, ``quat``, ``hidden_state``, and the training settings ``batch_size``, ``precision``, ``shift_px``."""
+    ``fe_ema``, ``quat``, ``hidden_state``, ``aux_objects``, and the training settings ``batch_size``,
+    ``precision``, ``shift_px``, ``aux_weight``."""
     cfg = preset(name)
     overrides = dict(overrides or {})
     unknown = sorted(set(overrides) - set(_TRAIN_KEYS) - set(_MODEL_KEYS))
@@ -21,6 +22,8 @@ def configure(name: str, overrides: dict[str, Any] | None = None) -> PVEDPConfig
     update: dict[str, Any] = {k: overrides[k] for k in _MODEL_KEYS if k in overrides}
     if "hidden_state" in update:
         update["hidden_state"] = tuple(int(i) for i in update["hidden_state"])
+    if "aux_objects" in update:
+        update["aux_objects"] = tuple(str(n) for n in update["aux_objects"])
     if "cameras" in update:
         update["cameras"] = tuple(update["cameras"])
         update["crops"] = {c: v for c, v in cfg.crops.items() if c in update["cameras"]}

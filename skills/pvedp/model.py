@@ -35,6 +35,8 @@ class PVEDPModel(nn.Module):
         self.encoders = nn.ModuleList(ImageEncoder(cfg.encoder, cfg.image_size, cfg.fe_ema) for _ in range(n_enc))
         self.unet = ConditionalUNet1D(cfg.action_dim, cfg.global_cond_dim, cfg.unet)
         self.schedule = DiffusionSchedule(cfg.diffusion)
+        # Training only: the objects' positions from the newest frame's features (cfg.aux_objects).
+        self.aux_head = nn.Linear(len(cfg.cameras) * cfg.encoder.feature_dim, cfg.aux_dim) if cfg.aux_dim else None
         seen = torch.ones(cfg.state_dim)
         seen[list(cfg.hidden_state)] = 0.0
         # Not persistent: derived from the config, so weights saved before it existed still load.
@@ -58,11 +60,21 @@ class PVEDPModel(nn.Module):
         the exported engines all pass through."""
         return torch.cat([state * self.state_seen, frame_features], dim=-1).flatten(1)
 
+    def frame_features(self, images: Tensor) -> Tensor:
+        """images (B, n_obs, n_cams, 3, H, W) float [0, 255] -> (B, n_obs, n_cams * F)."""
+        b, n = images.shape[:2]
+        return self.encode_frames(images.flatten(0, 1)).view(b, n, -1)
+
     def condition(self, state: Tensor, images: Tensor) -> Tensor:
         """state (B, n_obs, S) normalised; images (B, n_obs, n_cams, 3, H, W) float [0, 255]."""
-        b, n = images.shape[:2]
-        feats = self.encode_frames(images.flatten(0, 1)).view(b, n, -1)
-        return self.global_cond(state, feats)
+        return self.global_cond(state, self.frame_features(images))
+
+    def aux_predict(self, frame_features: Tensor) -> Tensor:
+        """frame_features (B, n_obs, n_cams * F) -> (B, aux_dim) normalised object positions at the newest step."""
+        if self.aux_head is None:
+            raise ValueError("this model has no auxiliary head (its config names no aux_objects)")
+        out: Tensor = self.aux_head(frame_features[:, -1])
+        return out
 
     def forward(self, noisy_actions: Tensor, timestep: Tensor, global_cond: Tensor) -> Tensor:
         """Predicted noise for a noisy normalised chunk (B, horizon, action_dim)."""

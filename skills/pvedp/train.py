@@ -88,18 +88,30 @@ class WeightEMA:
 
 
 class DenoisingLoss(nn.Module):
-    """The whole training forward (encode, noise, denoise, MSE) in one call, so DDP can wrap it."""
+    """The whole training forward (encode, noise, denoise, MSE) in one call, so DDP can wrap it.
+
+    Returns (denoising MSE, auxiliary object-position MSE); the second is 0 without ``aux``."""
 
     def __init__(self, model: PVEDPModel) -> None:
         super().__init__()
         self.model = model
 
     def forward(
-        self, state: torch.Tensor, images: torch.Tensor, action: torch.Tensor, noise: torch.Tensor, t: torch.Tensor
-    ) -> torch.Tensor:
-        cond = self.model.condition(state, images)
+        self,
+        state: torch.Tensor,
+        images: torch.Tensor,
+        action: torch.Tensor,
+        noise: torch.Tensor,
+        t: torch.Tensor,
+        aux: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        feats = self.model.frame_features(images)
+        cond = self.model.global_cond(state, feats)
         noisy = self.model.schedule.add_noise(action, noise, t)
-        return torch.nn.functional.mse_loss(self.model(noisy, t, cond), noise)
+        denoise = torch.nn.functional.mse_loss(self.model(noisy, t, cond), noise)
+        if aux is None:
+            return denoise, torch.zeros((), device=denoise.device)
+        return denoise, torch.nn.functional.mse_loss(self.model.aux_predict(feats), aux)
 
 
 def _dist_info() -> tuple[int, int, int]:
@@ -113,6 +125,13 @@ def pick_device(device: str | None, local_rank: int = 0) -> torch.device:
     if torch.cuda.is_available():
         return torch.device("cuda", local_rank)
     return torch.device("cpu")
+
+
+def aux_tensor(batch: dict[str, np.ndarray], device: torch.device) -> torch.Tensor | None:
+    """The batch's normalised auxiliary targets (B, aux_dim), or None when it has none."""
+    if "aux" not in batch:
+        return None
+    return torch.from_numpy(np.ascontiguousarray(batch["aux"], dtype=np.float32)).to(device)
 
 
 def to_tensors(batch: dict[str, np.ndarray], device: torch.device) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -151,6 +170,7 @@ def _save_train_state(
     losses: list[tuple[int, float]],
     fingerprint: str,
     config: PVEDPConfig,
+    aux_losses: list[tuple[int, float]] | None = None,
 ) -> None:
     tensors = {f"model.{k}": v for k, v in state_tensors(model).items()}
     tensors["noise_rng"] = noise_gen.get_state().contiguous()
@@ -173,6 +193,7 @@ def _save_train_state(
         "ema_updates": ema.updates,
         "rng": rng.bit_generator.state,
         "losses": losses,
+        "aux_losses": aux_losses or [],
         "data_fingerprint": fingerprint,
         "config": config.model_dump(mode="json"),
     }
@@ -189,7 +210,8 @@ def _load_train_state(
     noise_gen: torch.Generator,
     fingerprint: str,
     config: PVEDPConfig,
-) -> tuple[int, list[tuple[int, float]]]:
+) -> tuple[int, list[tuple[int, float]], list[tuple[int, float]]]:
+    """The step, the loss curve and the auxiliary loss curve of the run in ``out``, restored into the given objects."""
     meta_path = out / "train_state.json"
     if not meta_path.is_file():
         raise FileNotFoundError(f"--resume: {meta_path} does not exist (no earlier run in {out})")
@@ -220,15 +242,20 @@ def _load_train_state(
         p = params[i]
         optim.state[p] = {key: (val.reshape(()) if key == "step" else val.to(device)) for key, val in st.items()}
     losses = [(int(s), float(v)) for s, v in meta["losses"]]
-    return int(meta["step"]), losses
+    aux = [(int(s), float(v)) for s, v in meta.get("aux_losses", [])]
+    return int(meta["step"]), losses, aux
 
 
-def write_loss_curve(out: Path, losses: list[tuple[int, float]]) -> None:
-    """loss.csv (step, loss) and loss.png (log-scale plot, matplotlib Agg)."""
+def write_loss_curve(
+    out: Path, losses: list[tuple[int, float]], aux_losses: list[tuple[int, float]] | None = None
+) -> None:
+    """loss.csv (step, loss[, aux]) and loss.png (log-scale plot, matplotlib Agg); ``aux`` is the
+    auxiliary object-position MSE, logged at the same steps when the config has one."""
+    aux_at = dict(aux_losses or [])
     with (out / "loss.csv").open("w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["step", "loss"])
-        w.writerows(losses)
+        w.writerow(["step", "loss", "aux"] if aux_at else ["step", "loss"])
+        w.writerows([(s, v, aux_at.get(s, "")) for s, v in losses] if aux_at else losses)
     if not losses:
         return
     import matplotlib
@@ -237,10 +264,13 @@ def write_loss_curve(out: Path, losses: list[tuple[int, float]]) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6, 3.5))
-    ax.plot([s for s, _ in losses], [v for _, v in losses])
+    ax.plot([s for s, _ in losses], [v for _, v in losses], label="denoising MSE")
+    if aux_at:
+        ax.plot(list(aux_at), list(aux_at.values()), label="object-position MSE (auxiliary)")
+        ax.legend()
     ax.set_yscale("log")
     ax.set_xlabel("step")
-    ax.set_ylabel("denoising MSE")
+    ax.set_ylabel("MSE (normalised)")
     ax.grid(True, alpha=0.3)
     fig.tight_layout()
     fig.savefig(out / "loss.png", dpi=100)
@@ -300,8 +330,9 @@ def train(
     noise_gen.manual_seed(seed + 1000 * rank)
     start = 0
     losses: list[tuple[int, float]] = []
+    aux_losses: list[tuple[int, float]] = []
     if resume:
-        start, losses = _load_train_state(out, model, ema, optim, rng, noise_gen, fingerprint, config)
+        start, losses, aux_losses = _load_train_state(out, model, ema, optim, rng, noise_gen, fingerprint, config)
         with warnings.catch_warnings():  # fast-forwarding the schedule before any optimiser step is intended
             warnings.simplefilter("ignore", UserWarning)
             for _ in range(start):
@@ -314,15 +345,26 @@ def train(
     bf16 = tc.precision == "bf16"
     if bf16:
         model.to(memory_format=torch.channels_last)
+    if config.aux_dim and not getattr(dataset, "has_aux", False):
+        raise ValueError(
+            f"the config asks for auxiliary targets {list(config.aux_objects)} but the dataset has none: "
+            "load the segments with aux_objects (simulated episodes recorded with object poses)"
+        )
+    running_aux: list[float] = []
 
     def loss_of(batch: dict[str, np.ndarray]) -> torch.Tensor:
         state, images, action = to_tensors(batch, dev)
+        aux = aux_tensor(batch, dev) if config.aux_dim else None
         images = random_shift(images, tc.shift_px, noise_gen)
         noise = torch.randn(action.shape, generator=noise_gen, device=dev)
         t = torch.randint(0, model.schedule.num_train_timesteps, (action.shape[0],), generator=noise_gen, device=dev)
         with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=bf16):
-            loss: torch.Tensor = net(state, images, action, noise, t)
-        return loss.float()
+            denoise, aux_loss = net(state, images, action, noise, t, aux)
+        running.append(float(denoise.detach()))
+        if aux is None:
+            return denoise.float()
+        running_aux.append(float(aux_loss.detach()))
+        return denoise.float() + tc.aux_weight * aux_loss.float()
 
     from tqdm import tqdm
 
@@ -338,8 +380,8 @@ def train(
         save_checkpoint(
             out, ema.model, config, normalizer, fingerprint, extra={"step": step, "seed": seed, **(extra or {})}
         )
-        _save_train_state(out, step, model, ema, optim, rng, noise_gen, losses, fingerprint, config)
-        write_loss_curve(out, losses)
+        _save_train_state(out, step, model, ema, optim, rng, noise_gen, losses, fingerprint, config, aux_losses)
+        write_loss_curve(out, losses, aux_losses)
 
     for step in range(start, total):
         idx = rng.integers(0, len(dataset), size=tc.batch_size)
@@ -350,14 +392,19 @@ def train(
         optim.step()
         sched.step()
         ema.update(model)
-        running.append(float(loss.detach()))
         if (step + 1) % tc.log_every == 0 or step + 1 == total:
             mean = float(np.mean(running))
             running.clear()
             losses.append((step + 1, mean))
             if math.isnan(first_loss):
                 first_loss = mean
-            bar.set_postfix(loss=f"{mean:.4f}", lr=f"{sched.get_last_lr()[0]:.2e}")
+            post = {"loss": f"{mean:.4f}", "lr": f"{sched.get_last_lr()[0]:.2e}"}
+            if running_aux:
+                aux_mean = float(np.mean(running_aux))
+                running_aux.clear()
+                aux_losses.append((step + 1, aux_mean))
+                post["aux"] = f"{aux_mean:.4f}"
+            bar.set_postfix(post)
         bar.update(1)
         if (step + 1) % tc.checkpoint_every == 0 and step + 1 < total:
             save(step + 1)
