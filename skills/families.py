@@ -90,3 +90,13 @@ register_family(
         load="skills.pvedp.skill:load_skill",
     )
 )
+register_family(
+    PolicyFamily(
+        name="act",
+        description="ACT: action chunking with transformers (CVAE, ResNet tokens, temporal ensembling)",
+        presets=("cpu-small", "cpu-crop", "paper", "tiny"),
+        configure="skills.act.family:configure",
+        train="skills.act.train:train",
+        load="skills.act.skill:load_skill",
+    )
+)
