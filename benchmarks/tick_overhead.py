@@ -119,7 +119,7 @@ def make_tree() -> py_trees.behaviour.Behaviour:
 
 def bare_per_tick(ticks: int, generator: bool = False) -> float:
     root = make_tree()
-    ctx = TickContext(log=None)
+    ctx = TickContext()
     ctx.paths = assign_paths(root)
     for node in root.iterate():
         bind = getattr(node, "bind", None)

@@ -52,6 +52,9 @@ class RobotSpec:
     dt: float = DT
     max_base_linear: float = 0.5
     max_base_angular: float = 1.0
+    lockstep: bool = False
+    """True for a robot whose time advances only when it is commanded (a simulator: one ``act`` is
+    one ``dt``). An executive runs such a robot in lockstep, and any other at wall-clock rate."""
 
     @property
     def n_joints(self) -> int:

@@ -1,23 +1,23 @@
 """The tick context: what the executive shares with the tree's nodes on every tick.
 
 The executive owns one ``TickContext`` per run and binds it to every node that wants it (any
-behaviour with a ``bind(ctx)`` method). Nodes read the current observation from it, post their
-actions to it and report transitions through it; nothing goes through a global.
+behaviour with a ``bind(ctx)`` method). Nodes read the current observation and the run's clock
+from it and post their actions to it; that is all they write. How a node's status changes read
+in the transition log, a leaf says itself when asked (``describe_transition``, returning
+``TransitionDetails``); the executive's ticker notices every change and asks.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
 import py_trees
 from pydantic import BaseModel
 
 from hardware.interface import DT, Action, Observation
 from planners.spec import CHILD_STEP
-from robomatch_bt.transitions import ActionRecord, CheckRecord, StateRecord, TransitionEvent, TransitionLog
 from skills.base import Check
 
 
@@ -50,50 +50,34 @@ class Command:
     node_path: str
 
 
-def state_record(obs: Observation) -> StateRecord:
-    return StateRecord(
-        t=float(obs.t),
-        qpos=[float(v) for v in obs.qpos],
-        ee_quat=[[float(v) for v in row] for row in np.asarray(obs.ee_quat).reshape(-1, 4)],
-        base_pose=[float(v) for v in obs.base_pose],
-    )
+@dataclass(frozen=True)
+class TransitionDetails:
+    """What a leaf adds to the log entry of one of its status changes."""
 
-
-def action_record(action: Action) -> ActionRecord:
-    return ActionRecord(qpos=[float(v) for v in action.qpos], base_vel=[float(v) for v in action.base_vel])
+    skill: str | None = None
+    args: dict[str, Any] = field(default_factory=dict)
+    reason: str = ""
+    duration_s: float | None = None
+    """How long it ran (None: the ticker measures it from the node's RUNNING event)."""
+    check: Check | None = None
+    with_state: bool = False
+    """Log s_t (the observation) and a_t (``action``): a subtask boundary."""
+    action: Action | None = None
+    subtask: SubtaskRecord | None = None
+    """For a skill that ended or was interrupted: its record in the run result."""
 
 
 class TickContext:
-    """Per-run shared state: observation, clock, posted commands, subtask records, the log."""
+    """Per-run shared state: observation, clock, posted commands, node paths."""
 
-    def __init__(
-        self,
-        dt: float = DT,
-        lockstep: bool = True,
-        log: TransitionLog | None = None,
-        run_id: str = "",
-    ) -> None:
+    def __init__(self, dt: float = DT, lockstep: bool = True) -> None:
         self.dt = dt
         self.lockstep = lockstep
-        self.log = log
-        self.run_id = run_id
         self.obs: Observation | None = None
         self.tick = 0
         self.commands: list[Command] = []
-        self.subtasks: list[SubtaskRecord] = []
         self.paths: dict[int, str] = {}
-        self.last_failure: dict[str, Any] | None = None
-        """Path, skill and reason of the most recent skill/condition FAILURE (for replanning)."""
-        self.root: py_trees.behaviour.Behaviour | None = None
-        """The tree being ticked (it changes on a replan)."""
-        self.stop_reason: str | None = None
-        """Why the executive is stopping the whole tree (what preempted skills record)."""
-        self.roster_changed = True
-        """Set when a skill starts or stops, so the executive re-checks which skills share joints."""
-        self.stale_reason: str | None = None
-        """Set by a skill node whose policy output went stale; the executive's watchdog then trips."""
         self._wall0 = time.monotonic()
-        self._seq = 0
 
     # -- clock ------------------------------------------------------------------------------
     @property
@@ -112,48 +96,8 @@ class TickContext:
         return self.paths.get(id(node), node.name)
 
     def post(self, arms: str, action: Action, node_path: str) -> None:
-        """Offer ``action`` for the joints ``arms`` declares; the executive ignores the rest of it."""
+        """Offer ``action`` for the joints ``arms`` declares; the arbiter ignores the rest of it."""
         self.commands.append(Command(arms, action, node_path))
-
-    def transition(
-        self,
-        node: py_trees.behaviour.Behaviour,
-        from_status: py_trees.common.Status,
-        to_status: py_trees.common.Status,
-        *,
-        skill: str | None = None,
-        args: dict[str, Any] | None = None,
-        reason: str = "",
-        duration_s: float | None = None,
-        check: Check | None = None,
-        with_state: bool = False,
-        action: Action | None = None,
-    ) -> None:
-        """Report one status change; a no-op when the run has no log."""
-        if self.log is None:
-            return
-        obs = self.obs
-        self._seq += 1
-        event = TransitionEvent(
-            run_id=self.run_id,
-            seq=self._seq,
-            tick=self.tick,
-            sim_time=self.sim_time,
-            wall_time=self.wall_time(),
-            node_path=self.path_of(node),
-            node_name=node.name,
-            node_type=type(node).__name__,
-            skill=skill,
-            args=args or {},
-            from_status=from_status.name,
-            to_status=to_status.name,
-            reason=reason,
-            duration_s=duration_s,
-            check=CheckRecord(done=check.done, score=check.score, reason=check.reason) if check else None,
-            state=state_record(obs) if with_state and obs is not None else None,
-            action=action_record(action) if with_state and action is not None else None,
-        )
-        self.log.emit(event)
 
 
 def assign_paths(root: py_trees.behaviour.Behaviour) -> dict[int, str]:

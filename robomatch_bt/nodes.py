@@ -1,8 +1,9 @@
 """The leaves of a RoboMatch tree: ``SkillNode`` (a skill runs until its checker says done) and
 ``ConditionNode`` (one checker verdict, no action).
 
-Both read the observation from the executive's ``TickContext`` (bound with ``bind``), post
-their actions to it and report every status change to its transition log.
+Both read the observation from the executive's ``TickContext`` (bound with ``bind``) and a
+skill posts its actions to it. Neither reports anything itself: the executive's ticker sees
+every status change and asks the node to describe it (``describe_transition``).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from py_trees.common import Status
 from pydantic import BaseModel, ConfigDict
 
 from hardware.interface import DT, Action, ActionError
-from robomatch_bt.context import SubtaskRecord, TickContext
+from robomatch_bt.context import SubtaskRecord, TickContext, TransitionDetails
 from skills.base import Check, Skill, SuccessChecker, reset_checker
 
 log = logging.getLogger(__name__)
@@ -71,10 +72,10 @@ class SkillNode(py_trees.behaviour.Behaviour):
     transition log. Preempted by a parent (``terminate(INVALID)``), it stops commanding: its
     arms hold their last target and the base stops (the executive's default for uncommanded
     joints). In or out of a parallel node, its action commands only what its ``arms`` declare
-    (narrowed to one arm by an ``arm`` argument); the executive ignores the rest of it.
+    (narrowed to one arm by an ``arm`` argument); the executive ignores the rest of it. It keeps
+    when its policy last gave an action and how long the last one took, for the supervisor's
+    watchdog.
     """
-
-    self_reporting = True
 
     def __init__(
         self,
@@ -102,8 +103,9 @@ class SkillNode(py_trees.behaviour.Behaviour):
         self._outcome_check: Check | None = None
         self._last_action: Action | None = None
         self._last_output = 0.0
-        self.watchdog_s: float | None = None
-        """Set by the executive: trip when the policy gives no action (or is this slow) for longer."""
+        self._last_act_s = 0.0
+        self._end: tuple[int, float] | None = None
+        """(tick, duration) when the current attempt ended, for its record."""
 
     def bind(self, ctx: TickContext) -> None:
         self.ctx = ctx
@@ -116,10 +118,19 @@ class SkillNode(py_trees.behaviour.Behaviour):
             )
         return self.ctx
 
+    @property
+    def last_output_at(self) -> float:
+        """Run time (``TickContext.now``) of the policy's last action (the attempt's start before one)."""
+        return self._last_output
+
+    @property
+    def last_act_s(self) -> float:
+        """Seconds the policy's last ``act`` call took."""
+        return self._last_act_s
+
     # -- lifecycle --------------------------------------------------------------------------
     def initialise(self) -> None:
         ctx = self._context()
-        ctx.roster_changed = True
         self._start = ctx.now()
         self._start_tick = ctx.tick
         self._last_output = self._start
@@ -127,6 +138,8 @@ class SkillNode(py_trees.behaviour.Behaviour):
         self._outcome_reason = ""
         self._outcome_check = None
         self._last_action = None
+        self._last_act_s = 0.0
+        self._end = None
         try:
             self.skill.policy.dt = ctx.dt
             self.skill.policy.reset(self.args)
@@ -136,11 +149,7 @@ class SkillNode(py_trees.behaviour.Behaviour):
             log.warning("%s", self._init_error)
 
     def update(self) -> Status:
-        ctx = self._context()
-        status = self._decide(ctx)
-        if status is Status.RUNNING and self.status is not Status.RUNNING:
-            ctx.transition(self, self.status, status, skill=self.skill.name, args=self.args_dict, reason="started")
-        return status
+        return self._decide(self._context())
 
     def _fail(self, reason: str, check: Check | None = None) -> Status:
         self._outcome_reason = reason
@@ -177,14 +186,9 @@ class SkillNode(py_trees.behaviour.Behaviour):
             return self._fail(f"non-finite or malformed action from {self.skill.name!r} blocked: {exc}", check)
         except Exception as exc:
             return self._fail(f"policy of {self.skill.name!r} raised {type(exc).__name__}: {exc}", check)
-        act_s = time.perf_counter() - t0
-        wd = self.watchdog_s
+        self._last_act_s = time.perf_counter() - t0
         if out is None:
-            if wd is not None and now - self._last_output > wd:
-                ctx.stale_reason = f"policy of {self.skill.name!r} gave no action for {now - self._last_output:.2f} s"
             return Status.RUNNING
-        if wd is not None and not ctx.lockstep and act_s > wd:
-            ctx.stale_reason = f"policy of {self.skill.name!r} took {act_s:.3f} s for one action (watchdog {wd} s)"
         try:
             action = _as_action(out)
         except ActionError as exc:
@@ -196,22 +200,25 @@ class SkillNode(py_trees.behaviour.Behaviour):
 
     def terminate(self, new_status: Status) -> None:
         ctx = self.ctx
-        if ctx is None:
-            return
-        old = self.status
-        if new_status is Status.INVALID and old is not Status.RUNNING:
+        if ctx is None or (new_status is Status.INVALID and self.status is not Status.RUNNING):
             return  # a finished node reset by its parent: nothing ran
-        ctx.roster_changed = True
-        if new_status is Status.INVALID:
-            reason, label = ctx.stop_reason or "preempted", "INTERRUPTED"
+        self._end = (ctx.tick, ctx.now() - self._start)
+
+    def describe_transition(self, to_status: Status, stop_reason: str | None = None) -> TransitionDetails:
+        """The log entry's details for a change to ``to_status`` (``stop_reason``: why the run stopped it)."""
+        if to_status is Status.RUNNING:
+            return TransitionDetails(skill=self.skill.name, args=self.args_dict, reason="started")
+        ctx = self._context()
+        end_tick, duration = self._end if self._end is not None else (ctx.tick, ctx.now() - self._start)
+        if to_status is Status.INVALID:
+            reason, label = stop_reason or "preempted", "INTERRUPTED"
         else:
-            reason, label = self._outcome_reason, new_status.name
-        duration = ctx.now() - self._start
+            reason, label = self._outcome_reason, to_status.name
         record = SubtaskRecord(
             skill=self.skill.name,
             status=label,
             start_tick=self._start_tick,
-            end_tick=ctx.tick,
+            end_tick=end_tick,
             duration_s=round(duration, 6),
             reason=reason,
             node_path=ctx.path_of(self),
@@ -220,30 +227,24 @@ class SkillNode(py_trees.behaviour.Behaviour):
             checker=type(self.skill.checker).__name__,
             source=str(self.skill.meta.get("directory", "")),
         )
-        ctx.subtasks.append(record)
-        if new_status is Status.FAILURE:
-            ctx.last_failure = {"node_path": record.node_path, "skill": self.skill.name, "reason": reason}
-        ctx.transition(
-            self,
-            old,
-            new_status,
+        return TransitionDetails(
             skill=self.skill.name,
             args=self.args_dict,
             reason=reason,
             duration_s=duration,
             check=self._outcome_check,
-            with_state=new_status is Status.SUCCESS,
+            with_state=to_status is Status.SUCCESS,
             action=self._last_action,
+            subtask=record,
         )
 
 
 class ConditionNode(py_trees.behaviour.Behaviour):
     """SUCCESS when its checker says done, else FAILURE: one verdict per tick, no action.
 
-    A transition is logged when the verdict changes (not on every re-check of a memoryless parent).
+    The ticker logs a transition when the verdict changes (not on every re-check of a memoryless
+    parent).
     """
-
-    self_reporting = True
 
     def __init__(
         self,
@@ -259,8 +260,7 @@ class ConditionNode(py_trees.behaviour.Behaviour):
         self.args_dict: dict[str, Any] = self.args.model_dump(mode="json")
         self.ctx: TickContext | None = None
         self._reset_error: str | None = None
-        self._verdict = Status.INVALID
-        """The last verdict reported: re-checks with the same verdict log nothing."""
+        self._check: Check | None = None
 
     def bind(self, ctx: TickContext) -> None:
         self.ctx = ctx
@@ -292,9 +292,9 @@ class ConditionNode(py_trees.behaviour.Behaviour):
             except Exception as exc:
                 status, reason = Status.FAILURE, f"checker {self.checker_name!r} raised {type(exc).__name__}: {exc}"
         self.feedback_message = reason
-        if status is not self._verdict:
-            previous, self._verdict = self._verdict, status
-            if status is Status.FAILURE:
-                ctx.last_failure = {"node_path": ctx.path_of(self), "skill": None, "reason": reason}
-            ctx.transition(self, previous, status, args=self.args_dict, reason=reason, check=check)
+        self._check = check
         return status
+
+    def describe_transition(self, to_status: Status, stop_reason: str | None = None) -> TransitionDetails:
+        """The log entry's details for a change to ``to_status``: the verdict and its check."""
+        return TransitionDetails(args=self.args_dict, reason=stop_reason or self.feedback_message, check=self._check)

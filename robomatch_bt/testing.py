@@ -36,8 +36,8 @@ from skills.library import SkillLibrary
 
 _ARM_LOWER = (-3.14158, -1.85005, -1.76278, -3.14158, -1.8675, -3.14158, 0.0)
 _ARM_UPPER = (3.14158, 1.25664, 1.6057, 3.14158, 2.23402, 3.14158, 1.0)
-FAKE_SPEC = RobotSpec(joint_lower=_ARM_LOWER * 2, joint_upper=_ARM_UPPER * 2)
-"""The ViperX-300 joint limits of FACTS.md, both arms, gripper normalised to [0, 1]."""
+FAKE_SPEC = RobotSpec(joint_lower=_ARM_LOWER * 2, joint_upper=_ARM_UPPER * 2, lockstep=True)
+"""The ViperX-300 joint limits of FACTS.md, both arms, gripper normalised to [0, 1]; stepped in lockstep."""
 
 
 class FakeRobot(RobotBase):
@@ -45,7 +45,7 @@ class FakeRobot(RobotBase):
 
     Each ``act`` moves every joint towards its target by at most ``joint_speed * dt`` and
     integrates the base as a unicycle; it then advances time by ``dt`` (lockstep, like
-    ``SimRobot``: it has ``step_count``). Faults: ``fail_observe_at`` (``observe`` raises on that
+    ``SimRobot``: its spec declares ``lockstep``). Faults: ``fail_observe_at`` (``observe`` raises on that
     step), ``freeze_clock_at`` (timestamps stop advancing from that step), ``observe_delay_s``.
     """
 

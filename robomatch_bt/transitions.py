@@ -13,7 +13,8 @@ import json
 import logging
 import os
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any, Literal
 
@@ -203,6 +204,40 @@ class TransitionLog:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+@contextmanager
+def run_log(
+    shared: TransitionLog | None,
+    log_dir: str | Path | None,
+    run_id: str,
+    listeners: list[Listener] | None = None,
+) -> Iterator[TransitionLog]:
+    """The log one run writes to, with ``listeners`` registered for that run only.
+
+    ``shared`` when given (flushed afterwards, left open for the next run); else a new one, in a
+    file ``<log_dir>/<run_id>.transitions.jsonl`` or in memory, closed afterwards."""
+    own = shared is None
+    if shared is not None:
+        tlog = shared
+    elif log_dir is not None:
+        tlog = TransitionLog(Path(log_dir) / f"{run_id}.transitions.jsonl")
+    else:
+        tlog = TransitionLog(None)
+    for listener in listeners or ():
+        tlog.add_listener(listener)
+    try:
+        yield tlog
+    finally:
+        for listener in listeners or ():
+            tlog.remove_listener(listener)
+        try:
+            if own:
+                tlog.close()
+            else:
+                tlog.flush()
+        except Exception:
+            log.exception("closing the transition log raised")
 
 
 def read_transitions(path: str | Path) -> list[TransitionEvent]:

@@ -6,48 +6,16 @@ from __future__ import annotations
 import abc
 import copy
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any
 
-import numpy as np
 from pydantic import BaseModel, ConfigDict
 
 from hardware.interface import DT, Action, Observation
-
-Arms = Literal["left", "right", "both", "base", "all"]
-"""What a skill moves, and so the only part of the robot the executive lets it command:
-``left`` / ``right`` one arm (its six joints and its gripper), ``both`` the two arms (not the
-base), ``base`` the base velocity only, ``all`` both arms and the base (a whole-robot skill, e.g.
-a whole-task policy on a mobile task, or a subtask that drives while it moves its arms). Joints
-a running skill does not declare hold their last target; the base stops unless a ``base`` or
-``all`` skill commands it."""
-
-ARMS_VALUES: tuple[str, ...] = ("left", "right", "both", "base", "all")
-"""The valid ``SkillSpec.arms`` values, in the order errors list them."""
-
-ARMS_WITH_BASE: frozenset[str] = frozenset({"base", "all"})
-"""``arms`` values that command the base velocity."""
-
-ARM_SLICES: dict[str, slice] = {
-    "left": slice(0, 7),
-    "right": slice(7, 14),
-    "both": slice(0, 14),
-    "base": slice(0, 0),
-    "all": slice(0, 14),
-}
-"""Which entries of ``Action.qpos`` a skill's ``arms`` covers (grippers included); ``base`` and
-``all`` also cover ``base_vel`` (``ARMS_WITH_BASE``)."""
-
-
-def restrict_to_arms(action: Action, arms: str, hold: Action) -> Action:
-    """What a skill declaring ``arms`` may command: its joints from ``action``, every other joint
-    from ``hold`` (the last command), the base stopped unless ``arms`` drives it. The rule the
-    executive applies in a tree, for code that runs one skill on a robot by itself
-    (``robomatch eval``, aggregation)."""
-    qpos = np.array(hold.qpos, dtype=np.float64)
-    sl = ARM_SLICES[arms]
-    qpos[sl] = action.qpos[sl]
-    base = np.array(action.base_vel, dtype=np.float64) if arms in ARMS_WITH_BASE else np.zeros(2)
-    return Action(qpos=qpos, base_vel=base)
+from skills.arms import ARM_SLICES as ARM_SLICES
+from skills.arms import ARMS_VALUES as ARMS_VALUES
+from skills.arms import ARMS_WITH_BASE as ARMS_WITH_BASE
+from skills.arms import Arms as Arms
+from skills.arms import restrict_to_arms as restrict_to_arms
 
 
 class NoArgs(BaseModel):

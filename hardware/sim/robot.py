@@ -214,6 +214,7 @@ class SimRobot(RobotBase):
             dt=DT,
             max_base_linear=rm.MAX_BASE_LINEAR,
             max_base_angular=rm.MAX_BASE_ANGULAR,
+            lockstep=True,
         )
 
     @property

@@ -1,0 +1,71 @@
+"""The arbiter: the commands the running skills posted in one tick become one robot command.
+
+Each skill, in or out of a parallel node, commands only what its ``arms`` declares; joints no
+running skill declares hold their last target, and the base stops unless a ``base`` or ``all``
+skill drives it. The rule itself is ``skills.arms.merge_by_arms``, the same one code running a
+single skill applies; the arbiter adds the memory (the last target) and a warning, once per pair,
+when two running skills declare the same joints (the later one in tick order wins).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+
+import numpy as np
+
+from hardware.interface import FloatArray
+from robomatch_bt.context import Command
+from skills.arms import commanded_indices, merge_by_arms
+
+log = logging.getLogger(__name__)
+
+
+class Arbiter:
+    """Merges posted commands by declared arms around the last target (see the module docstring)."""
+
+    def __init__(self, n_joints: int = 14) -> None:
+        self.n_joints = n_joints
+        self._cmd: FloatArray = np.empty(n_joints + 2)
+        self._target: FloatArray | None = None
+        self._roster: list[str] = []
+        self.warned: set[tuple[str, str]] = set()
+        """Pairs of node paths already warned about (each pair once per arbiter)."""
+
+    def reset(self, qpos: FloatArray) -> None:
+        """Start a run from the measured joint positions: uncommanded joints hold them."""
+        self._target = np.array(qpos, dtype=np.float64)
+        self._roster = []
+
+    def sent(self, qpos: FloatArray) -> None:
+        """The joint targets actually sent (after the safety filter): what idle joints hold next."""
+        self._target = qpos
+
+    @property
+    def target(self) -> FloatArray | None:
+        """What joints no skill commands hold: the last targets sent (None before ``reset``)."""
+        return self._target
+
+    def merge(self, commands: Sequence[Command]) -> FloatArray:
+        """One command (joint targets, then base v and omega) from this tick's posted commands.
+
+        The returned array is reused by the next call: filter or copy it before then."""
+        if self._target is None:
+            raise RuntimeError("Arbiter.merge before reset(qpos): there is no last target to hold")
+        roster = [c.node_path for c in commands]
+        if roster != self._roster:  # a skill started or stopped: who shares joints now?
+            self._roster = roster
+            self._warn_overlaps(commands)
+        return merge_by_arms(self._cmd, self._target, commands)
+
+    def _warn_overlaps(self, commands: Sequence[Command]) -> None:
+        seen: dict[int, str] = {}
+        for cmd in commands:
+            for j in commanded_indices(cmd.arms, self.n_joints):
+                other = seen.get(j)
+                if other is not None and other != cmd.node_path:
+                    pair = (other, cmd.node_path)
+                    if pair not in self.warned:
+                        self.warned.add(pair)
+                        log.warning("skills at %s and %s command the same joints; the later one wins", *pair)
+                seen[j] = cmd.node_path
