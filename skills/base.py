@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import abc
 import copy
+import functools
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -143,7 +144,10 @@ def reset_checker(checker: SuccessChecker, args: BaseModel, obs: Observation | N
         checker.reset(args)
 
 
+@functools.lru_cache(maxsize=256)
 def _takes_observation(reset: Any) -> bool:
+    """Whether a checker class's ``reset`` accepts the first observation (cached per function:
+    ``inspect.signature`` on every reset was half a tick of the tick benchmark)."""
     import inspect
 
     try:
