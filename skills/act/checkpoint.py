@@ -11,7 +11,6 @@ Directory layout::
 
 from __future__ import annotations
 
-import json
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,11 +19,11 @@ from typing import Any
 import torch
 from pydantic import ValidationError
 from safetensors import SafetensorError
-from safetensors.torch import load_file, save_file
+from safetensors.torch import load_file
 
 from skills.act.config import ACTConfig
 from skills.act.model import ACTModel
-from skills.pvedp.checkpoint import sha256_file, state_tensors
+from skills.pvedp.checkpoint import read_checkpoint_meta, sha256_file, write_checkpoint
 from skills.pvedp.normalize import MinMaxNormalizer
 
 log = logging.getLogger(__name__)
@@ -57,49 +56,18 @@ def save_checkpoint(
     extra: dict[str, Any] | None = None,
 ) -> Path:
     """Write ``model.safetensors`` and ``checkpoint.json`` into ``directory`` (each atomically)."""
-    d = Path(directory)
-    d.mkdir(parents=True, exist_ok=True)
-    weights = d / WEIGHTS_FILE
-    tmp = weights.with_suffix(".safetensors.tmp")
-    save_file(
-        state_tensors(model), str(tmp), metadata={"format": CHECKPOINT_FORMAT, "version": str(CHECKPOINT_VERSION)}
-    )
-    tmp.replace(weights)
-    meta = {
-        "format": CHECKPOINT_FORMAT,
-        "format_version": CHECKPOINT_VERSION,
+    fields = {
         "config": config.model_dump(mode="json"),
         "stats": normalizer.to_json(),
         "data_fingerprint": data_fingerprint,
-        "weights_sha256": sha256_file(weights),
         "extra": extra or {},
     }
-    meta_tmp = d / (META_FILE + ".tmp")
-    meta_tmp.write_text(json.dumps(meta, indent=1))
-    meta_tmp.replace(d / META_FILE)
-    return d
+    return write_checkpoint(directory, model, fields, CHECKPOINT_FORMAT, CHECKPOINT_VERSION)
 
 
 def read_meta(directory: str | Path) -> dict[str, Any]:
     """The checkpoint's JSON, validated for format and version."""
-    path = Path(directory) / META_FILE
-    if not path.is_file():
-        raise CheckpointError(f"{path} does not exist: {directory} is not an ACT checkpoint directory")
-    try:
-        meta = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise CheckpointError(f"{path} is not valid JSON ({exc}); the checkpoint is corrupt") from exc
-    if not isinstance(meta, dict) or meta.get("format") != CHECKPOINT_FORMAT:
-        found = meta.get("format") if isinstance(meta, dict) else None
-        raise CheckpointError(f"{path} is not an {CHECKPOINT_FORMAT} file (format={found!r})")
-    if meta.get("format_version") != CHECKPOINT_VERSION:
-        raise CheckpointError(
-            f"{path} has format_version {meta.get('format_version')!r}; this code reads version {CHECKPOINT_VERSION}"
-        )
-    for key in ("config", "stats"):
-        if key not in meta:
-            raise CheckpointError(f"{path} lacks its {key!r} entry; the checkpoint is incomplete")
-    return meta
+    return read_checkpoint_meta(directory, CHECKPOINT_FORMAT, CHECKPOINT_VERSION, "ACT", CheckpointError)
 
 
 def load_checkpoint(directory: str | Path, device: str | torch.device = "cpu") -> LoadedCheckpoint:

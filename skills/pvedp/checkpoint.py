@@ -61,6 +61,29 @@ def state_tensors(module: torch.nn.Module) -> dict[str, torch.Tensor]:
     return {k: v.detach().to("cpu").contiguous() for k, v in module.state_dict().items()}
 
 
+def write_checkpoint(
+    directory: str | Path,
+    model: torch.nn.Module,
+    fields: dict[str, Any],
+    fmt: str = CHECKPOINT_FORMAT,
+    version: int = CHECKPOINT_VERSION,
+) -> Path:
+    """Write ``model.safetensors`` and ``checkpoint.json`` (``fields`` plus format, version and the
+    weights' hash) into ``directory``, each atomically: the one writer every policy family's
+    checkpoints go through."""
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    weights = d / WEIGHTS_FILE
+    tmp = weights.with_suffix(".safetensors.tmp")
+    save_file(state_tensors(model), str(tmp), metadata={"format": fmt, "version": str(version)})
+    tmp.replace(weights)
+    meta = {"format": fmt, "format_version": version, **fields, "weights_sha256": sha256_file(weights)}
+    meta_tmp = d / (META_FILE + ".tmp")
+    meta_tmp.write_text(json.dumps(meta, indent=1))
+    meta_tmp.replace(d / META_FILE)
+    return d
+
+
 def save_checkpoint(
     directory: str | Path,
     model: torch.nn.Module,
@@ -70,50 +93,49 @@ def save_checkpoint(
     extra: dict[str, Any] | None = None,
 ) -> Path:
     """Write ``model.safetensors`` and ``checkpoint.json`` into ``directory`` (atomically each)."""
-    d = Path(directory)
-    d.mkdir(parents=True, exist_ok=True)
-    weights = d / WEIGHTS_FILE
-    tmp = weights.with_suffix(".safetensors.tmp")
-    save_file(
-        state_tensors(model), str(tmp), metadata={"format": CHECKPOINT_FORMAT, "version": str(CHECKPOINT_VERSION)}
-    )
-    tmp.replace(weights)
-    meta = {
-        "format": CHECKPOINT_FORMAT,
-        "format_version": CHECKPOINT_VERSION,
+    fields = {
         "config": config.model_dump(mode="json"),
         "stats": normalizer.to_json(),
         "data_fingerprint": data_fingerprint,
-        "weights_sha256": sha256_file(weights),
         "extra": extra or {},
     }
-    meta_tmp = d / (META_FILE + ".tmp")
-    meta_tmp.write_text(json.dumps(meta, indent=1))
-    meta_tmp.replace(d / META_FILE)
-    return d
+    return write_checkpoint(directory, model, fields)
 
 
-def read_meta(directory: str | Path) -> dict[str, Any]:
-    """The checkpoint's JSON, validated for format and version."""
+def read_checkpoint_meta(
+    directory: str | Path,
+    fmt: str = CHECKPOINT_FORMAT,
+    version: int = CHECKPOINT_VERSION,
+    family: str = "PVE-DP",
+    error: type[ValueError] | None = None,
+) -> dict[str, Any]:
+    """A checkpoint's JSON, validated for format, version and its config and stats entries; a
+    problem raises ``error`` (default ``CheckpointError``) naming what is wrong."""
+    err = error or CheckpointError
     path = Path(directory) / META_FILE
     if not path.is_file():
-        raise CheckpointError(f"{path} does not exist: {directory} is not a PVE-DP checkpoint directory")
+        raise err(f"{path} does not exist: {directory} is not a {family} checkpoint directory")
     try:
         meta = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise CheckpointError(f"{path} is not valid JSON ({exc}); the checkpoint is corrupt") from exc
-    if not isinstance(meta, dict) or meta.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointError(f"{path} is not a {CHECKPOINT_FORMAT} file (format={meta.get('format')!r})")
-    version = meta.get("format_version")
-    if version != CHECKPOINT_VERSION:
-        raise CheckpointError(
-            f"{path} has format_version {version!r}; this code reads version {CHECKPOINT_VERSION}. "
+        raise err(f"{path} is not valid JSON ({exc}); the checkpoint is corrupt") from exc
+    if not isinstance(meta, dict) or meta.get("format") != fmt:
+        found = meta.get("format") if isinstance(meta, dict) else None
+        raise err(f"{path} is not a {fmt} file (format={found!r})")
+    if meta.get("format_version") != version:
+        raise err(
+            f"{path} has format_version {meta.get('format_version')!r}; this code reads version {version}. "
             "Retrain or convert the checkpoint."
         )
     for key in ("config", "stats"):
         if key not in meta:
-            raise CheckpointError(f"{path} lacks its {key!r} entry; the checkpoint is incomplete")
+            raise err(f"{path} lacks its {key!r} entry; the checkpoint is incomplete")
     return meta
+
+
+def read_meta(directory: str | Path) -> dict[str, Any]:
+    """The checkpoint's JSON, validated for format and version."""
+    return read_checkpoint_meta(directory)
 
 
 def load_checkpoint(directory: str | Path, device: str | torch.device = "cpu") -> LoadedCheckpoint:
