@@ -174,15 +174,46 @@ def load_segments(
 
 
 def object_positions(reader: EpisodeReader, names: Sequence[str]) -> NDArray[np.float32]:
-    """(T, 3 K) positions of the named objects from a simulated episode's recorded poses."""
-    missing = [n for n in names if n not in reader.object_poses]
+    """(T, 3 K) positions of the named objects from a simulated episode's recorded poses.
+
+    ``"cube"`` is the cube's position in the world; ``"cube@left"`` (or ``@right``) is the cube's
+    position in that gripper's frame (grip point at the origin, by forward kinematics of the
+    recorded joints), what the last centimetres of a grasp depend on."""
+    parsed = [_aux_name(n) for n in names]
+    missing = sorted({obj for obj, _ in parsed if obj not in reader.object_poses})
     if missing:
         have = sorted(reader.object_poses)
         raise ValueError(
             f"episode {reader.path} has no recorded pose for {missing} (it has {have or 'none'}): auxiliary "
             "object targets need simulated episodes recorded with object poses (robomatch collect records them)"
         )
-    return np.concatenate([reader.object_poses[n][:, :3] for n in names], axis=1).astype(np.float32)
+    columns = []
+    for obj, side in parsed:
+        world = reader.object_poses[obj][:, :3]
+        columns.append(world if side is None else _in_gripper_frame(world, reader.qpos, reader.base_pose, side))
+    return np.concatenate(columns, axis=1).astype(np.float32)
+
+
+def _aux_name(name: str) -> tuple[str, str | None]:
+    """``"cube"`` -> ("cube", None); ``"cube@left"`` -> ("cube", "left")."""
+    obj, _, side = name.partition("@")
+    if side and side not in ("left", "right"):
+        raise ValueError(f"auxiliary target {name!r}: the frame after '@' must be 'left' or 'right'")
+    return obj, side or None
+
+
+def _in_gripper_frame(world: NDArray[Any], qpos: NDArray[Any], base_pose: NDArray[Any], side: str) -> NDArray[Any]:
+    """Per step, world points -> the ``side`` gripper's frame (base frame from the recorded odometry)."""
+    from hardware.kinematics import arm_fk, quat_rotate
+    from hardware.sim.model import world_to_base
+
+    first = 0 if side == "left" else 7
+    out = np.empty_like(world, dtype=np.float64)
+    for i, (p, q, b) in enumerate(zip(world, qpos, base_pose, strict=True)):
+        ee = arm_fk(side, q[first : first + 6])
+        inv = ee.quat * np.array([1.0, -1.0, -1.0, -1.0])
+        out[i] = quat_rotate(inv, world_to_base(b, p) - ee.pos)
+    return out
 
 
 def fingerprint(paths: Sequence[Path], subtask: str | None, extra: dict[str, Any] | None = None) -> str:

@@ -155,3 +155,31 @@ def test_cli_and_aggregation_carry_the_auxiliary_settings() -> None:
     rebuilt = _config(parser.parse_args(flags + _carried_settings(cfg)))
     assert rebuilt.model_dump() == cfg.model_dump()
     assert _carried_settings(_config(parser.parse_args(flags))) == []
+
+
+def test_a_target_in_a_grippers_frame_follows_the_gripper_not_the_world(tmp_path: Path) -> None:
+    """``cube@left``: the object's position seen from the left grip point (base moved and turned),
+    so a grasp's last centimetres have a target that does not depend on where the arm is."""
+    from hardware.kinematics import arm_fk, quat_rotate
+    from hardware.sim.model import base_to_world
+    from skills.data import object_positions
+
+    base = np.array([0.4, -0.2, 0.6])
+    offset = np.array([0.02, -0.01, 0.005])  # in the gripper's own axes
+    w = EpisodeWriter(tmp_path, task="t", durable=False)
+    for t in range(4):
+        q = np.zeros(14)
+        q[:6] = [0.1 * t, -0.3, 0.4, 0.2, 0.5 - 0.1 * t, 0.3]
+        ee = arm_fk("left", q[:6])
+        cube = base_to_world(base, ee.pos + quat_rotate(ee.quat, offset))
+        obs = _obs(t, {"cube": np.array([*cube, 1.0, 0, 0, 0])})
+        obs.qpos, obs.base_pose = q, base
+        w.add(obs, Action(qpos=q))
+    path = w.close()
+    with EpisodeReader(path) as r:
+        targets = object_positions(r, ["cube", "cube@left"])
+    assert targets.shape == (4, 6)
+    np.testing.assert_allclose(targets[:, 3:], np.tile(offset, (4, 1)), atol=1e-6)
+    assert np.ptp(targets[:, 0]) > 0.01  # the world position moves with the arm; the gripper-frame one does not
+    with EpisodeReader(path) as r, pytest.raises(ValueError, match="'left' or 'right'"):
+        object_positions(r, ["cube@middle"])

@@ -78,7 +78,8 @@ def register(subparsers: Any) -> None:
         default=None,
         metavar="NAME[,NAME]",
         help="training-time auxiliary loss: regress these objects' positions (recorded in simulated episodes) "
-        "from the camera features, so the encoder learns where they are (e.g. cube)",
+        "from the camera features, so the encoder learns where they are: cube (in the world) or cube@left "
+        "(in the left gripper's frame, what a grasp's last centimetres need)",
     )
     p.add_argument(
         "--aux-weight", type=float, default=None, help="weight of the auxiliary loss beside the denoising loss (1)"
