@@ -306,6 +306,20 @@ class SkillEvalJob(SeedJob):
                         log.debug("checker could not run: %s", exc)
                         checker_ok = False
                 if self.stop_on == "checker" and outcome.checker_step is not None:
+                    # A tree would start the next skill now. To judge the checker by the same rule
+                    # as the policy, hold the last command while the goal must hold (hold_steps).
+                    try:
+                        while holds and run < self.hold_steps:
+                            robot.act(hold)
+                            obs = robot.observe()
+                            steps += 1
+                            holds = self._truth(obs)
+                            run = run + 1 if holds else 0
+                    except SimulationDiverged as exc:
+                        log.warning("seed %d: %s", seed, exc)
+                        outcome.diverged = True
+                    if run >= self.hold_steps and outcome.truth_step is None:
+                        outcome.truth_step = steps
                     break
                 if (
                     self.stop_on == "truth"
@@ -316,7 +330,9 @@ class SkillEvalJob(SeedJob):
             outcome.steps = steps
             outcome.checker_said_done = (outcome.checker_step is not None) if checker_ok else None
             if self.stop_on == "checker":
-                outcome.success = bool(outcome.checker_step is not None and outcome.checker_truth)
+                outcome.success = bool(
+                    outcome.checker_step is not None and outcome.checker_truth and outcome.truth_step is not None
+                )
             else:
                 outcome.success = outcome.truth_step is not None
             chunk_ms = list(getattr(policy, "chunk_ms", None) or [])
@@ -346,7 +362,9 @@ def evaluate_skill(
     """Success rate of ``skill`` on ``task`` over ``seeds`` (see the module docstring).
 
     ``stop_on="checker"`` ends each attempt when the skill's own checker says done, as a
-    behaviour tree does (success = the ground truth held then); ``"truth"`` ends it
+    behaviour tree does (success = the ground truth held then and for ``hold_steps`` while the
+    robot holds its last command, so a checker firing on a flickering contact is a false
+    success); ``"truth"`` ends it
     ``confirm_steps`` after the simulator's predicate first holds (the checker may agree then).
     Every step the checker is asked too, so its agreement with the ground truth is measured.
     The goal counts as reached only once the predicate has held for ``hold_steps`` control steps
