@@ -75,6 +75,9 @@ class RoundResult:
 HOLD_STEPS = 10
 """Control steps in a row the subtask predicate must hold for the policy to count as done."""
 
+TAKEOVER_TRIES = 4
+"""Takeover points tried per failed rollout: a uniformly drawn step, then half as far each time."""
+
 StepProbe = Callable[[int, Observation, bool], None]
 """Called after every policy and correction step: (seed, observation, ground truth of the subtask)."""
 
@@ -94,7 +97,8 @@ def collect_corrections(
     on_step: StepProbe | None = None,
 ) -> RoundResult:
     """Roll ``skill`` out on ``seeds`` of ``task``; where it fails, let the expert take over from a
-    uniformly drawn step of the failed rollout and write the corrected rollout into ``out_dir``."""
+    uniformly drawn step of the failed rollout (or, where it cannot finish from there, from half as
+    far in, up to ``TAKEOVER_TRIES`` points) and write the corrected rollout into ``out_dir``."""
     from hardware.sim.robot import SimRobot, SimulationDiverged
 
     if skill.spec.subtask is None:
@@ -166,7 +170,7 @@ def _corrected_rollout(
     )
     if not ok:
         return _Recorded(CorrectedRollout(seed, False, 0, prefix_ok=False))
-    hold = prefix[-1][1] if prefix else Action(qpos=obs.qpos.copy(), base_vel=np.zeros(2))
+    hold = prefix[-1][1] if prefix else Action(qpos=obs.qpos.copy(), spec=robot.spec)
     skill.policy.reset(NoArgs())
     snapshots = []
     own: list[tuple[Observation, Action]] = []
@@ -174,7 +178,7 @@ def _corrected_rollout(
     for _ in range(limit):
         snapshots.append(robot.snapshot())
         # as in a tree: the skill moves only what it declares, the rest holds its last command
-        action = hold = restrict_to_arms(skill.policy.act(obs), skill.spec.arms, hold)
+        action = hold = restrict_to_arms(skill.policy.act(obs), skill.spec.arms, hold, robot.spec)
         own.append((obs, action))
         robot.act(action)
         obs = robot.observe()
@@ -188,15 +192,35 @@ def _corrected_rollout(
     rollout = CorrectedRollout(seed, success, len(own))
     if success:
         return _Recorded(rollout)
+    # A late failure may be past saving (a dropped cube): each failed takeover tries again from
+    # half as far into the rollout, so the states kept are the latest the expert can still recover.
     t = int(rng.integers(0, len(own)))
-    rollout.takeover_step = t
-    obs = robot.restore(snapshots[t])
+    for attempt in range(TAKEOVER_TRIES):
+        corrections = _expert_from(robot, snapshots[t], sub, seed, on_step)
+        rollout.takeover_step = t
+        if corrections:
+            break
+        if t == 0 or attempt == TAKEOVER_TRIES - 1:
+            return _Recorded(rollout)
+        log.debug("seed %d: the expert could not finish from step %d; trying step %d", seed, t, t // 2)
+        t //= 2
+    rollout.corrected = True
+    steps = prefix + [(o, a, "policy") for o, a in own[:t]] + [(o, a, "correction") for o, a in corrections]
+    return _Recorded(rollout, steps, [*marks, (sub.name, len(steps) - 1)])
+
+
+def _expert_from(
+    robot: Any, snapshot: Any, sub: Any, seed: int, on_step: StepProbe | None
+) -> list[tuple[Observation, Action]]:
+    """The scripted expert's steps from ``snapshot`` until the subtask is done and its motion has
+    settled, as in the demonstrations; empty if it does not finish within the subtask's timeout."""
+    obs = robot.restore(snapshot)
     ctrl = robot.task.controllers()[sub.name]
     ctrl.reset()
     corrections: list[tuple[Observation, Action]] = []
     done = bool(sub.done(obs.sim))
     for _ in range(int(round(sub.timeout_s / DT))):
-        if done and ctrl.settled:  # like the demonstrations: the expert finishes its motion
+        if done and ctrl.settled:
             break
         action = ctrl.act(obs)
         corrections.append((obs, action))
@@ -205,11 +229,7 @@ def _corrected_rollout(
         done = bool(sub.done(obs.sim))
         if on_step is not None:
             on_step(seed, obs, done)
-    if not (done and corrections):
-        return _Recorded(rollout)
-    rollout.corrected = True
-    steps = prefix + [(o, a, "policy") for o, a in own[:t]] + [(o, a, "correction") for o, a in corrections]
-    return _Recorded(rollout, steps, [*marks, (sub.name, len(steps) - 1)])
+    return corrections if done and corrections else []
 
 
 def _write(

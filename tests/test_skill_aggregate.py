@@ -184,3 +184,37 @@ def test_crops_are_fractions_applied_before_resizing() -> None:
         PVEDPConfig.model_validate({**cfg.model_dump(), "crops": {"cam_left_wrist": (0, 0, 1, 1)}})
     with pytest.raises(ValueError, match="top < bottom"):
         PVEDPConfig.model_validate({**cfg.model_dump(), "crops": {"cam_high": (0.6, 0, 0.5, 1)}})
+
+
+def test_a_takeover_past_saving_retries_from_earlier_in_the_rollout(tmp_path: Path) -> None:
+    """A hand-over policy that holds still for 60 steps and then lets the cube drop: from a step
+    after the drop the expert cannot finish (nothing to hand over), so the correction starts at an
+    earlier step of the policy's own rollout, and the kept episode says which steps were whose."""
+    from hardware.interface import Action, Observation
+    from hardware.sim.tasks.expert import CLOSED, OPEN
+    from robomatch_bt.testing import FunctionChecker
+    from skills.aggregate import TAKEOVER_TRIES, collect_corrections
+    from skills.base import NoArgs, Policy, Skill, SkillSpec
+
+    class StillThenDrop(Policy):
+        def reset(self, args: NoArgs) -> None:
+            self.steps, self.start = 0, None
+
+        def act(self, obs: Observation) -> Action:
+            if self.start is None:
+                self.start = obs.qpos.copy()
+            self.steps += 1
+            q = self.start.copy()
+            q[13] = OPEN if self.steps > 60 else CLOSED  # at step 61 the cube falls to the table
+            return Action(qpos=q, base_vel=np.zeros(2))
+
+    spec = SkillSpec("handover_cube", "hand the cube over", arms="both", subtask="handover_cube")
+    skill = Skill(spec=spec, policy=StillThenDrop(), checker=FunctionChecker(lambda obs: False))
+    result = collect_corrections(skill, "transfer_cube", [11], tmp_path, cameras=(), timeout_s=4.0, rng_seed=5)
+    (r,) = result.rollouts
+    assert not r.policy_success and r.corrected
+    assert r.takeover_step == 33  # rng_seed 5 draws step 134 first (past the drop): 134 -> 67 -> 33
+    assert TAKEOVER_TRIES >= 4  # from at most 200 policy steps, halving reaches step 60 or earlier
+    with EpisodeReader(list_episodes(tmp_path)[0]) as ep:
+        sources = [STEP_SOURCES[i] for i in ep.step_source]
+    assert sources.count("policy") == r.takeover_step and "correction" in sources
