@@ -359,3 +359,31 @@ def test_skill_json_inference_settings_set_the_executed_chunk_and_ddim_steps(
     (d / "skill.json").write_text(json.dumps({**meta, "n_action_steps": 99}))
     with pytest.raises(ValueError, match="n_action_steps must be in"):
         load_skill(d)
+
+
+def test_skill_json_noise_scale_zero_makes_every_chunk_deterministic(
+    overfit: tuple[Path, object, Path], tmp_path: Path
+) -> None:
+    """``noise_scale: 0`` starts DDIM from the zero latent: policies seeded differently act
+    identically (no mode jumps between chunks); the default samples, so they differ."""
+    import shutil
+
+    from skills.pvedp.skill import load_skill
+
+    src, _, ep = overfit
+    d = tmp_path / "calm"
+    shutil.copytree(src, d)
+    meta = json.loads((d / "skill.json").read_text())
+
+    def first_actions(seed: int) -> np.ndarray:
+        policy = load_skill(d, seed=seed).policy
+        with EpisodeReader(ep) as r:
+            policy.reset()
+            return np.stack([policy.act(observation_from(r, i)).qpos for i in range(3)])
+
+    assert not np.allclose(first_actions(1), first_actions(2))
+    (d / "skill.json").write_text(json.dumps({**meta, "noise_scale": 0.0}))
+    np.testing.assert_array_equal(first_actions(1), first_actions(2))
+    (d / "skill.json").write_text(json.dumps({**meta, "noise_scale": 2.0}))
+    with pytest.raises(ValueError, match="noise_scale must be in"):
+        load_skill(d)

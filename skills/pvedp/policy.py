@@ -65,9 +65,17 @@ class PVEDPPolicy(Policy):
         prefetch_lead: int | None = None,
         num_inference_steps: int | None = None,
         n_action_steps: int | None = None,
+        noise_scale: float = 1.0,
         seed: int = 0,
     ) -> None:
         self.cfg: PVEDPConfig = model.cfg
+        if not 0.0 <= float(noise_scale) <= 1.0:
+            raise ValueError(f"noise_scale must be in [0, 1], got {noise_scale}")
+        self.noise_scale = float(noise_scale)
+        """Scale of DDIM's starting noise: 1 samples the learned action distribution; 0 starts
+        every chunk from the zero latent (deterministic DDIM), so consecutive chunks do not jump
+        between modes (measured on handover_cube: a fresh sample per chunk shook the cube out
+        of the grip)."""
         if n_action_steps is not None:
             # how much of each chunk is executed before the next is predicted: an inference
             # setting (receding horizon), not part of the trained network
@@ -117,6 +125,7 @@ class PVEDPPolicy(Policy):
             "prefetch_lead": prefetch_lead,
             "num_inference_steps": num_inference_steps,
             "n_action_steps": n_action_steps,
+            "noise_scale": noise_scale,
             "seed": seed,
         }
         self.reset_seed(seed)
@@ -203,7 +212,7 @@ class PVEDPPolicy(Policy):
             state = torch.from_numpy(np.stack([f.state for f in frames])).unsqueeze(0).to(self.device)
             cond = self.model.global_cond(state, self._features(frames))
             shape = (1, self.cfg.horizon, self.cfg.action_dim)
-            noise = torch.randn(shape, generator=self._gen, device=self.device)
+            noise = torch.randn(shape, generator=self._gen, device=self.device) * self.noise_scale
             chunk = self.model.schedule.sample(lambda x, t: self.engine.denoise(x, t, cond), noise)
             out = self.normalizer.unnormalize("action", chunk[0].cpu().numpy().astype(np.float64))
             self.chunk_ms.append((time.perf_counter() - t0) * 1e3)

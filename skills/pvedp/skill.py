@@ -5,7 +5,8 @@ Layout::
     <skill>/skill.json          {"kind": "pvedp", "format_version": 1, "name", "description",
                                  "subtask", "task", "arms", "timeout_s", "checker": "learned" | "sim",
                                  optional inference settings "backend", "n_action_steps",
-                                 "num_inference_steps" (DDIM steps), chosen by measurement}
+                                 "num_inference_steps" (DDIM steps), "noise_scale" (DDIM's
+                                 starting noise, 0..1), chosen by measurement}
     <skill>/model.safetensors   EMA weights          } skills.pvedp.checkpoint
     <skill>/checkpoint.json     config, stats, data  }
     <skill>/checker/            optional learned success checker (skills.learned_checker)
@@ -67,6 +68,7 @@ def load_skill(
         backend=backend or str(meta.get("backend", "eager")),
         num_inference_steps=meta.get("num_inference_steps"),
         n_action_steps=meta.get("n_action_steps"),
+        noise_scale=float(meta.get("noise_scale", 1.0)),
         precision=precision,
         seed=seed,
     )
