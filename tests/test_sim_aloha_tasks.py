@@ -57,6 +57,22 @@ def test_expert_succeeds_with_stages_in_order(task: str, seed: int) -> None:
     assert result.subtasks[0].end > result.stages[1].step + 20
 
 
+def test_a_demonstration_plays_the_last_subtask_out_not_just_to_its_first_success() -> None:
+    """A hand-over demonstration must show the right gripper opening all the way and the arms
+    retreating: cut at the first successful step it held 3-6 steps of the release, and a policy
+    trained on it never let go."""
+    cut = rollout_expert(SimRobot("transfer_cube", seed=3, render=False))
+    robot = SimRobot("transfer_cube", seed=3, render=False)
+    commands: list[float] = []
+    full = rollout_expert(robot, finish_motion=True, on_step=lambda i, o, a, s: commands.append(float(a.qpos[13])))
+    assert cut.success and full.success
+    assert full.steps > cut.steps + 40  # the release and retreat
+    assert full.steps <= robot.task.max_steps
+    assert full.subtasks[-1].done and full.subtasks[-1].end == full.steps
+    assert max(commands[cut.steps :]) == pytest.approx(1.0)  # the right gripper fully open
+    assert commands[cut.steps - 1] < 0.9  # where the cut demonstration ended the release had only begun
+
+
 @pytest.mark.parametrize("task", TASKS)
 def test_the_first_subtask_ends_with_its_objects_lifted_clear_and_still(task: str) -> None:
     """A demonstration's grasp segment ends in a stable success state a policy can learn to

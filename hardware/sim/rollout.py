@@ -86,8 +86,15 @@ def rollout_expert(
     max_steps: int | None = None,
     on_step: StepCallback | None = None,
     settle_steps: int = 0,
+    finish_motion: bool = False,
 ) -> ExpertResult:
     """Roll the expert out from the robot's current state until success or ``max_steps``.
+
+    With ``finish_motion`` the last subtask ends as every other one does: once success holds and
+    its controller has settled (a hand-over's release and retreat played out), which is what a
+    demonstration must show; a policy trained on a segment cut at the first successful step never
+    sees the end of the motion (measured: handover_cube demonstrations held 3-6 steps of the right
+    gripper opening, and the policy never opened it). The success must still hold at the end.
 
     The rollout stops as soon as the task's final success holds (after ``settle_steps`` more
     steps of the last controller, if asked).
@@ -124,9 +131,9 @@ def rollout_expert(
             success = True
             if settle < 0:
                 settle = settle_steps
-            if settle == 0:
+            if settle == 0 and not (finish_motion and not controllers[subtasks[-1].name].settled):
                 break
-            settle -= 1
+            settle = max(settle - 1, 0)
         elif settle >= 0:
             success = False
             settle = -1

@@ -95,7 +95,7 @@ class CollectJob(SeedJob):
                 sim=True,
             )
             recorder = _Recorder(writer)
-            result = rollout_expert(robot, max_steps=self.max_steps, on_step=recorder)
+            result = rollout_expert(robot, max_steps=self.max_steps, on_step=recorder, finish_motion=True)
             if result.success and len(writer) > 0:
                 recorder.finish()
                 path = writer.close()

@@ -22,7 +22,8 @@ Subtasks: ``grasp_cube`` (right arm grasps and lifts; done = stage 2) and ``hand
 right fingers closing along the robot's forward axis, carries the cube to a meeting point above
 the table's centre line, and the left gripper comes in sideways with its fingers closing
 vertically (on the cube's top and bottom faces), so neither gripper is in the other's way.
-An episode takes about 290 control steps (ALOHA: 400).
+An episode takes about 290 control steps to success and about 410 with the release and retreat played
+out, as demonstrations record it (ALOHA: 400).
 """
 
 from __future__ import annotations
@@ -210,7 +211,7 @@ class TransferCube(Task):
     name = "transfer_cube"
     description = "The right arm picks up the red cube and hands it over to the left arm."
     instruction = "Pick up the red cube with the right arm and hand it over to the left arm."
-    max_steps = 400
+    max_steps = 500  # a demonstration plays the hand-over out (release, retreat): about 410 steps
 
     def stages(self) -> list[Stage]:
         return [
