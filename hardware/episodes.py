@@ -1,17 +1,19 @@
 """Episode files: one demonstration per HDF5 file in the ALOHA layout, written crash-safely.
 
-Layout (``format_version`` 2; version 1 files, which lack ``step_source``, read as all demonstration)::
+Layout (``format_version`` 2; version 1 files, which lack ``step_source``, read as all demonstration;
+sizes from the robot's ``RobotSpec``, stored in the ``spec`` attribute, RoboMatch's when it is null:
+J joints (14), A arms (2), B base-command entries (2))::
 
-    /observations/qpos, qvel, effort   (T, 14) float64
-    /observations/ee_quat               (T, 2, 4) w-first
-    /observations/ee_gyro               (T, 2, 3)
-    /observations/base_vel              (T, 2)  measured (v, omega)
+    /observations/qpos, qvel, effort   (T, J) float64
+    /observations/ee_quat               (T, A, 4) w-first
+    /observations/ee_gyro               (T, A, 3)
+    /observations/base_vel              (T, B)  measured (v, omega)
     /observations/base_pose             (T, 3)  odometry (x, y, theta)
     /observations/images/<cam>          (T, H, W, 3) uint8, one chunk per frame, or, compressed,
                                         (T, L) uint8 JPEG bytes zero-padded to L, with
     /compress_len                       (n_cams, T) the JPEG byte counts (the ALOHA convention)
-    /action                             (T, 14) joint targets (gripper normalised)
-    /base_action                        (T, 2)  commanded (v, omega)
+    /action                             (T, J) joint targets (gripper normalised)
+    /base_action                        (T, B)  commanded (v, omega)
     /timestamps                         (T,) observation times (s)
     /subtask_marks/names, /end_step     the operator's / expert's subtask ends (inclusive step)
     /step_source                        (T,) uint8 who chose each action: 0 demonstration,
@@ -52,7 +54,7 @@ import h5py
 import numpy as np
 from numpy.typing import NDArray
 
-from hardware.interface import Action, FloatArray, Observation, RobotSpec
+from hardware.interface import QUAT_SIZE, ROBOMATCH, Action, FloatArray, Observation, RobotSpec
 
 log = logging.getLogger(__name__)
 
@@ -101,17 +103,8 @@ def next_index(directory: str | os.PathLike[str]) -> int:
 
 
 def spec_from_dict(d: dict[str, Any]) -> RobotSpec:
-    """Rebuild a ``RobotSpec`` from ``RobotSpec.to_dict()`` output."""
-    return RobotSpec(
-        joint_names=tuple(d["joint_names"]),
-        joint_lower=tuple(float(x) for x in d["joint_lower"]),
-        joint_upper=tuple(float(x) for x in d["joint_upper"]),
-        camera_names=tuple(d["camera_names"]),
-        image_shape=(int(d["image_shape"][0]), int(d["image_shape"][1])),
-        dt=float(d["dt"]),
-        max_base_linear=float(d["max_base_linear"]),
-        max_base_angular=float(d["max_base_angular"]),
-    )
+    """Rebuild a ``RobotSpec`` from ``RobotSpec.to_dict()`` output (older files: the RoboMatch layout)."""
+    return RobotSpec.from_dict(d)
 
 
 def mean_rate(timestamps: NDArray[np.float64]) -> float:
@@ -218,6 +211,8 @@ class EpisodeWriter:
         self.instruction = instruction
         self.fps = float(fps)
         self.spec = spec
+        self._layout = spec if spec is not None else ROBOMATCH
+        """The shapes every step is checked against."""
         self.compress: Compress = compress
         self.jpeg_quality = int(jpeg_quality)
         self.sim = sim
@@ -323,15 +318,16 @@ class EpisodeWriter:
             for stream, img in zip(self._streams.values(), imgs, strict=True):
                 stream.append(img)
         low = self._low
-        low["qpos"].append(np.asarray(obs.qpos, dtype=np.float64).reshape(14))
-        low["qvel"].append(np.asarray(obs.qvel, dtype=np.float64).reshape(14))
-        low["effort"].append(np.asarray(obs.effort, dtype=np.float64).reshape(14))
-        low["ee_quat"].append(np.asarray(obs.ee_quat, dtype=np.float64).reshape(2, 4))
-        low["ee_gyro"].append(np.asarray(obs.ee_gyro, dtype=np.float64).reshape(2, 3))
-        low["base_vel"].append(np.asarray(obs.base_vel, dtype=np.float64).reshape(2))
+        n, arms, b = self._layout.n_joints, self._layout.n_arms, self._layout.base_dim
+        low["qpos"].append(np.asarray(obs.qpos, dtype=np.float64).reshape(n))
+        low["qvel"].append(np.asarray(obs.qvel, dtype=np.float64).reshape(n))
+        low["effort"].append(np.asarray(obs.effort, dtype=np.float64).reshape(n))
+        low["ee_quat"].append(np.asarray(obs.ee_quat, dtype=np.float64).reshape(arms, QUAT_SIZE))
+        low["ee_gyro"].append(np.asarray(obs.ee_gyro, dtype=np.float64).reshape(arms, 3))
+        low["base_vel"].append(np.asarray(obs.base_vel, dtype=np.float64).reshape(b))
         low["base_pose"].append(np.asarray(obs.base_pose, dtype=np.float64).reshape(3))
-        low["action"].append(np.asarray(action.qpos, dtype=np.float64))
-        low["base_action"].append(np.asarray(action.base_vel, dtype=np.float64))
+        low["action"].append(np.asarray(action.qpos, dtype=np.float64).reshape(n))
+        low["base_action"].append(np.asarray(action.base_vel, dtype=np.float64).reshape(b))
         self._source.append(STEP_SOURCES.index(source))
         self._add_poses(obs)
         self._t.append(float(obs.t))
@@ -368,8 +364,9 @@ class EpisodeWriter:
         obs = f.require_group("observations")
         for key in ("qpos", "qvel", "effort", "ee_quat", "ee_gyro", "base_vel", "base_pose"):
             obs.create_dataset(key, data=np.asarray(self._low[key]))
-        f.create_dataset("action", data=np.asarray(self._low["action"]).reshape(-1, 14))
-        f.create_dataset("base_action", data=np.asarray(self._low["base_action"]).reshape(-1, 2))
+        steps = len(self._t)
+        f.create_dataset("action", data=np.asarray(self._low["action"]).reshape(steps, self._layout.n_joints))
+        f.create_dataset("base_action", data=np.asarray(self._low["base_action"]).reshape(steps, self._layout.base_dim))
         ts = np.asarray(self._t, dtype=np.float64)
         f.create_dataset("timestamps", data=ts)
         f.create_dataset("step_source", data=np.asarray(self._source, dtype=np.uint8))
@@ -558,12 +555,15 @@ class EpisodeReader:
         ends = [int(e) for e in f["subtask_marks/end_step"][()]]
         self.marks: list[tuple[str, int]] = list(zip(names, ends, strict=True))
         spec_json = json.loads(a["spec"])
+        spec = spec_from_dict(spec_json) if spec_json is not None else None
+        self.layout: RobotSpec = spec if spec is not None else ROBOMATCH
+        """The recorded robot's layout (RoboMatch's for a file without a spec)."""
         rate = float(a["mean_rate_hz"])
         self.meta: dict[str, Any] = {
             "task": str(a["task"]),
             "instruction": str(a["instruction"]),
             "fps": float(a["fps"]),
-            "spec": spec_from_dict(spec_json) if spec_json is not None else None,
+            "spec": spec,
             "version": version,
             "sim": bool(a["sim"]),
             "compress": str(a["image_codec"]),
@@ -573,12 +573,17 @@ class EpisodeReader:
         n = len(self.timestamps)
         if (
             int(a["n_steps"]) != n
-            or self.qpos.shape != (n, 14)
-            or self.action.shape != (n, 14)
+            or self.qpos.shape != (n, self.layout.n_joints)
+            or self.action.shape != (n, self.layout.n_joints)
+            or self.base_action.shape != (n, self.layout.base_dim)
             or self.step_source.shape != (n,)
             or any(v.shape != (n, 7) for v in self.object_poses.values())
         ):
-            raise EpisodeFormatError(f"{self.path} has inconsistent array lengths (n_steps={int(a['n_steps'])})")
+            raise EpisodeFormatError(
+                f"{self.path} has inconsistent arrays: n_steps={int(a['n_steps'])}, qpos {self.qpos.shape}, action "
+                f"{self.action.shape}, base_action {self.base_action.shape}; its robot has {self.layout.n_joints} "
+                f"joints and {self.layout.base_dim} base entries"
+            )
 
     def __len__(self) -> int:
         return len(self.timestamps)
@@ -629,7 +634,7 @@ class EpisodeReader:
 
     def action_at(self, i: int) -> Action:
         """Step ``i``'s recorded action."""
-        return Action(qpos=self.action[i].copy(), base_vel=self.base_action[i].copy())
+        return Action(qpos=self.action[i].copy(), base_vel=self.base_action[i].copy(), spec=self.layout)
 
     def segments(self, trainable: bool = False) -> list[tuple[str, int, int]]:
         """Subtask segments ``(name, start, end_exclusive)``; steps after the last mark belong to none.

@@ -24,16 +24,22 @@ DT = 0.02
 
 ARM_JOINTS = ("waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate", "gripper")
 JOINT_NAMES: tuple[str, ...] = tuple(f"left_{j}" for j in ARM_JOINTS) + tuple(f"right_{j}" for j in ARM_JOINTS)
-"""The 14 arm joints in ALOHA order, left arm first."""
+"""The RoboMatch robot's 14 arm joints in ALOHA order, left arm first."""
 
 LEFT_GRIPPER = 6
 RIGHT_GRIPPER = 13
 GRIPPER_INDICES = (LEFT_GRIPPER, RIGHT_GRIPPER)
 
+BASE_COMMAND = ("v", "omega")
+"""The RoboMatch base command: linear (m/s) then angular (rad/s) velocity."""
+
 CAMERA_NAMES = ("cam_high", "cam_left_wrist", "cam_right_wrist")
 
 START_ARM_QPOS = np.array([0.0, -0.96, 1.16, 0.0, -0.3, 0.0, 1.0])
-"""Start pose of one arm: six joints (rad) then the normalised gripper (1 = open)."""
+"""Start pose of one ViperX arm: six joints (rad) then the normalised gripper (1 = open)."""
+
+QUAT_SIZE = 4
+"""Entries of one end-effector quaternion (w, x, y, z)."""
 
 
 class ActionError(ValueError):
@@ -41,8 +47,57 @@ class ActionError(ValueError):
 
 
 @dataclass(frozen=True)
+class ArmGroup:
+    """One arm: the joints it owns (indices into ``RobotSpec.joint_names``) and which one is its gripper."""
+
+    name: str
+    joints: tuple[int, ...]
+    gripper: int | None = None
+    """Index (into ``joint_names``, one of ``joints``) of its normalised gripper; None: it has none."""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "joints", tuple(int(j) for j in self.joints))  # JSON gives lists
+
+
+ROBOMATCH_ARMS = (
+    ArmGroup("left", tuple(range(0, LEFT_GRIPPER + 1)), LEFT_GRIPPER),
+    ArmGroup("right", tuple(range(LEFT_GRIPPER + 1, RIGHT_GRIPPER + 1)), RIGHT_GRIPPER),
+)
+"""The RoboMatch arms: left joints 0-6, right 7-13, each six joints then its gripper."""
+
+
+@dataclass(frozen=True)
+class RobotDims:
+    """The sizes of a robot's vectors (``RobotSpec.dims()``): what a learned policy's or checker's
+    tensors are built for, small enough for their configs to carry; RoboMatch by default."""
+
+    n_joints: int = len(JOINT_NAMES)
+    n_arms: int = len(ROBOMATCH_ARMS)
+    """Arms, each with one end-effector quaternion in ``Observation.ee_quat``."""
+    base_dim: int = len(BASE_COMMAND)
+
+    def __post_init__(self) -> None:
+        if self.n_joints < 1 or self.n_arms < 0 or self.base_dim < 0:
+            raise ValueError(f"a robot has at least one joint and no negative sizes, got {self}")
+
+    def state_dim(self, quat: bool) -> int:
+        """Length of ``Observation.proprio(quat)``: the joints, then each arm's quaternion."""
+        return self.n_joints + (QUAT_SIZE * self.n_arms if quat else 0)
+
+    @property
+    def action_dim(self) -> int:
+        """Length of ``Action.vector()``: joint targets, then the base command."""
+        return self.n_joints + self.base_dim
+
+
+@dataclass(frozen=True)
 class RobotSpec:
-    """What a robot is: its joints and their limits, its cameras, its control period."""
+    """What a robot is: its joints and their limits, its arms, its base, its cameras, its control period.
+
+    Every layer above reads the robot's layout from here, never from constants. The defaults are
+    the RoboMatch robot: 14 joints in ALOHA order (two arms of six joints and a gripper, left
+    first) and a (v, omega) base.
+    """
 
     joint_names: tuple[str, ...] = JOINT_NAMES
     joint_lower: tuple[float, ...] = ()
@@ -55,16 +110,96 @@ class RobotSpec:
     lockstep: bool = False
     """True for a robot whose time advances only when it is commanded (a simulator: one ``act`` is
     one ``dt``). An executive runs such a robot in lockstep, and any other at wall-clock rate."""
+    arms: tuple[ArmGroup, ...] = ROBOMATCH_ARMS
+    """The arm groups, in ``Observation.ee_quat`` order. Joints of no arm exist only for ``all`` skills."""
+    base_command: tuple[str, ...] = BASE_COMMAND
+    """Names of the base command's entries (``Action.base_vel``); empty: the robot has no base. The
+    last entry is a turn rate (``max_base_angular``), any before it speeds (``max_base_linear``)."""
+
+    def __post_init__(self) -> None:
+        n = len(self.joint_names)
+        for name, bound in (("joint_lower", self.joint_lower), ("joint_upper", self.joint_upper)):
+            if bound and len(bound) != n:
+                raise ValueError(
+                    f"RobotSpec.{name} has {len(bound)} entries for {n} joints: give one per joint or none"
+                )
+        names = [a.name for a in self.arms]
+        if len(set(names)) != len(names):
+            raise ValueError(f"RobotSpec.arms must have distinct names, got {names}")
+        owner: dict[int, str] = {}
+        for arm in self.arms:
+            if not arm.joints:
+                raise ValueError(f"arm {arm.name!r} owns no joints; give it the indices of its joints")
+            for j in arm.joints:
+                if not 0 <= j < n:
+                    raise ValueError(f"arm {arm.name!r} names joint {j}; this robot's joints are 0..{n - 1}")
+                if j in owner:
+                    raise ValueError(
+                        f"joint {j} ({self.joint_names[j]}) is in arms {owner[j]!r} and {arm.name!r}; "
+                        "a joint belongs to one arm"
+                    )
+                owner[j] = arm.name
+            if arm.gripper is not None and arm.gripper not in arm.joints:
+                raise ValueError(f"arm {arm.name!r}: its gripper {arm.gripper} is not one of its joints {arm.joints}")
 
     @property
     def n_joints(self) -> int:
         return len(self.joint_names)
+
+    @property
+    def n_arms(self) -> int:
+        return len(self.arms)
+
+    @property
+    def base_dim(self) -> int:
+        """Entries of the base command (0: no base)."""
+        return len(self.base_command)
+
+    @property
+    def has_base(self) -> bool:
+        return bool(self.base_command)
+
+    @property
+    def action_dim(self) -> int:
+        """Length of ``Action.vector()``: joint targets, then the base command."""
+        return self.n_joints + self.base_dim
+
+    @property
+    def gripper_indices(self) -> tuple[int, ...]:
+        """The grippers' joint indices, in arm order."""
+        return tuple(a.gripper for a in self.arms if a.gripper is not None)
+
+    def arm(self, name: str) -> ArmGroup:
+        """The arm group ``name``; a ``KeyError`` naming the robot's arms when it has none of that name."""
+        for a in self.arms:
+            if a.name == name:
+                return a
+        raise KeyError(f"this robot has no arm {name!r}; its arms are {[a.name for a in self.arms]}")
+
+    def gripper_of(self, arm: str) -> int:
+        """The joint index of arm ``arm``'s gripper; a ``KeyError`` when there is no such arm or gripper."""
+        gripper = self.arm(arm).gripper
+        if gripper is None:
+            raise KeyError(f"arm {arm!r} of this robot has no gripper")
+        return gripper
+
+    def dims(self) -> RobotDims:
+        return RobotDims(n_joints=self.n_joints, n_arms=self.n_arms, base_dim=self.base_dim)
 
     def lower(self) -> FloatArray:
         return np.asarray(self.joint_lower, dtype=np.float64)
 
     def upper(self) -> FloatArray:
         return np.asarray(self.joint_upper, dtype=np.float64)
+
+    def base_limits(self, linear: float | None = None, angular: float | None = None) -> FloatArray:
+        """The largest magnitude of each base-command entry (see ``base_command``); ``linear`` and
+        ``angular`` replace ``max_base_linear`` and ``max_base_angular``."""
+        b = self.base_dim
+        lim = np.full(b, float(self.max_base_linear if linear is None else linear))
+        if b >= 2:
+            lim[-1] = float(self.max_base_angular if angular is None else angular)
+        return lim
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -76,7 +211,38 @@ class RobotSpec:
             "dt": self.dt,
             "max_base_linear": self.max_base_linear,
             "max_base_angular": self.max_base_angular,
+            "lockstep": self.lockstep,
+            "arms": [{"name": a.name, "joints": list(a.joints), "gripper": a.gripper} for a in self.arms],
+            "base_command": list(self.base_command),
         }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> RobotSpec:
+        """Rebuild a spec from ``to_dict()`` output; keys that older files lack take the RoboMatch defaults."""
+        default = cls()
+        arms = d.get("arms")
+        return cls(
+            joint_names=tuple(d["joint_names"]),
+            joint_lower=tuple(float(x) for x in d["joint_lower"]),
+            joint_upper=tuple(float(x) for x in d["joint_upper"]),
+            camera_names=tuple(d["camera_names"]),
+            image_shape=(int(d["image_shape"][0]), int(d["image_shape"][1])),
+            dt=float(d["dt"]),
+            max_base_linear=float(d["max_base_linear"]),
+            max_base_angular=float(d["max_base_angular"]),
+            lockstep=bool(d.get("lockstep", default.lockstep)),
+            arms=default.arms
+            if arms is None
+            else tuple(ArmGroup(str(a["name"]), tuple(a["joints"]), a.get("gripper")) for a in arms),
+            base_command=tuple(str(c) for c in d.get("base_command", default.base_command)),
+        )
+
+
+ROBOMATCH = RobotSpec()
+"""The RoboMatch robot's layout (without joint limits): what every layer assumes when given no spec."""
+
+Layout = RobotSpec | RobotDims
+"""What an ``Action`` is checked against: a robot's spec, or just its sizes (a policy's config)."""
 
 
 def _vector(name: str, value: Any, shape: tuple[int, ...]) -> FloatArray:
@@ -92,31 +258,38 @@ def _vector(name: str, value: Any, shape: tuple[int, ...]) -> FloatArray:
     return arr
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class Action:
-    """One control command: 14 joint targets (gripper normalised) and base velocity (v, omega).
+    """One control command: joint targets (``RobotSpec.joint_names`` order, grippers normalised) and
+    the base command (``RobotSpec.base_command``: (v, omega) on RoboMatch, empty without a base).
 
-    Construction validates: a wrong shape or a NaN/inf is refused with an ``ActionError``
-    naming the field, so a bad action can never reach a robot.
+    Construction validates against ``spec`` (default ``ROBOMATCH``): a wrong shape or a NaN/inf is
+    refused with an ``ActionError`` naming the field, so a bad action can never reach a robot.
+    ``base_vel`` None is a stopped base of the spec's size.
     """
 
     qpos: FloatArray
-    base_vel: FloatArray = field(default_factory=lambda: np.zeros(2))
+    base_vel: FloatArray
 
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "qpos", _vector("qpos", self.qpos, (14,)))
-        object.__setattr__(self, "base_vel", _vector("base_vel", self.base_vel, (2,)))
+    def __init__(self, qpos: Any, base_vel: Any = None, spec: Layout | None = None) -> None:
+        layout = ROBOMATCH if spec is None else spec
+        b = layout.base_dim
+        object.__setattr__(self, "qpos", _vector("qpos", qpos, (layout.n_joints,)))
+        object.__setattr__(self, "base_vel", _vector("base_vel", np.zeros(b) if base_vel is None else base_vel, (b,)))
 
     def vector(self) -> FloatArray:
-        """The action as one 16-vector: qpos then base_vel (the dataset layout)."""
+        """The action as one vector: qpos then base_vel (the dataset layout)."""
         return np.concatenate([self.qpos, self.base_vel])
 
     @classmethod
-    def from_vector(cls, vec: Any) -> Action:
+    def from_vector(cls, vec: Any, spec: Layout | None = None) -> Action:
+        """Split a ``vector()`` of ``spec``'s layout (default ``ROBOMATCH``) back into an action."""
+        layout = ROBOMATCH if spec is None else spec
         arr = np.asarray(vec, dtype=np.float64)
-        if arr.shape != (16,):
-            raise ActionError(f"an action vector must have shape (16,), got {arr.shape}")
-        return cls(qpos=arr[:14], base_vel=arr[14:])
+        if arr.shape != (layout.action_dim,):
+            raise ActionError(f"an action vector must have shape ({layout.action_dim},), got {arr.shape}")
+        n = layout.n_joints
+        return cls(arr[:n], arr[n:], layout)
 
 
 @dataclass
@@ -137,24 +310,28 @@ class SimState:
 
 @dataclass
 class Observation:
-    """Everything the robot reports at one timestamp."""
+    """Everything the robot reports at one timestamp (shapes from its ``RobotSpec``)."""
 
     t: float
     qpos: FloatArray
+    """(n_joints,) measured joints, grippers normalised."""
     qvel: FloatArray
     effort: FloatArray
     ee_quat: FloatArray
-    """(2, 4) left then right end-effector IMU orientation, w-first, unit, w >= 0."""
+    """(n_arms, 4) each arm's end-effector IMU orientation, in ``RobotSpec.arms`` order (RoboMatch:
+    left then right), w-first, unit, w >= 0."""
     ee_gyro: FloatArray
+    """(n_arms, 3)."""
     base_vel: FloatArray
+    """(base_dim,) the measured base command, (v, omega) on RoboMatch."""
     base_pose: FloatArray
-    """(3,) odometry x (m), y (m), theta (rad)."""
+    """(3,) odometry x (m), y (m), theta (rad); zeros for a robot without a base."""
     images: dict[str, NDArray[np.uint8]] = field(default_factory=dict)
     sim: SimState | None = None
 
     @cached_property
     def ee_pose(self) -> dict[str, EEPose]:
-        """``"left"`` / ``"right"`` -> the gripper's grip point and orientation in the base frame
+        """RoboMatch only: ``"left"`` / ``"right"`` -> the gripper's grip point and orientation in the base frame
         (``EEPose``: pos (3,) m, quat (4,) w-first), by forward kinematics of the measured joints
         (``hardware.kinematics``): the same computation on the simulated and the real robot."""
         from hardware.kinematics import ee_poses

@@ -24,9 +24,11 @@ sampled evenly across the episode (every frame below 100 frames, then ``n ** 0.7
 their ``count`` is the number of sampled frames. Video features are ``[H, W, 3]`` named
 ``height, width, channels``.
 
-Frames carry ``observation.state`` (14 joints), ``observation.ee_quat`` (8), ``observation.base_pose``
-(3), ``observation.base_vel`` (2), ``action`` (16: joint targets then base (v, omega), the
-``Action.vector`` layout), ``timestamp`` (s from the episode's start), ``frame_index``,
+Frames carry, sized and named by the episodes' ``RobotSpec`` (RoboMatch's for files without one),
+``observation.state`` (the joints: 14 on RoboMatch), ``observation.ee_quat`` (4 per arm),
+``observation.base_pose`` (3) and ``observation.base_vel`` (the base command's entries; both only for
+a robot with a base), ``action`` (joint targets then the base command, the ``Action.vector`` layout:
+16 on RoboMatch), ``timestamp`` (s from the episode's start), ``frame_index``,
 ``episode_index``, ``index``, ``task_index`` and ``subtask_index`` (-1 after the last mark; LeRobot's
 reader looks -1 up as the last row of ``subtasks.parquet``, so such frames read back with a subtask).
 Videos are MPEG-4 Part 2 (``mp4v``) written with OpenCV, readable by OpenCV, PyAV and torchcodec.
@@ -47,7 +49,7 @@ import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
 from hardware.episodes import EpisodeReader, list_episodes
-from hardware.interface import JOINT_NAMES
+from hardware.interface import RobotSpec
 
 log = logging.getLogger(__name__)
 
@@ -58,26 +60,31 @@ QUANTILES = (0.01, 0.10, 0.50, 0.90, 0.99)
 QUANTILE_KEYS = tuple(f"q{round(q * 100):02d}" for q in QUANTILES)  # q01 q10 q50 q90 q99
 HISTOGRAM_BINS = 5000
 
-_VECTORS: dict[str, tuple[str, list[str]]] = {
-    "observation.state": ("qpos", list(JOINT_NAMES)),
-    "observation.ee_quat": (
-        "ee_quat",
-        [f"{side}_{c}" for side in ("left", "right") for c in ("qw", "qx", "qy", "qz")],
-    ),
-    "observation.base_pose": ("base_pose", ["x", "y", "theta"]),
-    "observation.base_vel": ("base_vel", ["v", "omega"]),
-    "action": ("action", [*JOINT_NAMES, "base_v", "base_omega"]),
-}
+
+def _vectors(spec: RobotSpec) -> dict[str, tuple[str, list[str]]]:
+    """Each vector feature: the reader attribute it comes from and its entries' names, from ``spec``."""
+    joints = list(spec.joint_names)
+    out = {
+        "observation.state": ("qpos", joints),
+        "observation.ee_quat": ("ee_quat", [f"{a.name}_{c}" for a in spec.arms for c in ("qw", "qx", "qy", "qz")]),
+    }
+    if spec.has_base:
+        out["observation.base_pose"] = ("base_pose", ["x", "y", "theta"])
+        out["observation.base_vel"] = ("base_vel", list(spec.base_command))
+    out["action"] = ("action", [*joints, *(f"base_{c}" for c in spec.base_command)])
+    return out
+
+
 # in LeRobot's order: the dataset's own features first (subtask_index), then the ones every dataset has
 _SCALARS = ("subtask_index", "timestamp", "frame_index", "episode_index", "index", "task_index")
 
 Stats = dict[str, NDArray[Any]]
 
 
-def _vector(r: EpisodeReader, key: str) -> NDArray[np.float32]:
-    if key == "action":
+def _vector(r: EpisodeReader, attr: str) -> NDArray[np.float32]:
+    if attr == "action":
         return np.concatenate([r.action, r.base_action], axis=1).astype(np.float32)
-    arr: NDArray[np.float64] = getattr(r, _VECTORS[key][0])
+    arr: NDArray[np.float64] = getattr(r, attr)
     return arr.reshape(len(r), -1).astype(np.float32)
 
 
@@ -239,21 +246,34 @@ def _export(readers: list[EpisodeReader], out: Path, robot_type: str) -> Path:
                 f"{r.path.name} has cameras {r.cameras} at {r.meta['fps']} fps but {first.path.name} has "
                 f"{cams} at {fps_f} fps; export episodes of one configuration together"
             )
+    layout = first.layout
+    for r in readers:
+        if (r.layout.joint_names, r.layout.arms, r.layout.base_command) != (
+            layout.joint_names,
+            layout.arms,
+            layout.base_command,
+        ):
+            raise ValueError(
+                f"{r.path.name} was recorded on a robot with joints {r.layout.joint_names} and base "
+                f"{r.layout.base_command}, {first.path.name} on one with {layout.joint_names} and base "
+                f"{layout.base_command}; export episodes of one robot together"
+            )
+    vectors = _vectors(layout)
     shapes = {c: first.image(c, 0).shape for c in cams}
     tasks = sorted({str(r.meta["task"]) for r in readers})
     subtasks = sorted({name for r in readers for name, _ in r.marks})
     (out / "meta" / "episodes" / "chunk-000").mkdir(parents=True)
     (out / "data" / "chunk-000").mkdir(parents=True)
 
-    columns: dict[str, list[NDArray[np.float32]]] = {k: [] for k in _VECTORS}
+    columns: dict[str, list[NDArray[np.float32]]] = {k: [] for k in vectors}
     scalars: dict[str, list[NDArray[Any]]] = {k: [] for k in _SCALARS}
     ep_stats: list[dict[str, Stats]] = []
     offset = 0
     for ep, r in enumerate(readers):
         n = len(r)
         stats_ep: dict[str, Stats] = {}
-        for k in _VECTORS:
-            v = _vector(r, k)
+        for k, (attr, _) in vectors.items():
+            v = _vector(r, attr)
             columns[k].append(v)
             stats_ep[k] = _stats(v)
         sub = np.full(n, -1, dtype=np.int64)
@@ -319,7 +339,7 @@ def _export(readers: list[EpisodeReader], out: Path, robot_type: str) -> Path:
         episodes[f"videos/{key}/file_index"] = [0] * len(readers)
         episodes[f"videos/{key}/from_timestamp"] = [a for a, _ in sp]
         episodes[f"videos/{key}/to_timestamp"] = [b for _, b in sp]
-    order = [f"observation.images.{cam}" for cam in cams] + [*_VECTORS, *_SCALARS]
+    order = [f"observation.images.{cam}" for cam in cams] + [*vectors, *_SCALARS]
     for feature in order:  # info.json's feature order, as LeRobot's writer gives it
         for stat in ep_stats[0][feature]:
             episodes[f"stats/{feature}/{stat}"] = [s[feature][stat].tolist() for s in ep_stats]
@@ -351,7 +371,7 @@ def _export(readers: list[EpisodeReader], out: Path, robot_type: str) -> Path:
                 "has_audio": False,
             },
         }
-    for k, (_, names) in _VECTORS.items():
+    for k, (_, names) in vectors.items():
         features[k] = {"dtype": "float32", "shape": [len(names)], "names": names}
     features["subtask_index"] = {"dtype": "int64", "shape": [1], "names": None}
     features["timestamp"] = {"dtype": "float32", "shape": [1], "names": None}

@@ -2,7 +2,8 @@
 
 Each skill, in or out of a parallel node, commands only what its ``arms`` declares; joints no
 running skill declares hold their last target, and the base stops unless a ``base`` or ``all``
-skill drives it. The rule itself is ``skills.arms.merge_by_arms``, the same one code running a
+skill drives it. Which entries each ``arms`` value covers comes from the robot's ``RobotSpec``.
+The rule itself is ``skills.arms.merge_by_arms``, the same one code running a
 single skill applies; the arbiter adds the memory (the last target) and a warning, once per pair,
 when two running skills declare the same joints (the later one in tick order wins).
 """
@@ -14,19 +15,23 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from hardware.interface import FloatArray
+from hardware.interface import FloatArray, RobotSpec
 from robomatch_bt.context import Command
-from skills.arms import commanded_indices, merge_by_arms
+from skills.arms import arms_layout, merge_by_arms
 
 log = logging.getLogger(__name__)
 
 
 class Arbiter:
-    """Merges posted commands by declared arms around the last target (see the module docstring)."""
+    """Merges posted commands by declared arms around the last target (see the module docstring).
 
-    def __init__(self, n_joints: int = 14) -> None:
-        self.n_joints = n_joints
-        self._cmd: FloatArray = np.empty(n_joints + 2)
+    The entries each ``arms`` value covers come from the robot's ``spec`` (default RoboMatch),
+    worked out once here, so a tick's merge is only slicing into one reused array."""
+
+    def __init__(self, spec: RobotSpec | None = None) -> None:
+        self.layout = arms_layout(spec) if spec is not None else arms_layout()
+        self.n_joints = self.layout.n_joints
+        self._cmd: FloatArray = np.empty(self.layout.size)
         self._target: FloatArray | None = None
         self._roster: list[str] = []
         self.warned: set[tuple[str, str]] = set()
@@ -34,7 +39,12 @@ class Arbiter:
 
     def reset(self, qpos: FloatArray) -> None:
         """Start a run from the measured joint positions: uncommanded joints hold them."""
-        self._target = np.array(qpos, dtype=np.float64)
+        target = np.array(qpos, dtype=np.float64)
+        if target.shape != (self.n_joints,):
+            raise ValueError(
+                f"the robot reports {target.shape} joint positions but its spec declares {self.n_joints} joints"
+            )
+        self._target = target
         self._roster = []
 
     def sent(self, qpos: FloatArray) -> None:
@@ -47,21 +57,24 @@ class Arbiter:
         return self._target
 
     def merge(self, commands: Sequence[Command]) -> FloatArray:
-        """One command (joint targets, then base v and omega) from this tick's posted commands.
+        """One command (joint targets, then the base command) from this tick's posted commands.
 
-        The returned array is reused by the next call: filter or copy it before then."""
+        A skill declaring arms this robot lacks is a ``ValueError``. The returned array is reused
+        by the next call: filter or copy it before then."""
         if self._target is None:
             raise RuntimeError("Arbiter.merge before reset(qpos): there is no last target to hold")
         roster = [c.node_path for c in commands]
-        if roster != self._roster:  # a skill started or stopped: who shares joints now?
+        if roster != self._roster:  # a skill started or stopped: may it run here, who shares joints now?
+            for cmd in commands:
+                self.layout.require(cmd.arms, f"the skill at {cmd.node_path}")
             self._roster = roster
             self._warn_overlaps(commands)
-        return merge_by_arms(self._cmd, self._target, commands)
+        return merge_by_arms(self._cmd, self._target, commands, self.layout)
 
     def _warn_overlaps(self, commands: Sequence[Command]) -> None:
         seen: dict[int, str] = {}
         for cmd in commands:
-            for j in commanded_indices(cmd.arms, self.n_joints):
+            for j in self.layout.indices(cmd.arms):
                 other = seen.get(j)
                 if other is not None and other != cmd.node_path:
                     pair = (other, cmd.node_path)

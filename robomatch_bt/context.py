@@ -16,7 +16,7 @@ from typing import Any
 import py_trees
 from pydantic import BaseModel
 
-from hardware.interface import DT, Action, Observation
+from hardware.interface import DT, ROBOMATCH, Action, Observation, RobotSpec
 from planners.spec import CHILD_STEP
 from skills.base import Check
 
@@ -68,11 +68,13 @@ class TransitionDetails:
 
 
 class TickContext:
-    """Per-run shared state: observation, clock, posted commands, node paths."""
+    """Per-run shared state: observation, clock, posted commands, node paths, the robot's layout
+    (``spec``: what a skill's actions are checked against; RoboMatch by default)."""
 
-    def __init__(self, dt: float = DT, lockstep: bool = True) -> None:
+    def __init__(self, dt: float = DT, lockstep: bool = True, spec: RobotSpec | None = None) -> None:
         self.dt = dt
         self.lockstep = lockstep
+        self.spec: RobotSpec = spec if spec is not None else ROBOMATCH
         self.obs: Observation | None = None
         self.tick = 0
         self.commands: list[Command] = []

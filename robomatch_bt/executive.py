@@ -65,7 +65,7 @@ class Executive:
         self.library = library
         self.rate = rate_keeper(robot, dt, lockstep)
         self.supervisor = Supervisor(robot, safety, watchdog_s, self.rate.lockstep)
-        self.arbiter = Arbiter()
+        self.arbiter = Arbiter(robot.spec)
         self.replanner = Replanner(replan, max_replans)
         self.log = log
         self.log_dir = Path(log_dir) if log_dir is not None else None
@@ -95,7 +95,7 @@ class Executive:
         """
         run_id = uuid.uuid4().hex[:12]
         result = RunResult(status="FAILURE", run_id=run_id, instruction=instruction, lockstep=self.lockstep)
-        ctx = TickContext(dt=self.dt, lockstep=self.lockstep)
+        ctx = TickContext(dt=self.dt, lockstep=self.lockstep, spec=self.robot.spec)
         tick_s: list[float] = []
         status, reason = "FAILURE", ""
         clamped_before = self.supervisor.clamped_steps

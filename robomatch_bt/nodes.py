@@ -17,7 +17,7 @@ import py_trees
 from py_trees.common import Status
 from pydantic import BaseModel, ConfigDict
 
-from hardware.interface import DT, Action, ActionError
+from hardware.interface import DT, Action, ActionError, RobotSpec
 from robomatch_bt.context import SubtaskRecord, TickContext, TransitionDetails
 from skills.base import Check, Skill, SuccessChecker, reset_checker
 
@@ -38,20 +38,22 @@ def _arms_for(skill: Skill, args: BaseModel) -> str:
     return skill.spec.arms
 
 
-def _as_action(out: Any) -> Action:
-    """The policy's output as a validated ``Action``; ``ActionError`` saying what was wrong.
+def _as_action(out: Any, spec: RobotSpec) -> Action:
+    """The policy's output as an ``Action`` validated against the robot's ``spec``; ``ActionError``
+    saying what was wrong.
 
     An ``Action`` is validated again here: its arrays are numpy arrays a policy can still write
-    NaN into after construction. Anything else must be a 16-vector of numbers."""
+    NaN into after construction, and it may have been built for another layout. Anything else
+    must be a vector of numbers in the ``Action.vector()`` layout."""
     if isinstance(out, Action):
-        return Action(np.array(out.qpos, dtype=np.float64), np.array(out.base_vel, dtype=np.float64))
+        return Action(np.array(out.qpos, dtype=np.float64), np.array(out.base_vel, dtype=np.float64), spec)
     if isinstance(out, (str, bytes, dict)) or not hasattr(out, "__len__"):
-        raise ActionError(f"a policy must return an Action or a 16-vector, got {type(out).__name__}")
+        raise ActionError(f"a policy must return an Action or a {spec.action_dim}-vector, got {type(out).__name__}")
     try:
         arr = np.asarray(out, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise ActionError(f"a policy must return an Action or a 16-vector of numbers: {exc}") from None
-    return Action.from_vector(arr)
+        raise ActionError(f"a policy must return an Action or a {spec.action_dim}-vector of numbers: {exc}") from None
+    return Action.from_vector(arr, spec)
 
 
 def _as_check(out: Any, owner: str) -> Check:
@@ -190,7 +192,7 @@ class SkillNode(py_trees.behaviour.Behaviour):
         if out is None:
             return Status.RUNNING
         try:
-            action = _as_action(out)
+            action = _as_action(out, ctx.spec)
         except ActionError as exc:
             return self._fail(f"non-finite or malformed action from {self.skill.name!r} blocked: {exc}", check)
         self._last_action = action

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from hardware.interface import GRIPPER_INDICES, Action, ActionError, FloatArray, RobotSpec
+from hardware.interface import ROBOMATCH, Action, ActionError, FloatArray, RobotSpec
 
 log = logging.getLogger(__name__)
 
@@ -25,8 +25,10 @@ DEFAULT_MAX_GRIPPER_STEP = 0.25
 class SafetyFilter:
     """Clamp an action to what the robot may safely do next; count what was changed.
 
-    Works on one 16-vector (14 joint targets, then base v and omega): per-step limits around the
-    last target sent, intersected with the joint limits and the base speed limits.
+    Works on one vector in the robot's layout (``spec``, default RoboMatch: its joint targets, then
+    the base command): per-step limits around the last target sent, intersected with the joint
+    limits (grippers also to their normalised [0, 1]) and the base speed limits. The limit arrays
+    and the work buffers are sized once, here.
     """
 
     def __init__(
@@ -37,43 +39,46 @@ class SafetyFilter:
         max_base_linear: float | None = None,
         max_base_angular: float | None = None,
     ) -> None:
-        spec = spec or RobotSpec()
+        spec = spec or ROBOMATCH
         n = spec.n_joints
-        if n != 14:
-            raise ValueError(f"SafetyFilter expects the 14 arm joints of RobotSpec, got {n}")
+        size = spec.action_dim
+        self.n_joints = n
+        self.size = size
         if spec.joint_lower and spec.joint_upper:
             lower, upper = spec.lower().copy(), spec.upper().copy()
         else:
             lower, upper = np.full(n, -np.inf), np.full(n, np.inf)
-        grippers = list(GRIPPER_INDICES)
+        grippers = list(spec.gripper_indices)
         lower[grippers] = np.maximum(lower[grippers], 0.0)
         upper[grippers] = np.minimum(upper[grippers], 1.0)
         self.max_v = float(max_base_linear if max_base_linear is not None else spec.max_base_linear)
         self.max_w = float(max_base_angular if max_base_angular is not None else spec.max_base_angular)
-        self.lower: FloatArray = np.concatenate([lower, [-self.max_v, -self.max_w]])
-        self.upper: FloatArray = np.concatenate([upper, [self.max_v, self.max_w]])
-        self.max_step: FloatArray = np.full(16, float(max_joint_step))
+        base = spec.base_limits(self.max_v, self.max_w)
+        self.lower: FloatArray = np.concatenate([lower, -base])
+        self.upper: FloatArray = np.concatenate([upper, base])
+        self.max_step: FloatArray = np.full(size, float(max_joint_step))
         self.max_step[grippers] = float(max_gripper_step)
-        self.max_step[14:] = np.inf  # the base has speed limits, not step limits
+        self.max_step[n:] = np.inf  # the base has speed limits, not step limits
         self.clamped_steps = 0
         """Ticks on which at least one value was changed by the filter."""
         self._last: FloatArray | None = None
-        self._lo = np.empty(16)
-        self._hi = np.empty(16)
-        self._d = np.empty(16)
+        self._lo = np.empty(size)
+        self._hi = np.empty(size)
+        self._d = np.empty(size)
 
     def reset(self, qpos: FloatArray) -> None:
         """Start from the robot's measured joint positions (the first step is limited from here)."""
-        q = np.clip(np.asarray(qpos, dtype=np.float64), self.lower[:14], self.upper[:14])
-        self._last = np.concatenate([q, [0.0, 0.0]])
+        n = self.n_joints
+        q = np.clip(np.asarray(qpos, dtype=np.float64), self.lower[:n], self.upper[:n])
+        self._last = np.concatenate([q, np.zeros(self.size - n)])
 
     @property
     def last_target(self) -> FloatArray | None:
-        """The last joint targets sent (14,), or None before the first."""
-        return None if self._last is None else self._last[:14]
+        """The last joint targets sent (n_joints,), or None before the first."""
+        return None if self._last is None else self._last[: self.n_joints]
 
     def filter_vector(self, cmd: FloatArray) -> Action:
-        """Filter a (16,) command (14 joint targets, v, omega) into a new safe ``Action``."""
+        """Filter one command in the robot's layout (joint targets, then the base) into a new safe ``Action``."""
         lo, hi = self._lo, self._hi
         last = self._last
         if last is not None:
@@ -87,7 +92,7 @@ class SafetyFilter:
         np.maximum(out, lo, out=out)
         # One reduction says both whether anything was clamped and whether cmd was finite:
         # NaN propagates through minimum/maximum, and an inf leaves an infinite difference.
-        # (Not a BLAS dot: for 16 numbers its thread hand-off cost ~20 us beside the log thread.)
+        # (Not a BLAS dot: for a few numbers its thread hand-off cost ~20 us beside the log thread.)
         d = self._d
         np.subtract(out, cmd, d)
         np.abs(d, out=d)
@@ -97,15 +102,24 @@ class SafetyFilter:
         if moved > 0.0:
             self.clamped_steps += 1
         self._last = out
-        return _trusted_action(out[:14], out[14:])
+        n = self.n_joints
+        return _trusted_action(out[:n], out[n:])
 
     def filter_arrays(self, qpos: FloatArray, base_vel: FloatArray) -> Action:
-        """Filter joint targets (14,) and base velocity (2,) into a safe ``Action``."""
-        return self.filter_vector(np.concatenate([qpos, base_vel]))
+        """Filter joint targets (n_joints,) and base command (base_dim,) into a safe ``Action``."""
+        return self.filter_vector(self._checked(np.concatenate([qpos, base_vel])))
 
     def __call__(self, action: Action) -> Action:
         """Filter one ``Action`` (the input is not modified)."""
-        return self.filter_vector(action.vector())
+        return self.filter_vector(self._checked(action.vector()))
+
+    def _checked(self, cmd: FloatArray) -> FloatArray:
+        if cmd.shape != (self.size,):
+            raise ActionError(
+                f"the safety filter takes {self.n_joints} joint targets and {self.size - self.n_joints} base "
+                f"entries ({self.size} in all), got {cmd.shape}"
+            )
+        return cmd
 
 
 def _trusted_action(qpos: FloatArray, base_vel: FloatArray) -> Action:

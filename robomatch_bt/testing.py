@@ -21,6 +21,7 @@ from pydantic import BaseModel
 
 from hardware.interface import (
     DT,
+    ROBOMATCH,
     START_ARM_QPOS,
     Action,
     FloatArray,
@@ -34,17 +35,29 @@ from robomatch_bt.executive import Executive, RunResult
 from skills.base import Arms, Check, NoArgs, Policy, Skill, SkillSpec, SuccessChecker
 from skills.library import SkillLibrary
 
-_ARM_LOWER = (-3.14158, -1.85005, -1.76278, -3.14158, -1.8675, -3.14158, 0.0)
-_ARM_UPPER = (3.14158, 1.25664, 1.6057, 3.14158, 2.23402, 3.14158, 1.0)
-FAKE_SPEC = RobotSpec(joint_lower=_ARM_LOWER * 2, joint_upper=_ARM_UPPER * 2, lockstep=True)
-"""The ViperX-300 joint limits of FACTS.md, both arms, gripper normalised to [0, 1]; stepped in lockstep."""
+ARM_LOWER = (-3.14158, -1.85005, -1.76278, -3.14158, -1.8675, -3.14158, 0.0)
+ARM_UPPER = (3.14158, 1.25664, 1.6057, 3.14158, 2.23402, 3.14158, 1.0)
+"""One ViperX-300 arm's joint limits (FACTS.md): six joints, then the gripper normalised to [0, 1]."""
+FAKE_SPEC = RobotSpec(joint_lower=ARM_LOWER * ROBOMATCH.n_arms, joint_upper=ARM_UPPER * ROBOMATCH.n_arms, lockstep=True)
+"""The RoboMatch layout with the ViperX-300 limits on both arms; stepped in lockstep."""
+
+
+def start_qpos(spec: RobotSpec) -> FloatArray:
+    """Every arm whose group has as many joints as ``START_ARM_QPOS`` at that ViperX start pose
+    (six joints, gripper open); every other joint at 0."""
+    q = np.zeros(spec.n_joints)
+    for arm in spec.arms:
+        if len(arm.joints) == len(START_ARM_QPOS):
+            q[list(arm.joints)] = START_ARM_QPOS
+    return q
 
 
 class FakeRobot(RobotBase):
     """A deterministic stand-in robot for tests: no physics, no simulator, pure numpy.
 
-    Each ``act`` moves every joint towards its target by at most ``joint_speed * dt`` and
-    integrates the base as a unicycle; it then advances time by ``dt`` (lockstep, like
+    It takes the layout of its ``spec`` (default RoboMatch; a (v, omega) base or none), starting at
+    ``qpos`` or ``start_qpos(spec)``. Each ``act`` moves every joint towards its target by at most
+    ``joint_speed * dt`` and integrates the base as a unicycle; it then advances time by ``dt`` (lockstep, like
     ``SimRobot``: its spec declares ``lockstep``). Faults: ``fail_observe_at`` (``observe`` raises on that
     step), ``freeze_clock_at`` (timestamps stop advancing from that step), ``observe_delay_s``.
     """
@@ -60,14 +73,16 @@ class FakeRobot(RobotBase):
         observe_delay_s: float = 0.0,
         sim: SimState | None = None,
     ) -> None:
+        if spec.base_dim not in (0, 2):
+            raise ValueError(f"FakeRobot drives a (v, omega) base or none, not a base command {spec.base_command}")
         self._spec = spec
         self.dt = spec.dt
-        self.qpos: FloatArray = (
-            np.asarray(qpos, dtype=np.float64).copy() if qpos is not None else np.tile(START_ARM_QPOS, 2)
-        )
+        self.qpos: FloatArray = np.asarray(qpos, dtype=np.float64).copy() if qpos is not None else start_qpos(spec)
+        if self.qpos.shape != (spec.n_joints,):
+            raise ValueError(f"qpos has shape {self.qpos.shape}; this robot's spec declares {spec.n_joints} joints")
         self.target: FloatArray = self.qpos.copy()
         self.base_pose: FloatArray = np.asarray(base_pose, dtype=np.float64).copy()
-        self.base_vel: FloatArray = np.zeros(2)
+        self.base_vel: FloatArray = np.zeros(spec.base_dim)
         self.joint_speed = joint_speed
         self.step_count = 0
         self.t = 0.0
@@ -78,7 +93,7 @@ class FakeRobot(RobotBase):
         self.actions: list[Action] = []
         self.stop_calls = 0
         self.connected = False
-        self._ee_quat = np.tile(np.array([1.0, 0.0, 0.0, 0.0]), (2, 1))
+        self._ee_quat = np.tile(np.array([1.0, 0.0, 0.0, 0.0]), (spec.n_arms, 1))
 
     @property
     def spec(self) -> RobotSpec:
@@ -98,10 +113,10 @@ class FakeRobot(RobotBase):
         return Observation(
             t=self.t,
             qpos=self.qpos.copy(),
-            qvel=np.zeros(14),
-            effort=np.zeros(14),
+            qvel=np.zeros(self._spec.n_joints),
+            effort=np.zeros(self._spec.n_joints),
             ee_quat=self._ee_quat.copy(),
-            ee_gyro=np.zeros((2, 3)),
+            ee_gyro=np.zeros((self._spec.n_arms, 3)),
             base_vel=self.base_vel.copy(),
             base_pose=self.base_pose.copy(),
             images={},
@@ -114,10 +129,11 @@ class FakeRobot(RobotBase):
         self.base_vel = np.array(action.base_vel, dtype=np.float64)
         step = self.joint_speed * self.dt
         self.qpos += np.clip(self.target - self.qpos, -step, step)
-        v, w = self.base_vel
-        theta = self.base_pose[2]
-        self.base_pose += self.dt * np.array([v * np.cos(theta), v * np.sin(theta), w])
-        self.base_pose[2] = float(np.arctan2(np.sin(self.base_pose[2]), np.cos(self.base_pose[2])))
+        if self._spec.has_base:
+            v, w = self.base_vel
+            theta = self.base_pose[2]
+            self.base_pose += self.dt * np.array([v * np.cos(theta), v * np.sin(theta), w])
+            self.base_pose[2] = float(np.arctan2(np.sin(self.base_pose[2]), np.cos(self.base_pose[2])))
         self.step_count += 1
         if self.freeze_clock_at is None or self.step_count < self.freeze_clock_at:
             self.t = self.step_count * self.dt
@@ -125,7 +141,7 @@ class FakeRobot(RobotBase):
     def stop(self) -> None:
         self.stop_calls += 1
         self.target = self.qpos.copy()
-        self.base_vel = np.zeros(2)
+        self.base_vel = np.zeros(self._spec.base_dim)
 
 
 class FunctionPolicy(Policy):
@@ -165,8 +181,8 @@ class FunctionChecker(SuccessChecker):
 
 
 def hold(obs: Observation) -> Action:
-    """An action that keeps the arms where they are and the base still."""
-    return Action(qpos=obs.qpos.copy(), base_vel=np.zeros(2))
+    """An action that keeps the arms where they are and the base still (the RoboMatch layout)."""
+    return Action(qpos=obs.qpos.copy())
 
 
 def make_skill(

@@ -10,19 +10,22 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Literal, Protocol
 
 import numpy as np
+from numpy.typing import NDArray
 
-from hardware.interface import Action, FloatArray
+from hardware.interface import ROBOMATCH, Action, FloatArray, RobotSpec
 
 Arms = Literal["left", "right", "both", "base", "all"]
 """What a skill moves, and so the only part of the robot the executive lets it command:
-``left`` / ``right`` one arm (its six joints and its gripper), ``both`` the two arms (not the
-base), ``base`` the base velocity only, ``all`` both arms and the base (a whole-robot skill, e.g.
-a whole-task policy on a mobile task, or a subtask that drives while it moves its arms). Joints
-a running skill does not declare hold their last target; the base stops unless a ``base`` or
-``all`` skill commands it."""
+``left`` / ``right`` one arm (its joints and its gripper), ``both`` every arm (not the base),
+``base`` the base velocity only, ``all`` the whole robot, every joint and the base (a whole-robot
+skill, e.g. a whole-task policy on a mobile task, or a subtask that drives while it moves its
+arms). Joints a running skill does not declare hold their last target; the base stops unless a
+``base`` or ``all`` skill commands it. The entries each value covers come from the robot's
+``RobotSpec`` (``arms_layout``)."""
 
 ARMS_VALUES: tuple[str, ...] = ("left", "right", "both", "base", "all")
 """The valid ``SkillSpec.arms`` values, in the order errors list them."""
@@ -30,15 +33,69 @@ ARMS_VALUES: tuple[str, ...] = ("left", "right", "both", "base", "all")
 ARMS_WITH_BASE: frozenset[str] = frozenset({"base", "all"})
 """``arms`` values that command the base velocity."""
 
-ARM_SLICES: dict[str, slice] = {
-    "left": slice(0, 7),
-    "right": slice(7, 14),
-    "both": slice(0, 14),
-    "base": slice(0, 0),
-    "all": slice(0, 14),
-}
-"""Which entries of ``Action.qpos`` a skill's ``arms`` covers (grippers included); ``base`` and
-``all`` also cover ``base_vel`` (``ARMS_WITH_BASE``)."""
+Entries = slice | NDArray[np.intp]
+"""Entries of ``Action.qpos``: a slice where they are contiguous (the fast case), else indices."""
+
+
+@dataclass(frozen=True)
+class ArmsLayout:
+    """Which entries of one robot's command each ``arms`` value covers, precomputed from its ``RobotSpec``.
+
+    ``left`` / ``right``: that arm group's joints (gripper included); ``both``: every arm group's
+    joints; ``all``: every joint, and the base; ``base``: the base only. A value the robot has no
+    part for (``left`` on a one-arm robot, ``base`` without a base) is absent from ``joints``.
+    """
+
+    n_joints: int
+    base_dim: int
+    joints: dict[str, Entries]
+
+    @property
+    def size(self) -> int:
+        """Entries of a merged command: joint targets, then the base."""
+        return self.n_joints + self.base_dim
+
+    def require(self, arms: str, who: str = "a skill") -> None:
+        """A ``ValueError`` when this robot has nothing ``arms`` names, saying what it has instead."""
+        if arms not in self.joints:
+            raise ValueError(
+                f"{who} declares arms={arms!r}, which this robot does not have; it takes "
+                f"{[a for a in ARMS_VALUES if a in self.joints]}"
+            )
+
+    def indices(self, arms: str) -> list[int]:
+        """The entries of a merged command (joints, then the base entries) that ``arms`` covers."""
+        self.require(arms)
+        idx = [int(i) for i in np.arange(self.n_joints)[self.joints[arms]]]
+        if arms in ARMS_WITH_BASE:
+            idx += list(range(self.n_joints, self.size))
+        return idx
+
+
+def _entries(idx: list[int]) -> Entries:
+    """Sorted joint indices as a slice when they are contiguous, else as an index array."""
+    if not idx:
+        return slice(0, 0)
+    if idx == list(range(idx[0], idx[-1] + 1)):
+        return slice(idx[0], idx[-1] + 1)
+    return np.asarray(idx, dtype=np.intp)
+
+
+@lru_cache(maxsize=32)
+def arms_layout(spec: RobotSpec = ROBOMATCH) -> ArmsLayout:
+    """The ``ArmsLayout`` of ``spec`` (default the RoboMatch robot), computed once per spec. An arm
+    group is addressed by its name (``left``, ``right``); ``both`` and ``all`` take every group."""
+    joints: dict[str, Entries] = {}
+    for arm in spec.arms:
+        if arm.name in ("both", "base", "all"):
+            raise ValueError(f"an arm group cannot be named {arm.name!r}: skills use that word for {arm.name}")
+        joints[arm.name] = _entries(sorted(arm.joints))
+    if spec.arms:
+        joints["both"] = _entries(sorted(j for arm in spec.arms for j in arm.joints))
+    joints["all"] = slice(0, spec.n_joints)
+    if spec.has_base:
+        joints["base"] = slice(0, 0)
+    return ArmsLayout(spec.n_joints, spec.base_dim, joints)
 
 
 class ArmsCommand(Protocol):
@@ -59,20 +116,23 @@ class Posted:
     action: Action
 
 
-def merge_by_arms(out: FloatArray, hold_qpos: FloatArray, commands: Iterable[ArmsCommand]) -> FloatArray:
-    """Write one command into ``out`` (joint targets, then base v and omega) and return it.
+def merge_by_arms(
+    out: FloatArray, hold_qpos: FloatArray, commands: Iterable[ArmsCommand], layout: ArmsLayout
+) -> FloatArray:
+    """Write one command into ``out`` (joint targets, then the base command) and return it.
 
     Joints start at ``hold_qpos`` (the last command) and the base at zero; each command, in
-    order, then overwrites only the entries its ``arms`` declares (``ARM_SLICES``, plus the base
-    for ``ARMS_WITH_BASE``). Whatever it offers for anything else is ignored; where two declare
-    the same joints the later one wins.
+    order, then overwrites only the entries its ``arms`` declares (``layout.joints``, plus the
+    base for ``ARMS_WITH_BASE``). Whatever it offers for anything else is ignored; where two
+    declare the same joints the later one wins.
     """
-    n = hold_qpos.shape[0]
+    n = layout.n_joints
+    joints = layout.joints
     out[:n] = hold_qpos
     out[n:] = 0.0
     for c in commands:
         arms = c.arms
-        sl = ARM_SLICES[arms]
+        sl = joints[arms]
         action = c.action
         out[sl] = action.qpos[sl]
         if arms in ARMS_WITH_BASE:
@@ -80,19 +140,13 @@ def merge_by_arms(out: FloatArray, hold_qpos: FloatArray, commands: Iterable[Arm
     return out
 
 
-def commanded_indices(arms: str, n_joints: int = 14) -> list[int]:
-    """The entries of a merged command (joints, then the two base entries) that ``arms`` covers."""
-    idx = list(range(n_joints)[ARM_SLICES[arms]])
-    if arms in ARMS_WITH_BASE:
-        idx += [n_joints, n_joints + 1]
-    return idx
-
-
-def restrict_to_arms(action: Action, arms: str, hold: Action) -> Action:
-    """What a skill declaring ``arms`` may command: its joints from ``action``, every other joint
-    from ``hold`` (the last command), the base stopped unless ``arms`` drives it. The executive's
-    rule (``merge_by_arms``) for code that runs one skill on a robot by itself."""
+def restrict_to_arms(action: Action, arms: str, hold: Action, spec: RobotSpec = ROBOMATCH) -> Action:
+    """What a skill declaring ``arms`` may command on a robot of ``spec``: its joints from ``action``,
+    every other joint from ``hold`` (the last command), the base stopped unless ``arms`` drives it.
+    The executive's rule (``merge_by_arms``) for code that runs one skill on a robot by itself."""
+    layout = arms_layout(spec)
+    layout.require(arms)
     hold_qpos = np.asarray(hold.qpos, dtype=np.float64)
-    n = hold_qpos.shape[0]
-    out = merge_by_arms(np.empty(n + 2), hold_qpos, (Posted(arms, action),))
-    return Action(qpos=out[:n].copy(), base_vel=out[n:].copy())
+    n = layout.n_joints
+    out = merge_by_arms(np.empty(layout.size), hold_qpos, (Posted(arms, action),), layout)
+    return Action(qpos=out[:n].copy(), base_vel=out[n:].copy(), spec=spec)

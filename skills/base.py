@@ -12,10 +12,11 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict
 
 from hardware.interface import DT, Action, Observation
-from skills.arms import ARM_SLICES as ARM_SLICES
 from skills.arms import ARMS_VALUES as ARMS_VALUES
 from skills.arms import ARMS_WITH_BASE as ARMS_WITH_BASE
 from skills.arms import Arms as Arms
+from skills.arms import ArmsLayout as ArmsLayout
+from skills.arms import arms_layout as arms_layout
 from skills.arms import restrict_to_arms as restrict_to_arms
 
 

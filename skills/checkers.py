@@ -13,10 +13,11 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from pydantic import BaseModel
 
-from hardware.interface import GRIPPER_INDICES, FloatArray, Observation, SimState
+from hardware.interface import ROBOMATCH, FloatArray, Observation, SimState
 from skills.base import Check, SuccessChecker, reset_checker
 
-_GRIPPER = {"left": GRIPPER_INDICES[0], "right": GRIPPER_INDICES[1]}
+_GRIPPER = {a.name: a.gripper for a in ROBOMATCH.arms if a.gripper is not None}
+"""Arm name -> its gripper's joint index, on the RoboMatch robot these checkers are written for."""
 
 
 def wrap_angle(a: float) -> float:

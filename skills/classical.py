@@ -12,12 +12,12 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from hardware.interface import DT, GRIPPER_INDICES, START_ARM_QPOS, Action, FloatArray, Observation
+from hardware.interface import DT, ROBOMATCH, START_ARM_QPOS, Action, FloatArray, Observation
 from skills.base import Policy, Skill, SkillSpec
 from skills.checkers import BasePoseChecker, GripperApertureChecker, JointPoseChecker, wrap_angle
 
-HOME_QPOS: FloatArray = np.tile(START_ARM_QPOS, 2)
-"""Both arms in the start pose, grippers open."""
+HOME_QPOS: FloatArray = np.tile(START_ARM_QPOS, ROBOMATCH.n_arms)
+"""Both RoboMatch arms in the start pose, grippers open."""
 
 
 class MoveBaseArgs(BaseModel):
@@ -97,7 +97,7 @@ class HomeArmsPolicy(Policy):
             self._cmd = obs.qpos.astype(np.float64, copy=True)
         step = self.speed * self.dt
         self._cmd = self._cmd + np.clip(self.home - self._cmd, -step, step)
-        return Action(qpos=self._cmd.copy(), base_vel=np.zeros(2))
+        return Action(qpos=self._cmd.copy())
 
 
 class OpenGripperPolicy(Policy):
@@ -114,8 +114,8 @@ class OpenGripperPolicy(Policy):
     def act(self, obs: Observation) -> Action:
         if self._hold is None:
             self._hold = obs.qpos.astype(np.float64, copy=True)
-            self._hold[GRIPPER_INDICES[0] if self.arm == "left" else GRIPPER_INDICES[1]] = 1.0
-        return Action(qpos=self._hold.copy(), base_vel=np.zeros(2))
+            self._hold[ROBOMATCH.gripper_of(self.arm)] = 1.0
+        return Action(qpos=self._hold.copy())
 
 
 class _HomeChecker(JointPoseChecker):

@@ -264,7 +264,7 @@ class SkillEvalJob(SeedJob):
         t0 = time.perf_counter()
         obs = robot.reset(int(seed))
         prefix_ok = True
-        last = [Action(qpos=obs.qpos.copy(), base_vel=np.zeros(2))]
+        last = [Action(qpos=obs.qpos.copy(), spec=robot.spec)]
         if self._sub is not None:
             obs, prefix_ok = run_expert_prefix(robot, obs, self._idx, on_step=lambda o, a: last.__setitem__(0, a))
         hold, arms = last[0], skill.spec.arms
@@ -285,7 +285,7 @@ class SkillEvalJob(SeedJob):
                 steps += 1
                 try:
                     # as in a tree: the skill moves only what it declares, the rest holds
-                    hold = restrict_to_arms(policy.act(obs), arms, hold)
+                    hold = restrict_to_arms(policy.act(obs), arms, hold, robot.spec)
                     robot.act(hold)
                 except SimulationDiverged as exc:  # the attempt fails; the sweep goes on
                     log.warning("seed %d: %s", seed, exc)

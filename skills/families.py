@@ -11,8 +11,9 @@ What a family's functions receive and return:
 - ``configure(preset, overrides) -> config``: a pydantic model with at least ``name``,
   ``cameras``, ``image_size`` (H, W), ``crops``, ``quat``, ``n_obs_steps``, ``horizon`` and
   ``train.steps`` (the shared data path reads those); ``overrides`` holds only the keys the user
-  set (``cameras``, ``fe_ema``, ``quat``, ``batch_size``, ``precision``, ``shift_px``) and a key
-  the family does not take is a ``ValueError`` naming it.
+  set (``cameras``, ``fe_ema``, ``quat``, ``batch_size``, ``precision``, ``shift_px``, and
+  ``robot``: a ``hardware.interface.RobotDims`` for a robot other than RoboMatch) and a key the
+  family does not take is a ``ValueError`` naming it.
 - ``train(config, dataset, out_dir, *, steps, seed, resume, device, fingerprint, progress,
   extra, init) -> result`` with ``steps``, ``first_loss``, ``final_loss``, ``seconds``; it writes
   the weights into ``out_dir`` (the trainer of ``skills.pvedp.train`` is the model to follow).

@@ -25,7 +25,7 @@ from pydantic import BaseModel, ConfigDict
 from safetensors.torch import load_file, save_file
 from torch import nn
 
-from hardware.interface import Observation
+from hardware.interface import Observation, RobotDims
 from skills.base import Check, SuccessChecker
 from skills.data import Segment, prepare_frame, resize_frame
 
@@ -41,6 +41,8 @@ class CheckerConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     version: int = CHECKER_VERSION
+    robot: RobotDims = RobotDims()
+    """The robot's sizes (``RobotSpec.dims()``, RoboMatch by default): its proprioception's layout."""
     camera: str = "cam_high"
     image_size: tuple[int, int] = (48, 64)
     crop: tuple[float, float, float, float] | None = None
@@ -412,10 +414,11 @@ def train_checker(
     seed: int = 0,
 ) -> tuple[LearnedChecker, CheckerReport]:
     """Fit the classifier on ``train`` and calibrate its threshold on ``heldout`` (see the module docstring)."""
-    if train.states.shape[1] != 14 + (8 if cfg.quat else 0):
+    if train.states.shape[1] != cfg.robot.state_dim(cfg.quat):
         raise ValueError(
-            f"frames carry {train.states.shape[1]}-D proprioception but the checker config has quat={cfg.quat}; "
-            "record them with the same quat setting"
+            f"frames carry {train.states.shape[1]}-D proprioception but the checker config (quat={cfg.quat}, "
+            f"robot {cfg.robot}) expects {cfg.robot.state_dim(cfg.quat)}: record them with the same quat setting "
+            "on the robot the config names"
         )
     keep = ~ambiguous(train.labels, train.groups, cfg.gap_frames, cfg.min_done_frames)
     imgs, states, labels = train.images[keep], train.states[keep], train.labels[keep]

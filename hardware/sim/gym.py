@@ -124,15 +124,16 @@ class RoboMatchEnv(gym.Env[dict[str, Any], np.ndarray]):
         self.max_steps = int(max_steps) if max_steps is not None else self.robot.task.max_steps
         spec = self.robot.spec
         h, w = spec.image_shape
-        grip = np.zeros(14, dtype=bool)
-        grip[[6, 13]] = True
+        n = spec.n_joints
+        grip = np.zeros(n, dtype=bool)
+        grip[list(spec.gripper_indices)] = True
         q_hi = np.where(grip, float(rm.finger_to_gripper(MAX_VALUE)), MAX_VALUE)
         q_lo = np.where(grip, float(rm.finger_to_gripper(-MAX_VALUE)), -MAX_VALUE)
         v_hi = np.where(grip, float(rm.finger_speed_to_gripper(MAX_VALUE)), MAX_VALUE)
         obs_spaces: dict[str, spaces.Space[Any]] = {
-            "qpos": spaces.Box(q_lo, q_hi, (14,), np.float64),
-            "qvel": spaces.Box(-v_hi, v_hi, (14,), np.float64),
-            "ee_quat": spaces.Box(-1.0, 1.0, (2, 4), np.float64),
+            "qpos": spaces.Box(q_lo, q_hi, (n,), np.float64),
+            "qvel": spaces.Box(-v_hi, v_hi, (n,), np.float64),
+            "ee_quat": spaces.Box(-1.0, 1.0, (spec.n_arms, 4), np.float64),
             "base_pose": spaces.Box(
                 np.array([-MAX_VALUE, -MAX_VALUE, -np.pi]), np.array([MAX_VALUE, MAX_VALUE, np.pi]), (3,), np.float64
             ),
@@ -140,9 +141,9 @@ class RoboMatchEnv(gym.Env[dict[str, Any], np.ndarray]):
         if self.cameras:
             obs_spaces["images"] = spaces.Dict({c: spaces.Box(0, 255, (h, w, 3), np.uint8) for c in self.cameras})
         self.observation_space = spaces.Dict(obs_spaces)
-        low = np.concatenate([spec.lower(), [-spec.max_base_linear, -spec.max_base_angular]])
-        high = np.concatenate([spec.upper(), [spec.max_base_linear, spec.max_base_angular]])
-        self.action_space = spaces.Box(low, high, (16,), np.float64)
+        low = np.concatenate([spec.lower(), -spec.base_limits()])
+        high = np.concatenate([spec.upper(), spec.base_limits()])
+        self.action_space = spaces.Box(low, high, (spec.action_dim,), np.float64)
         self._reached: set[str] = set()
         self._last: Observation | None = None
 
@@ -180,7 +181,7 @@ class RoboMatchEnv(gym.Env[dict[str, Any], np.ndarray]):
         return self._convert(obs), self._info(obs)
 
     def step(self, action: np.ndarray) -> tuple[dict[str, Any], float, bool, bool, dict[str, Any]]:
-        self.robot.act(Action.from_vector(action))
+        self.robot.act(Action.from_vector(action, self.robot.spec))
         obs = self.robot.observe()
         self._last = obs
         assert obs.sim is not None

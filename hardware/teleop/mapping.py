@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from pydantic import BaseModel, Field, model_validator
 
-from hardware.interface import FloatArray
+from hardware.interface import ROBOMATCH, FloatArray, RobotSpec
 
 LEADER_GRIPPER_JOINT_OPEN = 0.3083
 LEADER_GRIPPER_JOINT_CLOSE = -0.6842
@@ -67,30 +67,34 @@ def leader_to_follower_gripper_joint(leader_joint_rad: float) -> float:
 
 
 class JointMapping:
-    """Leader joint readings (2 arms x 7, radians, gripper as its joint angle) <-> follower targets.
+    """Leader joint readings (radians, each gripper as its joint angle) <-> follower targets.
 
-    The six arm joints copy one to one (same kinematics); the gripper goes through the normalised
-    value, clipped to [0, 1] so that a leader squeezed past its calibrated range never drives the
-    follower past its own.
+    One leader arm per follower arm of ``spec`` (RoboMatch by default: 2 arms x 7). The arm joints
+    copy one to one (same kinematics); each gripper goes through the normalised value, clipped to
+    [0, 1] so that a leader squeezed past its calibrated range never drives the follower past its own.
     """
 
-    def __init__(self, clip_gripper: bool = True) -> None:
+    def __init__(self, clip_gripper: bool = True, spec: RobotSpec = ROBOMATCH) -> None:
         self.clip_gripper = clip_gripper
+        self.spec = spec
+        self._grippers = spec.gripper_indices
 
     def to_follower(self, leader: FloatArray) -> FloatArray:
-        """(2, 7) or (14,) leader joint angles -> (14,) follower qpos with normalised grippers."""
-        arr = np.asarray(leader, dtype=np.float64).reshape(2, 7).copy()
-        for arm in range(2):
-            g = leader_gripper_normalised(float(arr[arm, 6]))
-            arr[arm, 6] = min(max(g, 0.0), 1.0) if self.clip_gripper else g
-        return arr.reshape(14)
+        """Leader joint angles, one row per arm or flat ((2, 7) or (14,) on RoboMatch) -> follower qpos
+        (``spec.n_joints``) with normalised grippers."""
+        arr = np.asarray(leader, dtype=np.float64).reshape(self.spec.n_joints).copy()
+        for i in self._grippers:
+            g = leader_gripper_normalised(float(arr[i]))
+            arr[i] = min(max(g, 0.0), 1.0) if self.clip_gripper else g
+        return arr
 
     def to_leader(self, follower_qpos: FloatArray) -> FloatArray:
-        """(14,) follower qpos (normalised grippers) -> (2, 7) leader joint angles that map back to it."""
-        arr = np.asarray(follower_qpos, dtype=np.float64).reshape(2, 7).copy()
-        for arm in range(2):
-            arr[arm, 6] = leader_gripper_joint(float(arr[arm, 6]))
-        return arr
+        """Follower qpos (normalised grippers) -> leader joint angles that map back to it, one row per
+        arm ((2, 7) on RoboMatch)."""
+        arr = np.asarray(follower_qpos, dtype=np.float64).reshape(self.spec.n_joints).copy()
+        for i in self._grippers:
+            arr[i] = leader_gripper_joint(float(arr[i]))
+        return arr.reshape(max(self.spec.n_arms, 1), -1)
 
 
 class PedalConfig(BaseModel):

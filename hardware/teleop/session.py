@@ -81,7 +81,7 @@ class TeleopSession:
         self.subtask_names = list(subtask_names or [])
         self.marks = list(marks or [])
         self.should_stop = should_stop
-        self.mapping = mapping or JointMapping()
+        self.mapping = mapping or JointMapping(spec=robot.spec)
         self.pedal_mapping = pedal_mapping or PedalMapping.default()
         self.realtime = realtime
         self.period = 1.0 / rate_hz
@@ -142,14 +142,15 @@ class TeleopSession:
 
     def _action(self) -> Action:
         qpos = self.mapping.to_follower(self.leader.read().joints)
-        base = np.zeros(2)
+        spec = self.robot.spec
+        base = np.zeros(spec.base_dim)
         if self.pedals is not None:
             p = self.pedals.read()
             base = self.pedal_mapping.update(p.left_pitch, p.right_pitch, p.left_age_s, p.right_age_s, self.period)
             if p.button and not self._button_was:
                 self._pending_button = True
             self._button_was = p.button
-        return Action(qpos=qpos, base_vel=base)
+        return Action(qpos=qpos, base_vel=base, spec=spec)
 
     def _poll_marks(self, writer: EpisodeWriter) -> None:
         names: list[str | bool] = []

@@ -14,8 +14,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from hardware.interface import CAMERA_NAMES
-from skills.pvedp.config import ACTION_DIM, CAM_HIGH_TABLE, QPOS_DIM, QUAT_DIM, EncoderConfig
+from hardware.interface import CAMERA_NAMES, RobotDims
+from skills.pvedp.config import CAM_HIGH_TABLE, EncoderConfig
 
 CONFIG_VERSION = 1
 
@@ -86,6 +86,8 @@ class ACTConfig(BaseModel):
 
     version: int = CONFIG_VERSION
     name: str = "custom"
+    robot: RobotDims = Field(default_factory=RobotDims)
+    """The robot's sizes (``RobotSpec.dims()``, RoboMatch by default): the state and action layout."""
     cameras: tuple[str, ...] = CAMERA_NAMES
     image_size: tuple[int, int] = (240, 320)
     """(H, W) after the camera's crop (``skills.data.prepare_frame``)."""
@@ -138,11 +140,11 @@ class ACTConfig(BaseModel):
 
     @property
     def state_dim(self) -> int:
-        return QPOS_DIM + (QUAT_DIM if self.quat else 0)
+        return self.robot.state_dim(self.quat)
 
     @property
     def action_dim(self) -> int:
-        return ACTION_DIM
+        return self.robot.action_dim
 
 
 def _paper() -> ACTConfig:

@@ -7,12 +7,13 @@ from typing import Any
 from skills.act.config import ACTConfig, preset
 
 _TRAIN_KEYS = ("batch_size", "precision", "shift_px")
-_MODEL_KEYS = ("cameras", "quat")
+_MODEL_KEYS = ("cameras", "quat", "robot")
 
 
 def configure(name: str, overrides: dict[str, Any] | None = None) -> ACTConfig:
     """Preset ``name`` with ``overrides`` applied: ``cameras`` (crops of dropped cameras go too),
-    ``quat``, and the training settings ``batch_size``, ``precision``, ``shift_px``."""
+    ``quat``, ``robot`` (the ``RobotSpec.dims()`` of the robot it is for; RoboMatch by default), and
+    the training settings ``batch_size``, ``precision``, ``shift_px``."""
     cfg = preset(name)
     overrides = dict(overrides or {})
     unknown = sorted(set(overrides) - set(_TRAIN_KEYS) - set(_MODEL_KEYS))

@@ -105,7 +105,7 @@ class ACTPolicy(Policy):
                 self._queue.extend(self.predict_chunk(obs)[: self.cfg.n_action_steps])
             vec = self._queue.popleft()
         self._step += 1
-        return Action.from_vector(vec)
+        return Action.from_vector(vec, self.cfg.robot)
 
     # -- inference -------------------------------------------------------------------------------
     def _ensembled(self, obs: Observation) -> FloatArray:
@@ -136,7 +136,7 @@ class ACTPolicy(Policy):
 
     @torch.inference_mode()
     def predict_chunk(self, obs: Observation) -> FloatArray:
-        """The un-normalised chunk (chunk_size, 16) for one observation, latent z = 0."""
+        """The un-normalised chunk (chunk_size, action_dim) for one observation, latent z = 0."""
         t0 = time.perf_counter()
         state, images = self.inputs(obs)
         pred, _, _ = self.model(state, images)

@@ -12,14 +12,9 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from hardware.interface import CAMERA_NAMES
+from hardware.interface import CAMERA_NAMES, RobotDims
 
 CONFIG_VERSION = 1
-
-QPOS_DIM = 14
-QUAT_DIM = 8
-ACTION_DIM = 16
-"""14 joint targets then base (v, omega): ``Action.vector()``."""
 
 
 class EncoderConfig(BaseModel):
@@ -116,6 +111,9 @@ class PVEDPConfig(BaseModel):
 
     version: int = CONFIG_VERSION
     name: str = "custom"
+    robot: RobotDims = Field(default_factory=RobotDims)
+    """The robot's sizes (``RobotSpec.dims()``, RoboMatch by default): proprioception is its joints
+    then (with ``quat``) each arm's quaternion, an action its joint targets then its base command."""
     cameras: tuple[str, ...] = CAMERA_NAMES
     image_size: tuple[int, int] = (240, 320)
     """(H, W) the frames are resized to before the encoder (after the camera's crop, if any)."""
@@ -128,13 +126,14 @@ class PVEDPConfig(BaseModel):
     n_action_steps: int = 8
     fe_ema: bool = True
     quat: bool = True
-    """Append both end-effector IMU quaternions (8 numbers) to qpos in the proprioception."""
+    """Append every arm's end-effector IMU quaternion (4 numbers each: 8 on RoboMatch) to qpos in the
+    proprioception."""
     hidden_state: tuple[int, ...] = ()
     """Proprioception entries the network never sees (zeroed after normalisation, in training and
-    at run time), e.g. ``(6, 13)``: the grippers' measured openings. A BC policy that sees its own
-    gripper closing copies that as its phase signal: one spurious start of a close becomes a whole
-    grasp in the air (measured on grasp_cube: with the right gripper's reading held at "open" the
-    same policy descends to the cube instead)."""
+    at run time), e.g. the grippers' measured openings (``RobotSpec.gripper_indices``). A BC policy
+    that sees its own gripper closing copies that as its phase signal: one spurious start of a close
+    becomes a whole grasp in the air (measured on grasp_cube: with the right gripper's reading held
+    at "open" the same policy descends to the cube instead)."""
     aux_objects: tuple[str, ...] = ()
     """Training-time auxiliary targets: each named object's position (m), recorded in simulated
     episodes (``/sim/object_poses``), regressed linearly from the camera features of the newest
@@ -181,11 +180,11 @@ class PVEDPConfig(BaseModel):
 
     @property
     def state_dim(self) -> int:
-        return QPOS_DIM + (QUAT_DIM if self.quat else 0)
+        return self.robot.state_dim(self.quat)
 
     @property
     def action_dim(self) -> int:
-        return ACTION_DIM
+        return self.robot.action_dim
 
     @property
     def obs_feature_dim(self) -> int:

@@ -7,13 +7,14 @@ from typing import Any
 from skills.pvedp.config import PVEDPConfig, preset
 
 _TRAIN_KEYS = ("batch_size", "precision", "shift_px", "aux_weight")
-_MODEL_KEYS = ("cameras", "fe_ema", "quat", "hidden_state", "aux_objects")
+_MODEL_KEYS = ("cameras", "fe_ema", "quat", "hidden_state", "aux_objects", "robot")
 
 
 def configure(name: str, overrides: dict[str, Any] | None = None) -> PVEDPConfig:
     """Preset ``name`` with ``overrides`` applied: ``cameras`` (crops of dropped cameras go too),
-    ``fe_ema``, ``quat``, ``hidden_state``, ``aux_objects``, and the training settings ``batch_size``,
-    ``precision``, ``shift_px``, ``aux_weight``."""
+    ``fe_ema``, ``quat``, ``hidden_state``, ``aux_objects``, ``robot`` (the ``RobotSpec.dims()`` of the
+    robot it is for; RoboMatch by default), and the training settings ``batch_size``, ``precision``,
+    ``shift_px``, ``aux_weight``."""
     cfg = preset(name)
     overrides = dict(overrides or {})
     unknown = sorted(set(overrides) - set(_TRAIN_KEYS) - set(_MODEL_KEYS))

@@ -165,7 +165,7 @@ class PVEDPPolicy(Policy):
             if self._pool is None:
                 self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="pvedp-prefetch")
             self._pending = self._pool.submit(self._compute, list(self._history), self.prefetch_lead + 1)
-        return Action.from_vector(vec)
+        return Action.from_vector(vec, self.cfg.robot)
 
     def close(self) -> None:
         self._drop_pending()
@@ -206,7 +206,7 @@ class PVEDPPolicy(Policy):
 
     @torch.inference_mode()
     def predict_chunk(self, frames: list[_Frame]) -> NDArray[np.float64]:
-        """The whole un-normalised chunk (horizon, 16) for a history of frames."""
+        """The whole un-normalised chunk (horizon, action_dim) for a history of frames."""
         with self._lock:
             t0 = time.perf_counter()
             state = torch.from_numpy(np.stack([f.state for f in frames])).unsqueeze(0).to(self.device)
