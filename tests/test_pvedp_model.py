@@ -209,9 +209,9 @@ def test_hidden_state_entries_do_not_reach_the_network_and_old_weights_still_loa
 
 
 def test_train_cli_hide_state_grippers_reaches_the_config() -> None:
-    from robomatch_bt.cli.train import GRIPPER_STATE, _state_indices
+    from robomatch_bt.cli.train import _state_indices
 
-    assert _state_indices("grippers") == GRIPPER_STATE == (6, 13)
+    assert _state_indices("grippers") == (6, 13)  # RoboMatch: left and right gripper readings
     assert _state_indices("1, 2") == (1, 2)
     with pytest.raises(ValueError, match="--hide-state"):
         _state_indices("left")

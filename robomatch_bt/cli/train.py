@@ -135,14 +135,13 @@ def _config(args: argparse.Namespace) -> Any:
     return family.function("configure")(name, overrides)
 
 
-GRIPPER_STATE = (6, 13)
-"""The grippers' measured openings in the proprioception (qpos, ALOHA order)."""
-
-
 def _state_indices(text: str) -> tuple[int, ...]:
-    """``grippers`` or comma-separated proprioception indices."""
+    """``grippers`` (the grippers' measured openings, from the robot's spec: RoboMatch, whose
+    episodes this command trains on) or comma-separated proprioception indices."""
+    from hardware.interface import ROBOMATCH
+
     if text.strip() == "grippers":
-        return GRIPPER_STATE
+        return ROBOMATCH.gripper_indices
     try:
         return tuple(int(t) for t in text.split(",") if t.strip())
     except ValueError:
