@@ -122,7 +122,8 @@ def load_library(
     task whose skills are all trained runs with no scripted expert in the loop. With
     ``sim_checkers`` (a diagnostic) every trained skill is ended by the simulator's
     ground-truth predicate instead, which measures the policies alone; a trained skill
-    without a learned checker always is. ``backend`` is the learned policies' inference engine
+    without a learned checker always is (a whole-task skill, trained with ``train
+    --whole-task``, by the task's final success). ``backend`` is the learned policies' inference engine
     (``eager``, ``openvino``, ``compile``; default: each skill's own choice). The skills of
     ``plugins`` (``MODULE:CALLABLE``) and of installed ``robomatch.skills`` entry points are
     added last; a name clash is a ``PluginError`` naming both sources.
@@ -150,11 +151,21 @@ def _base_library(skills: str, task: str | None, sim_checkers: bool, backend: st
     from skills.sim_experts import sim_expert_library
 
     library = sim_expert_library([task])
+    task_success = f"{task}_success"
     for skill in trained:
-        if skill.name in library and (sim_checkers or skill.meta.get("checker") != "learned"):
+        simulated = sim_checkers or skill.meta.get("checker") != "learned"
+        if skill.name in library and simulated:
             expert = library.get(skill.name)
             skill = Skill(
                 spec=skill.spec, policy=skill.policy, checker=expert.checker, meta={**skill.meta, "checker": "sim"}
+            )
+        elif skill.spec.subtask is None and skill.spec.task == task and simulated:
+            # a whole-task policy (train --whole-task) is done when the whole task is
+            skill = Skill(
+                spec=skill.spec,
+                policy=skill.policy,
+                checker=library.checker(task_success),
+                meta={**skill.meta, "checker": "sim"},
             )
         library.add(skill, replace=True)
     return library

@@ -5,7 +5,8 @@ prefix; reports its success and its checker's agreement with the ground truth. `
 trained|sim-experts|DIR``: the whole task through its behaviour tree (every subtask a skill of
 that library, learned skills ended by their learned checkers), success after each stage and of
 the whole task, with Wilson 95% intervals; ``--report FILE.json`` also writes FILE.md (a table)
-and FILE.png (a plot).
+and FILE.png (a plot). ``--whole-task-skill NAME`` runs one end-to-end policy (trained with
+``robomatch train --whole-task``) as a one-leaf tree instead, ended by the task's final success.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ EPILOG = """examples:
   robomatch eval --skills sim-experts --task clean_trash --seeds 0-19 --workers 2 --json
   robomatch eval --skills trained --task transfer_cube --seeds 1000-1049 --report r.json --resume
   robomatch eval --skills trained --task transfer_cube --seeds 1000-1999 --ray auto --report r.json
+  robomatch eval --skills runs/ct_e2e --whole-task-skill clean_trash_e2e --task clean_trash --seeds 1000-1049
 """
 
 
@@ -52,9 +54,22 @@ def register(subparsers: Any) -> None:
         action="store_true",
         help="whole-task mode: end trained skills by the simulator's ground truth (diagnostic)",
     )
+    p.add_argument(
+        "--whole-task-skill",
+        default=None,
+        metavar="NAME",
+        help="whole-task mode: run this one skill of the library (an end-to-end policy from train --whole-task) "
+        "as a one-leaf tree instead of the task's sequence of subtask skills",
+    )
     p.add_argument("--task", required=True, help="simulated task whose scene the skill runs in")
     p.add_argument("--seeds", default="100-119", help="seeds, e.g. 100-119 or 3,5,8 (default 100-119)")
-    p.add_argument("--timeout", type=float, default=None, help="seconds per attempt (default: the subtask's)")
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=None,
+        help="robot seconds per attempt (default: the subtask's); whole-task mode: per run (default 1.5 x the "
+        "task's step limit)",
+    )
     p.add_argument("--image-size", default=None, help="HxW to render (default: what the demonstrations used)")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--background", action="store_true", help="compute the next chunk while the current one runs")
@@ -99,6 +114,8 @@ def run_task(args: argparse.Namespace, seeds: list[int], workers: int) -> int:
         torch.set_num_threads(args.threads)
     try:
         library = library_from_args(args, args.task)
+        tree, limit = whole_task_tree(args, library)
+        size = parse_image_size(args.image_size) if args.image_size else trained_image_size(library)
     except (FileNotFoundError, ValueError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -120,13 +137,19 @@ def run_task(args: argparse.Namespace, seeds: list[int], workers: int) -> int:
     def ordered() -> list[TaskOutcome]:
         return [done[s] for s in seeds if s in done]
 
+    def summary_now() -> dict[str, Any]:
+        summary = summarise(args.task, args.skills, ordered())
+        if args.whole_task_skill:
+            summary["whole_task_skill"] = args.whole_task_skill
+        return summary
+
     def tick(o: TaskOutcome) -> None:
         done[o.seed] = o
         tally["ok"] += int(o.success)
         bar.update(1)
         bar.set_postfix(success=f"{tally['ok']}/{bar.n}")
         # after every seed, so an interrupted sweep can --resume
-        write_json_atomic(args.report, summarise(args.task, args.skills, ordered()))
+        write_json_atomic(args.report, summary_now())
 
     try:
         evaluate_task(
@@ -134,7 +157,10 @@ def run_task(args: argparse.Namespace, seeds: list[int], workers: int) -> int:
             args.task,
             pending,
             cameras=cameras_needed(library, ("cam_high",)),
+            image_size=size,
             render=learned,
+            tree=tree,
+            max_seconds=limit,
             on_episode=tick,
             workers=workers,
             ray=args.ray,
@@ -145,7 +171,7 @@ def run_task(args: argparse.Namespace, seeds: list[int], workers: int) -> int:
         return 2
     finally:
         bar.close()
-    summary = summarise(args.task, args.skills, ordered())
+    summary = summary_now()
     table = markdown_table(summary)
     report = Path(args.report)
     write_json_atomic(report, summary)
@@ -163,6 +189,40 @@ def run_task(args: argparse.Namespace, seeds: list[int], workers: int) -> int:
     return 0
 
 
+def parse_image_size(text: str) -> tuple[int, int]:
+    """``HxW`` as (H, W); a ``ValueError`` naming the form otherwise."""
+    try:
+        h, w = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise ValueError(f"--image-size must look like HxW (e.g. 240x320), got {text!r}") from None
+    return h, w
+
+
+def trained_image_size(library: Any) -> tuple[int, int]:
+    """The frame size the library's learned skills were trained from (their demonstrations'), else 240x320."""
+    for skill in library:
+        size = skill.meta.get("source_image_size")
+        if size:
+            return int(size[0]), int(size[1])
+    return 240, 320
+
+
+def whole_task_tree(args: argparse.Namespace, library: Any) -> tuple[Any, float | None]:
+    """The tree whole-task mode runs (None: the task's own) and its limit in robot seconds.
+
+    With ``--whole-task-skill`` it is that one skill as the only leaf, whose timeout is the run's limit
+    (``--timeout``, else 1.5 x the task's step limit, what the task's own tree gets)."""
+    if not args.whole_task_skill:
+        return None, args.timeout
+    from hardware.interface import DT
+    from hardware.sim.tasks import get_task
+    from robomatch_bt.compose import skill
+
+    library.get(args.whole_task_skill)  # an unknown name lists the valid ones
+    limit = args.timeout if args.timeout is not None else 1.5 * get_task(args.task).max_steps * DT
+    return skill(args.whole_task_skill, timeout_s=limit), limit
+
+
 def run(args: argparse.Namespace) -> int:
     from robomatch_bt.cli._sweep import workers_from
     from skills.evaluate import parse_seeds
@@ -175,6 +235,9 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if args.resume and not args.report:
         print("error: --resume needs --report FILE (the report whose seeds are skipped)", file=sys.stderr)
+        return 2
+    if args.whole_task_skill and not args.skills:
+        print("error: --whole-task-skill is for whole-task mode (--skills DIR)", file=sys.stderr)
         return 2
     if args.skills:
         if args.report is None:  # whole-task mode always leaves its table and plot behind

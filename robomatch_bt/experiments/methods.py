@@ -1,0 +1,44 @@
+"""The methods each table compares, the tasks it runs on, and the defaults: plain data, light
+enough for the command line's parser (``robomatch experiment --help`` imports nothing more)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from robomatch_bt.experiments import paper
+
+
+@dataclass(frozen=True)
+class Method:
+    """One row of a table: a policy family, its ``robomatch train`` flags, per subtask or end to end."""
+
+    key: str
+    label: str
+    policy: str
+    flags: tuple[str, ...] = ()
+    whole_task: bool = False
+
+
+METHODS: dict[str, tuple[Method, ...]] = {
+    "table5": (
+        Method("dp", "DP", "pvedp", ("--no-fe-ema", "--no-quat")),
+        Method("dp_quat", "DP + quat", "pvedp", ("--no-fe-ema",)),
+        Method("dp_fe_ema", "DP + FE-EMA", "pvedp", ("--no-quat",)),
+        Method("pvedp", "PVE-DP", "pvedp"),
+        Method("act", "ACT", "act"),
+    ),
+    "table3": (
+        Method("amn", "AMN (tree of per-subtask PVE-DP)", "pvedp"),
+        Method("act_e2e", "ACT (end to end)", "act", whole_task=True),
+        Method("dp_e2e", "DP (end to end)", "pvedp", ("--no-fe-ema", "--no-quat"), whole_task=True),
+        Method("pvedp_e2e", "PVE-DP (end to end)", "pvedp", whole_task=True),
+    ),
+}
+"""The methods of each table, in the paper's row order."""
+
+TASKS: dict[str, tuple[str, ...]] = {"table5": tuple(paper.TABLE5), "table3": tuple(paper.TABLE3)}
+"""The simulated tasks each table can be run on (those the paper reports)."""
+
+DEFAULT_PRESET = "cpu-crop"
+DEFAULT_IMAGE_SIZE = (240, 320)
+FIRST_EVAL_SEED = 1000

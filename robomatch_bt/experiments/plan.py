@@ -1,0 +1,355 @@
+"""What an experiment does: the methods a table compares, its budget, and the ``robomatch`` commands
+that produce it, each marked ``done``, ``resume`` or ``todo`` from what its work folder holds.
+
+Work folder layout (``ExperimentConfig.out``)::
+
+    experiment.json            the budget and every step's wall time (``robomatch_bt.experiments.run``)
+    data/<task>/               demonstrations (collected into data/<task>.partial, renamed when complete)
+    skills/<method>/<skill>/   one trained skill per subtask, or <task>_e2e for an end-to-end method
+    eval/<method>[_<S>s].json  ``robomatch eval`` whole-task reports (+ .md, .png); _<S>s: --eval-seconds S
+    logs/<step>.log            each command's standard output
+
+A training is done when its ``skill.json`` exists and its trainer's ``train_state.json`` reached
+the steps asked for; a ``train_state.json`` short of them is resumed exactly (``train --resume``).
+An evaluation is done when its report holds exactly the seeds asked for and is newer than its
+skills; a report with some of them is continued (``eval --resume``).
+"""
+
+from __future__ import annotations
+
+import json
+import shlex
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from robomatch_bt.experiments import paper
+from robomatch_bt.experiments.methods import (
+    DEFAULT_IMAGE_SIZE,
+    DEFAULT_PRESET,
+    FIRST_EVAL_SEED,
+    METHODS,
+    TASKS,
+    Method,
+)
+
+Table = Literal["table3", "table5"]
+Status = Literal["done", "resume", "todo"]
+
+
+class ExperimentError(Exception):
+    """An experiment that cannot run as asked; the message says what to change."""
+
+
+STATE_FILE = "experiment.json"
+BUDGET_FIELDS = ("table", "task", "demos", "steps", "preset", "cameras", "image_size", "seed")
+"""The settings that fix an experiment's data and weights: another value needs another work folder."""
+
+
+class ExperimentConfig(BaseModel):
+    """One table on one task: its budget (``BUDGET_FIELDS``) and how to run it."""
+
+    model_config = ConfigDict(frozen=True)
+
+    table: Table
+    task: str
+    demos: int = Field(gt=0, description="scripted-expert demonstrations, collected from seed `seed` on")
+    steps: int = Field(gt=0, description="training steps per per-subtask skill (end-to-end: times the subtasks)")
+    preset: str = DEFAULT_PRESET
+    cameras: tuple[str, ...]
+    image_size: tuple[int, int] = DEFAULT_IMAGE_SIZE
+    seed: int = 0
+    seeds: tuple[int, ...] = Field(description="unseen evaluation seeds")
+    methods: tuple[str, ...] = ()
+    """Method keys to run (empty: all of the table's)."""
+    out: Path
+    results: Path = Path("docs/results")
+    workers: int | None = None
+    threads: int | None = None
+    eval_seconds: float | None = None
+    """Robot seconds per evaluated run (None: ``robomatch eval``'s default, 1.5 x the task's step limit)."""
+    progress: bool = True
+
+    def budget(self) -> dict[str, Any]:
+        """The budget as JSON values (what ``experiment.json`` keeps and a rerun must match)."""
+        dumped = self.model_dump(mode="json")
+        return {k: dumped[k] for k in BUDGET_FIELDS}
+
+    def selected(self) -> tuple[Method, ...]:
+        """The methods this run covers, in table order."""
+        every = METHODS[self.table]
+        return tuple(m for m in every if not self.methods or m.key in self.methods)
+
+
+def configure(
+    table: Table,
+    task: str,
+    *,
+    demos: int | None = None,
+    steps: int | None = None,
+    seeds: str | None = None,
+    preset: str = DEFAULT_PRESET,
+    cameras: tuple[str, ...] | None = None,
+    image_size: tuple[int, int] = DEFAULT_IMAGE_SIZE,
+    methods: tuple[str, ...] = (),
+    out: str | Path | None = None,
+    results: str | Path = "docs/results",
+    workers: int | None = None,
+    threads: int | None = None,
+    eval_seconds: float | None = None,
+    progress: bool = True,
+) -> ExperimentConfig:
+    """An ``ExperimentConfig`` with the defaults filled in: the paper's number of demonstrations,
+    the PVE-DP preset's steps and cameras, 50 seeds from 1000, ``runs/experiments/<table>_<task>``.
+    ``seeds`` is a count (``"50"``: 1000-1049) or a list (``"1000-1049"``, ``"1000,1003"``)."""
+    if task not in TASKS[table]:
+        raise ExperimentError(f"{table} runs on {' or '.join(TASKS[table])} (the paper's tasks), not {task!r}")
+    for flag, value in (("--demos", demos), ("--steps", steps), ("--eval-seconds", eval_seconds)):
+        if value is not None and value <= 0:
+            raise ExperimentError(f"{flag} must be positive, got {value}")
+    keys = [m.key for m in METHODS[table]]
+    unknown = [m for m in methods if m not in keys]
+    if unknown:
+        raise ExperimentError(f"unknown method(s) {unknown} for {table}; its methods: {', '.join(keys)}")
+    pvedp = family_config("pvedp", preset, cameras)
+    for policy in sorted({m.policy for m in METHODS[table]}):
+        family_config(policy, preset, cameras)  # an unknown preset or camera fails here, not hours later
+    cfg = ExperimentConfig(
+        table=table,
+        task=task,
+        demos=demos if demos is not None else paper.DEMOS[task],
+        steps=steps if steps is not None else int(pvedp.train.steps),
+        preset=preset,
+        cameras=tuple(pvedp.cameras),
+        image_size=image_size,
+        seeds=tuple(parse_seed_count(seeds)),
+        methods=tuple(methods),
+        out=Path(out) if out is not None else Path("runs") / "experiments" / f"{table}_{task}",
+        results=Path(results),
+        workers=workers,
+        threads=threads,
+        eval_seconds=eval_seconds,
+        progress=progress,
+    )
+    demo_seeds = range(cfg.seed, cfg.seed + 2 * cfg.demos + 5)  # what collect may try (its default limit)
+    if any(s in demo_seeds for s in cfg.seeds):
+        raise ExperimentError(
+            f"evaluation seeds must be unseen: collection may use seeds {demo_seeds.start}-{demo_seeds.stop - 1}; "
+            f"choose seeds from {demo_seeds.stop} on (default {FIRST_EVAL_SEED}-{FIRST_EVAL_SEED + paper.TRIALS - 1})"
+        )
+    return cfg
+
+
+def family_config(policy: str, preset: str, cameras: tuple[str, ...] | None) -> Any:
+    """The family's preset (with ``cameras`` when given), as ``robomatch train`` builds it."""
+    from skills.families import get_family
+
+    family = get_family(policy)
+    if preset not in family.presets:
+        raise ExperimentError(f"policy family {policy!r} has no preset {preset!r}; its presets: {family.presets}")
+    return family.function("configure")(preset, {"cameras": cameras} if cameras else {})
+
+
+def parse_seed_count(text: str | None) -> list[int]:
+    """``None`` -> 1000..1049; ``"N"`` -> N seeds from 1000; otherwise ``skills.evaluate.parse_seeds``."""
+    from skills.evaluate import parse_seeds
+
+    if text is None:
+        return list(range(FIRST_EVAL_SEED, FIRST_EVAL_SEED + paper.TRIALS))
+    if text.strip().isdigit():
+        n = int(text)
+        if n < 1:
+            raise ExperimentError(f"--seeds: give at least one seed, got {text!r}")
+        return list(range(FIRST_EVAL_SEED, FIRST_EVAL_SEED + n))
+    try:
+        return parse_seeds(text)
+    except ValueError as exc:
+        raise ExperimentError(f"--seeds takes a count (50) or seeds like 1000-1049: {exc}") from None
+
+
+def seed_spec(seeds: tuple[int, ...] | list[int]) -> str:
+    """Seeds as ``robomatch eval --seeds`` takes them: runs of consecutive seeds as ``a-b``."""
+    parts: list[str] = []
+    ordered = list(seeds)
+    i = 0
+    while i < len(ordered):
+        j = i
+        while j + 1 < len(ordered) and ordered[j + 1] == ordered[j] + 1:
+            j += 1
+        parts.append(str(ordered[i]) if i == j else f"{ordered[i]}-{ordered[j]}")
+        i = j + 1
+    return ",".join(parts)
+
+
+# -- the work folder ----------------------------------------------------------------------
+
+
+def subtasks(task: str) -> list[str]:
+    """The task's subtasks, in order (one skill each in a tree)."""
+    from hardware.sim.tasks import get_task
+
+    return [s.name for s in get_task(task).subtasks()]
+
+
+def data_dir(cfg: ExperimentConfig) -> Path:
+    return cfg.out / "data" / cfg.task
+
+
+def partial_data_dir(cfg: ExperimentConfig) -> Path:
+    return cfg.out / "data" / f"{cfg.task}.partial"
+
+
+def skills_dir(cfg: ExperimentConfig, method: Method) -> Path:
+    """The library ``robomatch eval --skills`` loads for ``method``."""
+    return cfg.out / "skills" / method.key
+
+
+def skill_dirs(cfg: ExperimentConfig, method: Method) -> list[Path]:
+    names = [f"{cfg.task}_e2e"] if method.whole_task else subtasks(cfg.task)
+    return [skills_dir(cfg, method) / n for n in names]
+
+
+def eval_report(cfg: ExperimentConfig, method: Method) -> Path:
+    """``eval/<method>.json``; with ``eval_seconds``, ``eval/<method>_<S>s.json`` (another limit is another
+    measurement, never mistaken for this one)."""
+    limit = f"_{cfg.eval_seconds:g}s" if cfg.eval_seconds else ""
+    return cfg.out / "eval" / f"{method.key}{limit}.json"
+
+
+def result_path(cfg: ExperimentConfig) -> Path:
+    """``<results>/<table>_<task>.json`` (with ``.md`` and ``.png`` beside it)."""
+    return cfg.results / f"{cfg.table}_{cfg.task}.json"
+
+
+def train_steps(cfg: ExperimentConfig, method: Method) -> int:
+    """Steps of one training of ``method``: an end-to-end policy gets what the whole tree gets."""
+    return cfg.steps * len(subtasks(cfg.task)) if method.whole_task else cfg.steps
+
+
+def count_episodes(directory: Path) -> int:
+    return len(list(directory.glob("episode_*.hdf5"))) if directory.is_dir() else 0
+
+
+# -- steps --------------------------------------------------------------------------------
+
+
+@dataclass
+class Step:
+    """One ``robomatch`` command of the plan, with what its output folder already holds."""
+
+    kind: Literal["collect", "train", "eval"]
+    name: str
+    argv: list[str]
+    output: Path
+    method: str | None = None
+    status: Status = "todo"
+    detail: str = ""
+
+    @property
+    def command(self) -> str:
+        """The command line (what ``--dry-run`` prints and a person can run by hand)."""
+        return shlex.join(["robomatch", *self.argv])
+
+    @property
+    def slug(self) -> str:
+        """A file name for the step's log."""
+        return self.name.replace("/", "-").replace(" ", "_")
+
+
+def plan(cfg: ExperimentConfig, methods: tuple[Method, ...] | None = None) -> list[Step]:
+    """Every step of the experiment in order (collect; per method its trainings, then its
+    evaluation), each with its current status; ``methods`` defaults to the selected ones."""
+    steps = [collect_step(cfg)]
+    for method in cfg.selected() if methods is None else methods:
+        steps += [train_step(cfg, method, d) for d in skill_dirs(cfg, method)]
+        steps.append(eval_step(cfg, method))
+    return steps
+
+
+def collect_step(cfg: ExperimentConfig) -> Step:
+    h, w = cfg.image_size
+    argv = ["collect", "--task", cfg.task, "--episodes", str(cfg.demos), "--out", str(partial_data_dir(cfg))]
+    argv += ["--seed", str(cfg.seed), "--cameras", ",".join(cfg.cameras), "--image-size", f"{h}x{w}"]
+    argv += ["--compress", "jpeg"]
+    if cfg.workers:
+        argv += ["--workers", str(cfg.workers)]
+    step = Step("collect", f"collect {cfg.task}", argv, data_dir(cfg))
+    n = count_episodes(step.output)
+    if n == cfg.demos:
+        step.status, step.detail = "done", f"{n} episodes"
+    elif n:
+        raise ExperimentError(
+            f"{step.output} holds {n} episodes, not the {cfg.demos} asked for; use another --out or --demos {n}"
+        )
+    return step
+
+
+def train_step(cfg: ExperimentConfig, method: Method, out: Path) -> Step:
+    steps = train_steps(cfg, method)
+    argv = ["train", "--data", str(data_dir(cfg))]
+    argv += ["--whole-task"] if method.whole_task else ["--subtask", out.name]
+    argv += ["--policy", method.policy, "--config", cfg.preset, "--cameras", ",".join(cfg.cameras)]
+    argv += ["--steps", str(steps), "--seed", str(cfg.seed), "--out", str(out), *method.flags]
+    if cfg.threads:
+        argv += ["--threads", str(cfg.threads)]
+    if not cfg.progress:
+        argv.append("--no-progress")
+    step = Step("train", f"train {method.key}/{out.name}", argv, out, method.key)
+    state = out / "train_state.json"
+    reached = int(json.loads(state.read_text()).get("step", 0)) if state.is_file() else 0
+    if (out / "skill.json").is_file() and reached >= steps:
+        step.status, step.detail = "done", f"{reached} steps"
+    elif state.is_file():
+        step.status, step.detail = "resume", f"at step {reached} of {steps}"
+        step.argv.append("--resume")
+    return step
+
+
+def eval_step(cfg: ExperimentConfig, method: Method) -> Step:
+    report = eval_report(cfg, method)
+    argv = ["eval", "--skills", str(skills_dir(cfg, method)), "--task", cfg.task, "--seeds", seed_spec(cfg.seeds)]
+    argv += ["--report", str(report), "--image-size", "x".join(str(v) for v in cfg.image_size)]
+    if method.whole_task:
+        argv += ["--whole-task-skill", f"{cfg.task}_e2e"]
+    if cfg.workers:
+        argv += ["--workers", str(cfg.workers)]
+    if cfg.threads:
+        argv += ["--threads", str(cfg.threads)]
+    if cfg.eval_seconds:
+        argv += ["--timeout", f"{cfg.eval_seconds:g}"]
+    step = Step("eval", f"eval {report.stem}", argv, report, method.key)
+    if not report.is_file():
+        return step
+    skills = [d / "skill.json" for d in skill_dirs(cfg, method)]
+    if not all(s.is_file() for s in skills) or report.stat().st_mtime < max(s.stat().st_mtime for s in skills):
+        step.detail = "its report is older than its skills: evaluated again"
+        return step
+    try:
+        seen = {int(o["seed"]) for o in json.loads(report.read_text()).get("outcomes", [])}
+    except (OSError, ValueError, KeyError, TypeError):
+        step.detail = "its report is unreadable: evaluated again"
+        return step
+    asked = set(cfg.seeds)
+    if seen == asked:
+        step.status, step.detail = "done", f"{len(seen)} seeds"
+    elif seen & asked:
+        step.status, step.detail = "resume", f"{len(seen & asked)} of {len(asked)} seeds"
+        step.argv.append("--resume")
+    return step
+
+
+def refresh(cfg: ExperimentConfig, step: Step) -> Step:
+    """The step again, with the status its output folder gives now (an earlier step may have run)."""
+    if step.kind == "collect":
+        return collect_step(cfg)
+    method = next(m for m in METHODS[cfg.table] if m.key == step.method)
+    return train_step(cfg, method, step.output) if step.kind == "train" else eval_step(cfg, method)
+
+
+def reported(cfg: ExperimentConfig) -> tuple[Method, ...]:
+    """The methods the table shows: the selected ones, and any other of the table that the work
+    folder holds an up-to-date evaluation of (a run with other ``--methods`` made it)."""
+    chosen = cfg.selected()
+    return tuple(m for m in METHODS[cfg.table] if m in chosen or eval_step(cfg, m).status == "done")

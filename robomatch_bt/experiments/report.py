@@ -1,0 +1,299 @@
+"""An experiment's table: ``<results>/<table>_<task>.json``, ``.md`` and ``.png``, our figures
+(from the ``robomatch eval`` reports, Wilson 95% intervals) beside the paper's, with the training
+budget and the wall time it took."""
+
+from __future__ import annotations
+
+import datetime
+import json
+import os
+import platform
+from pathlib import Path
+from typing import Any
+
+from robomatch_bt._version import __version__
+from robomatch_bt.experiments import paper
+from robomatch_bt.experiments.methods import Method
+from robomatch_bt.experiments.plan import (
+    ExperimentConfig,
+    ExperimentError,
+    Step,
+    eval_report,
+    family_config,
+    plan,
+    reported,
+    result_path,
+    seed_spec,
+    skill_dirs,
+    skills_dir,
+    subtasks,
+    train_steps,
+)
+
+REPORT_VERSION = 1
+
+TITLES = {
+    "table5": "Table V in simulation: the PVE-DP ablation",
+    "table3": "Table III in simulation: AMN (a tree of per-subtask skills) against end-to-end policies",
+}
+
+
+def training_budget(cfg: ExperimentConfig, methods: tuple[Method, ...]) -> dict[str, Any]:
+    """Per method: its skills, steps each, total gradient steps and batch size."""
+    out: dict[str, Any] = {}
+    for m in methods:
+        steps = train_steps(cfg, m)
+        names = [d.name for d in skill_dirs(cfg, m)]
+        batch = int(family_config(m.policy, cfg.preset, cfg.cameras).train.batch_size)
+        out[m.key] = {
+            "policy": m.policy,
+            "flags": list(m.flags),
+            "skills": names,
+            "steps_each": steps,
+            "total_steps": steps * len(names),
+            "batch_size": batch,
+            "samples": steps * len(names) * batch,
+        }
+    return out
+
+
+def wall_times(state: dict[str, Any], steps: list[Step]) -> dict[str, Any]:
+    """Seconds spent per kind of step and per method, added up over every session."""
+    recorded = state.get("steps", {})
+    kinds = {"collect": 0.0, "train": 0.0, "eval": 0.0}
+    per_method: dict[str, dict[str, float]] = {s.method: {"train": 0.0, "eval": 0.0} for s in steps if s.method}
+    for s in steps:
+        seconds = float(recorded.get(s.name, {}).get("seconds", 0.0))
+        kinds[s.kind] += seconds
+        if s.method in per_method:
+            per_method[s.method][s.kind] += seconds
+    rounded = {k: round(v, 1) for k, v in kinds.items()}
+    return {
+        **rounded,
+        "total": round(sum(kinds.values()), 1),
+        "per_method": {k: {kk: round(vv, 1) for kk, vv in v.items()} for k, v in per_method.items()},
+        "machine": f"{platform.machine()}, {os.cpu_count()} cores, {platform.system()}",
+    }
+
+
+def _row(cfg: ExperimentConfig, method: Method, times: dict[str, Any]) -> dict[str, Any]:
+    path = eval_report(cfg, method)
+    try:
+        r = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise ExperimentError(
+            f"{method.key}: no readable evaluation report {path} ({exc}); rerun the experiment"
+        ) from exc
+    if cfg.table == "table5":
+        theirs: Any = paper.TABLE5[cfg.task].get(method.key)
+    else:
+        theirs = paper.TABLE3[cfg.task].get(method.key)
+    return {
+        "method": method.key,
+        "label": method.label,
+        "policy": method.policy,
+        "train_flags": list(method.flags),
+        "whole_task_policy": method.whole_task,
+        "skills": str(skills_dir(cfg, method)),
+        "successes": r["successes"],
+        "n": r["n"],
+        "rate": r["success_rate"],
+        "ci95": r["success_ci95"],
+        "stages": [{k: s[k] for k in ("stage", "subtask", "successes", "n", "rate", "ci95")} for s in r["stages"]],
+        "ran": r.get("ran", []),
+        "paper": theirs,
+        "seconds": times["per_method"].get(method.key, {}),
+        "report": str(path),
+    }
+
+
+def build(cfg: ExperimentConfig, state: dict[str, Any]) -> dict[str, Any]:
+    """The table as one JSON-ready dict (what ``write`` puts on disk): the methods of
+    ``plan.reported``, each from its evaluation report."""
+    methods = reported(cfg)
+    steps = plan(cfg, methods)
+    times = wall_times(state, steps)
+    subs = subtasks(cfg.task)
+    notes = [
+        (
+            f"Unseen seeds only: demonstrations come from seeds {cfg.seed} on, evaluation from "
+            f"{min(cfg.seeds)}; every method is trained on the same episodes."
+        ),
+        (
+            "Subtasks are ended by the simulator's ground-truth predicates (no learned checkers), so the "
+            "table measures the policies; an end-to-end policy is ended by the task's final success."
+        ),
+        (
+            f"Policies are the '{cfg.preset}' preset on {', '.join(cfg.cameras)} from {cfg.image_size[0]}x"
+            f"{cfg.image_size[1]} frames, not the paper's 3 cameras at 480x640 on a GPU."
+        ),
+    ]
+    if cfg.table == "table5":
+        notes.append(
+            "Whole-task success through the task's tree of per-subtask skills "
+            f"({', '.join(subs)}); the paper does not say its short tasks were split into subtasks."
+        )
+    else:
+        notes.append(
+            f"Same total training budget: the tree's {len(subs)} skills get {cfg.steps} steps each, every "
+            f"end-to-end policy {cfg.steps * len(subs)} steps on the whole episodes. The paper's demonstrations "
+            "were real teleoperation; ours are the scripted expert's."
+        )
+    return {
+        "format_version": REPORT_VERSION,
+        "table": cfg.table,
+        "task": cfg.task,
+        "title": f"{TITLES[cfg.table]} ({cfg.task})",
+        "paper_source": paper.SOURCE[cfg.table],
+        "budget": {
+            "demos": cfg.demos,
+            "paper_demos": paper.DEMOS[cfg.task],
+            "steps_per_skill": cfg.steps,
+            "preset": cfg.preset,
+            "cameras": list(cfg.cameras),
+            "image_size": list(cfg.image_size),
+            "eval_seeds": seed_spec(cfg.seeds),
+            "n_seeds": len(cfg.seeds),
+            "paper_trials": paper.TRIALS,
+            "eval_seconds": cfg.eval_seconds,
+        },
+        "training": training_budget(cfg, methods),
+        "wall_time_s": times,
+        "rows": [_row(cfg, m, times) for m in methods],
+        "notes": notes,
+        "commands": [s.command for s in steps],
+        "work_folder": str(cfg.out),
+        "created": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "version": __version__,
+    }
+
+
+def _pct(rate: float) -> str:
+    return "n/a" if rate != rate else f"{100 * rate:.0f}%"
+
+
+def _ci(ci: list[float]) -> str:
+    lo, hi = ci
+    return "n/a" if lo != lo else f"{100 * lo:.0f}-{100 * hi:.0f}%"
+
+
+def _hms(seconds: float) -> str:
+    m, s = divmod(int(round(seconds)), 60)
+    h, m = divmod(m, 60)
+    return f"{h}h{m:02d}m" if h else f"{m}m{s:02d}s"
+
+
+def markdown(summary: dict[str, Any]) -> str:
+    """The table in Markdown: ours with intervals, the paper's beside; then budget, time, notes."""
+    rows = summary["rows"]
+    stages = [s["stage"] for s in rows[0]["stages"]] if rows else []
+    lines = [f"## {summary['title']}", ""]
+    if summary["table"] == "table5":
+        lines += [
+            "| method | whole task | rate | 95% CI | paper | " + " | ".join(stages) + " |",
+            "| --- | --- | --- | --- | --- |" + " --- |" * len(stages),
+        ]
+        for r in rows:
+            cells = [f"{s['successes']}/{s['n']}" for s in r["stages"]]
+            paper_cell = "" if r["paper"] is None else f"{r['paper']:g}%"
+            lines.append(
+                f"| {r['label']} | {r['successes']}/{r['n']} | {_pct(r['rate'])} | {_ci(r['ci95'])} | {paper_cell} | "
+                + " | ".join(cells)
+                + " |"
+            )
+        lines += ["", "Stage columns: seeds that reached the stage (in order). Paper: whole-task success."]
+    else:
+        lines += [
+            "| method | " + " | ".join(stages) + " | whole task |",
+            "| --- |" + " --- |" * (len(stages) + 1),
+        ]
+        for r in rows:
+            theirs = r["paper"] or [None] * len(stages)
+            cells = [
+                f"{_pct(s['rate'])} ({_ci(s['ci95'])})" + ("" if p is None else f" · paper {p:g}%")
+                for s, p in zip(r["stages"], theirs, strict=False)
+            ]
+            lines.append(
+                f"| {r['label']} | " + " | ".join(cells) + f" | {r['successes']}/{r['n']} = {_pct(r['rate'])} |"
+            )
+        lines += ["", "Each cell: success after the stage, ours (Wilson 95%) · the paper's."]
+    b, t = summary["budget"], summary["wall_time_s"]
+    lines += [
+        "",
+        (
+            f"Budget: {b['demos']} demonstrations (paper: {b['paper_demos']}), {b['steps_per_skill']} training "
+            f"steps per per-subtask skill, preset `{b['preset']}` ({', '.join(b['cameras'])}, "
+            f"{b['image_size'][0]}x{b['image_size'][1]} frames), {b['n_seeds']} unseen seeds {b['eval_seeds']} "
+            f"(paper: {b['paper_trials']})."
+        ),
+        "",
+        "| method | skills | steps each | total steps | batch |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for key, tb in summary["training"].items():
+        lines.append(f"| {key} | {len(tb['skills'])} | {tb['steps_each']} | {tb['total_steps']} | {tb['batch_size']} |")
+    lines += [
+        "",
+        (
+            f"Wall time ({t['machine']}): collect {_hms(t['collect'])}, train {_hms(t['train'])}, "
+            f"evaluate {_hms(t['eval'])}, total {_hms(t['total'])}."
+        ),
+        "",
+        f"Paper: {summary['paper_source']}.",
+        "",
+    ]
+    lines += [f"- {n}" for n in summary["notes"]]
+    return "\n".join(lines) + "\n"
+
+
+def plot(summary: dict[str, Any], path: str | Path) -> Path:
+    """Table V: bars per method, ours (Wilson 95%) beside the paper's. Table III: success after
+    each stage per method, ours solid, the paper's dashed (matplotlib, Agg)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = summary["rows"]
+    fig, ax = plt.subplots(figsize=(max(5.0, 1.3 * len(rows) + 2.5), 3.6))
+    if summary["table"] == "table5":
+        xs = range(len(rows))
+        rates = [r["rate"] for r in rows]
+        err = [[r["rate"] - r["ci95"][0] for r in rows], [r["ci95"][1] - r["rate"] for r in rows]]
+        ax.bar([x - 0.2 for x in xs], rates, 0.4, yerr=err, capsize=4, color="#4c72b0", label="ours (Wilson 95%)")
+        theirs = [(r["paper"] or 0) / 100 for r in rows]
+        ax.bar([x + 0.2 for x in xs], theirs, 0.4, color="#bbbbbb", hatch="//", label="paper")
+        ax.set_xticks(list(xs), [r["label"] for r in rows], rotation=15, ha="right")
+        ax.set_ylabel("whole-task success")
+    else:
+        stages = [s["stage"] for s in rows[0]["stages"]] if rows else []
+        for i, r in enumerate(rows):
+            color = f"C{i}"
+            ax.plot(range(len(stages)), [s["rate"] for s in r["stages"]], "o-", color=color, label=f"{r['label']}")
+            if r["paper"]:
+                ax.plot(range(len(stages)), [p / 100 for p in r["paper"]], "s--", color=color, alpha=0.6)
+        ax.set_xticks(range(len(stages)), stages)
+        ax.set_ylabel("success after stage")
+        ax.plot([], [], "k--", alpha=0.6, label="paper (dashed)")
+    ax.set_ylim(-0.03, 1.05)
+    ax.set_title(f"{summary['title']}, N={rows[0]['n'] if rows else 0}", fontsize=9)
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(p, dpi=100)
+    plt.close(fig)
+    return p
+
+
+def write(cfg: ExperimentConfig, summary: dict[str, Any]) -> Path:
+    """``<results>/<table>_<task>.json`` with ``.md`` and ``.png`` beside it; returns the JSON's path."""
+    path = result_path(cfg)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(summary, indent=1))
+    os.replace(tmp, path)
+    path.with_suffix(".md").write_text(markdown(summary))
+    plot(summary, path.with_suffix(".png"))
+    return path

@@ -1,0 +1,122 @@
+"""Running an experiment: every pending step of its plan through an executor, then the report.
+
+The executor runs one ``robomatch`` command (``robomatch experiment`` runs them in its own
+process through the CLI) and returns its exit status. Wall time per step is added up in
+``OUT/experiment.json`` across interruptions, so a table run over several sessions still states
+what it cost. A rerun with another budget (``plan.BUDGET_FIELDS``) is refused: its data and
+weights would not be the ones the folder holds.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from robomatch_bt.experiments import report
+from robomatch_bt.experiments.plan import (
+    STATE_FILE,
+    ExperimentConfig,
+    ExperimentError,
+    Step,
+    data_dir,
+    partial_data_dir,
+    plan,
+    refresh,
+)
+
+log = logging.getLogger(__name__)
+
+STATE_VERSION = 1
+
+Executor = Callable[[Step, Path], int]
+"""Runs ``step.argv`` as a ``robomatch`` command, its standard output into the given log file; returns
+the exit status."""
+
+
+class StepFailed(ExperimentError):
+    """A step's command ended with a non-zero exit status (130 / 143: interrupted)."""
+
+    def __init__(self, step: Step, code: int, log_file: Path) -> None:
+        super().__init__(f"{step.name} failed (exit {code}); its output: {log_file}. Rerun to continue.")
+        self.step = step
+        self.code = code
+
+
+def load_state(cfg: ExperimentConfig) -> dict[str, Any]:
+    """``OUT/experiment.json`` (a new one when absent); ``ExperimentError`` when its budget differs."""
+    path = cfg.out / STATE_FILE
+    if not path.is_file():
+        return {"format_version": STATE_VERSION, "budget": cfg.budget(), "steps": {}}
+    try:
+        state: dict[str, Any] = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise ExperimentError(f"{path} is not readable ({exc}); move it away to start the folder afresh") from exc
+    if state.get("format_version") != STATE_VERSION:
+        raise ExperimentError(f"{path}: format_version {state.get('format_version')!r}, expected {STATE_VERSION}")
+    differ = {k: (v, cfg.budget()[k]) for k, v in state.get("budget", {}).items() if cfg.budget().get(k) != v}
+    if differ:
+        what = ", ".join(f"{k} {old!r} there, {new!r} asked" for k, (old, new) in differ.items())
+        raise ExperimentError(
+            f"{cfg.out} holds an experiment with another budget ({what}); "
+            "pass the same settings to continue it, or another --out for a new one"
+        )
+    return state
+
+
+def save_state(cfg: ExperimentConfig, state: dict[str, Any]) -> None:
+    path = cfg.out / STATE_FILE
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(state, indent=1))
+    os.replace(tmp, path)
+
+
+def log_file(cfg: ExperimentConfig, step: Step) -> Path:
+    return cfg.out / "logs" / f"{step.slug}.log"
+
+
+def run(
+    cfg: ExperimentConfig,
+    execute: Executor,
+    on_step: Callable[[Step, int, int], None] | None = None,
+) -> dict[str, Any]:
+    """Run the steps not done yet, in order, then write the report; returns the report.
+
+    ``on_step(step, index, total)`` is called before each step (done ones included), with the
+    status it has at that moment. A failed step raises ``StepFailed``; what finished stays."""
+    state = load_state(cfg)
+    save_state(cfg, state)
+    steps = plan(cfg)
+    for i, planned in enumerate(steps):
+        step = refresh(cfg, planned)
+        steps[i] = step
+        if on_step is not None:
+            on_step(step, i, len(steps))
+        if step.status == "done":
+            continue
+        if step.kind == "collect" and partial_data_dir(cfg).exists():
+            shutil.rmtree(partial_data_dir(cfg))  # an interrupted collection starts again (seeds are fixed)
+        log.info("%s: %s", step.name, step.command)
+        t0 = time.perf_counter()
+        target = log_file(cfg, step)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            code = execute(step, target)
+        finally:
+            record = state["steps"].setdefault(step.name, {"kind": step.kind, "seconds": 0.0, "runs": 0})
+            record["seconds"] = round(record["seconds"] + time.perf_counter() - t0, 2)
+            record["runs"] += 1
+            save_state(cfg, state)
+        if code != 0:
+            raise StepFailed(step, code, target)
+        if step.kind == "collect":
+            partial_data_dir(cfg).rename(data_dir(cfg))
+    summary = report.build(cfg, state)
+    report.write(cfg, summary)
+    return summary

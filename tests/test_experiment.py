@@ -1,0 +1,168 @@
+"""``robomatch experiment``: both tables end to end on real MuJoCo at a tiny budget (tiny preset,
+one demonstration, two training steps, two seeds, one robot second per run), well-formed
+JSON / Markdown / plot, a rerun that skips finished work and resumes an unfinished training,
+``--dry-run``'s plan, and the settings it refuses."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from robomatch_bt.cli import main
+from robomatch_bt.experiments.plan import ExperimentError, configure, parse_seed_count, seed_spec
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+# Each table's fixture takes about 25 s of CPU; on a machine shared with long trainings its wall
+# time can pass the suite's 600 s limit, which counts the fixture's setup.
+LIMIT_S = 1800
+
+TINY = ["--config", "tiny", "--demos", "1", "--steps", "2", "--seeds", "2", "--image-size", "48x64"]
+TINY += ["--eval-seconds", "1", "--workers", "1", "--threads", "1", "--no-progress"]
+
+
+def _argv(table: str, task: str, work: Path, *extra: str) -> list[str]:
+    return ["experiment", table, "--task", task, *TINY, "--out", str(work), "--results", str(work / "results"), *extra]
+
+
+def _state(work: Path) -> dict[str, Any]:
+    return json.loads((work / "experiment.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def table5(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    work = tmp_path_factory.mktemp("table5")
+    assert main(_argv("table5", "transfer_cube", work)) == 0
+    return work
+
+
+@pytest.fixture(scope="module")
+def table3(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    work = tmp_path_factory.mktemp("table3")
+    assert main(_argv("table3", "clean_trash", work)) == 0
+    return work
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(LIMIT_S)
+def test_table5_writes_json_markdown_and_plot(table5: Path) -> None:
+    path = table5 / "results" / "table5_transfer_cube.json"
+    summary = json.loads(path.read_text())
+    assert summary["format_version"] == 1 and summary["table"] == "table5" and summary["task"] == "transfer_cube"
+    assert [r["label"] for r in summary["rows"]] == ["DP", "DP + quat", "DP + FE-EMA", "PVE-DP", "ACT"]
+    assert [r["paper"] for r in summary["rows"]] == [80, 98, 94, 100, 86]
+    for r in summary["rows"]:
+        assert r["n"] == 2 and 0 <= r["successes"] <= 2 and len(r["ci95"]) == 2
+        assert [s["stage"] for s in r["stages"]] == ["right_touch", "right_lift", "left_touch", "handover"]
+        assert r["ran"][0]["skill"] == "grasp_cube"  # one robot second: the tree's first skill at least ran
+    assert {x["policy"] for r in summary["rows"][:4] for x in r["ran"]} == {"PVEDPPolicy"}
+    assert {x["policy"] for x in summary["rows"][4]["ran"]} == {"ACTPolicy"}
+    assert summary["rows"][0]["train_flags"] == ["--no-fe-ema", "--no-quat"]
+    assert summary["budget"]["demos"] == 1 and summary["budget"]["eval_seeds"] == "1000-1001"
+    assert all(t["total_steps"] == 4 for t in summary["training"].values())
+    assert summary["wall_time_s"]["total"] > 0 and summary["wall_time_s"]["train"] > 0
+    md = path.with_suffix(".md").read_text()
+    assert "| method | whole task | rate | 95% CI | paper |" in md and "| PVE-DP | " in md and "| 100% |" in md
+    assert path.with_suffix(".png").stat().st_size > 1000
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(LIMIT_S)
+def test_a_rerun_skips_finished_work_and_resumes_an_unfinished_training(table5: Path) -> None:
+    runs = {k: v["runs"] for k, v in _state(table5)["steps"].items()}
+    assert set(runs.values()) == {1} and len(runs) == 1 + 5 * 3
+    assert main(_argv("table5", "transfer_cube", table5)) == 0
+    assert {k: v["runs"] for k, v in _state(table5)["steps"].items()} == runs  # nothing ran again
+
+    # a training killed after its last checkpoint but before it wrote skill.json: resumed, then re-evaluated
+    (table5 / "skills" / "pvedp" / "handover_cube" / "skill.json").unlink()
+    assert main([*_argv("table5", "transfer_cube", table5), "--dry-run", "--json"]) == 0
+    assert main(_argv("table5", "transfer_cube", table5)) == 0
+    again = {k: v["runs"] for k, v in _state(table5)["steps"].items()}
+    assert {k for k, v in again.items() if v == 2} == {"train pvedp/handover_cube", "eval pvedp_1s"}
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(LIMIT_S)
+def test_dry_run_lists_what_exists_and_what_would_run(table5: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    capsys.readouterr()
+    assert main([*_argv("table5", "transfer_cube", table5), "--dry-run", "--json"]) == 0
+    plan = json.loads(capsys.readouterr().out)
+    assert [s["kind"] for s in plan[:4]] == ["collect", "train", "train", "eval"]
+    assert {s["status"] for s in plan} == {"done"}
+    assert plan[1]["command"].startswith("robomatch train --data ") and "--no-fe-ema --no-quat" in plan[1]["command"]
+
+    fresh = table5.parent / "fresh"
+    assert main([*_argv("table5", "insertion", fresh), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "0 done, 0 to resume, 16 to run" in out
+    assert "robomatch collect --task insertion --episodes 1" in out
+    assert "train act/insert_peg" in out and "--policy act" in out
+    assert not fresh.exists()  # a dry run writes nothing
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(LIMIT_S)
+def test_table3_runs_end_to_end_policies_as_one_leaf_trees(table3: Path) -> None:
+    summary = json.loads((table3 / "results" / "table3_clean_trash.json").read_text())
+    rows = {r["method"]: r for r in summary["rows"]}
+    assert list(rows) == ["amn", "act_e2e", "dp_e2e", "pvedp_e2e"]
+    assert rows["amn"]["paper"] == [74, 70, 54, 50]
+    assert [s["stage"] for s in rows["amn"]["stages"]] == ["Grasp", "Move", "Throw", "Back"]
+    for key in ("act_e2e", "dp_e2e", "pvedp_e2e"):
+        assert [(x["skill"], x["checker"]) for x in rows[key]["ran"]] == [("clean_trash_e2e", "PredicateChecker")]
+    budget = summary["training"]
+    assert budget["amn"]["total_steps"] == 8 and budget["amn"]["steps_each"] == 2
+    assert all(budget[k]["total_steps"] == 8 and budget[k]["steps_each"] == 8 for k in ("act_e2e", "dp_e2e"))
+    md = (table3 / "results" / "table3_clean_trash.md").read_text()
+    assert "| method | Grasp | Move | Throw | Back | whole task |" in md and "paper 74%" in md
+    assert (table3 / "results" / "table3_clean_trash.png").stat().st_size > 1000
+    e2e = json.loads((table3 / "skills" / "dp_e2e" / "clean_trash_e2e" / "skill.json").read_text())
+    assert e2e["subtask"] is None and e2e["arms"] == "all"
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(LIMIT_S)
+def test_eval_names_the_valid_skills_for_an_unknown_whole_task_skill(
+    table3: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    skills = str(table3 / "skills" / "dp_e2e")
+    argv = ["eval", "--skills", skills, "--task", "clean_trash", "--whole-task-skill", "clean_trash_e3e"]
+    assert main([*argv, "--seeds", "1000", "--report", str(table3 / "x.json")]) == 2
+    assert "clean_trash_e2e" in capsys.readouterr().err
+
+
+def test_another_budget_in_the_same_folder_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    cfg = configure(
+        "table5", "transfer_cube", demos=1, steps=2, seeds="2", preset="tiny", image_size=(48, 64), out=tmp_path
+    )
+    from robomatch_bt.experiments.run import load_state, save_state
+
+    save_state(cfg, load_state(cfg))
+    assert main(_argv("table5", "transfer_cube", tmp_path, "--steps", "3")) == 2
+    err = capsys.readouterr().err
+    assert "another budget" in err and "steps 2 there, 3 asked" in err
+
+
+def test_settings_that_cannot_make_the_table_are_refused() -> None:
+    with pytest.raises(ExperimentError, match="transfer_cube or insertion"):
+        configure("table5", "clean_trash", out="x")
+    with pytest.raises(ExperimentError, match="its methods: amn, act_e2e"):
+        configure("table3", "clean_trash", methods=("dp",), out="x")
+    with pytest.raises(ExperimentError, match="unseen"):
+        configure("table5", "transfer_cube", demos=10, seeds="0-9", out="x")
+    with pytest.raises(ExperimentError, match="no preset"):
+        configure("table5", "transfer_cube", preset="huge", out="x")
+
+
+def test_seeds_are_a_count_or_a_list() -> None:
+    assert parse_seed_count(None) == list(range(1000, 1050))
+    assert parse_seed_count("3") == [1000, 1001, 1002]
+    assert parse_seed_count("1000-1002,1005") == [1000, 1001, 1002, 1005]
+    assert seed_spec([1000, 1001, 1002, 1005, 1007, 1008]) == "1000-1002,1005,1007-1008"
+    cfg = configure("table3", "clean_trash", out="x")
+    assert (cfg.demos, cfg.steps, cfg.preset, cfg.cameras) == (50, 8000, "cpu-crop", ("cam_high", "cam_right_wrist"))
