@@ -41,9 +41,9 @@ class Segment:
     end: int
     """Exclusive, in the episode's step numbering."""
     state: NDArray[np.float32]
-    """(T, S) proprioception: qpos (14) then, with quaternions, ee_quat flattened (8)."""
+    """(T, S) proprioception: qpos then, with quaternions, each arm's ee_quat (``RobotDims.state_dim``)."""
     action: NDArray[np.float32]
-    """(T, 16) joint targets then base (v, omega), the ``Action.vector()`` layout."""
+    """(T, A) joint targets then the base command, the ``Action.vector()`` layout (``RobotSpec.action_dim``)."""
     images: NDArray[np.uint8]
     """(T, n_cams, H, W, 3) frames resized to the policy's image size."""
     aux: NDArray[np.float32] | None = None
@@ -87,7 +87,7 @@ def prepare_frame(image: NDArray[np.uint8], size: tuple[int, int], crop: Crop | 
 
 
 def proprio(qpos: FloatArray, ee_quat: FloatArray, quat: bool) -> FloatArray:
-    """(T, 14), (T, 2, 4) -> (T, 14 [+ 8]): the same layout as ``Observation.proprio``."""
+    """(T, J), (T, arms, 4) -> (T, J [+ 4 arms]): the same layout as ``Observation.proprio``."""
     if not quat:
         return np.asarray(qpos, dtype=np.float64)
     return np.concatenate([qpos, np.asarray(ee_quat).reshape(len(qpos), -1)], axis=1)
@@ -281,7 +281,7 @@ class WindowDataset:
 
     def batch(self, indices: NDArray[np.int64]) -> dict[str, NDArray[Any]]:
         """Windows at flat step ``indices``: state (B, n_obs, S), images (B, n_obs, n_cams, H, W, 3),
-        action (B, horizon, 16) and, with auxiliary targets, aux (B, 3 K) at the newest step."""
+        action (B, horizon, A) and, with auxiliary targets, aux (B, 3 K) at the newest step."""
         idx = self._index[indices][:, None]
         lo = self._seg_start[indices][:, None]
         hi = self._seg_last[indices][:, None]
