@@ -180,8 +180,8 @@ def _print_plan(cfg: Any, steps: list[Any]) -> None:
     for s in steps:
         detail = f" ({s.detail})" if s.detail else ""
         print(f"  [{s.status:6}] {s.name}{detail}\n           {s.command}")
-    counts = {k: sum(s.status == k for s in steps) for k in ("done", "resume", "todo")}
-    print(f"{counts['done']} done, {counts['resume']} to resume, {counts['todo']} to run")
+    counts = {k: sum(s.status == k for s in steps) for k in ("done", "resume", "pending")}
+    print(f"{counts['done']} done, {counts['resume']} to resume, {counts['pending']} to run")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -1,5 +1,5 @@
 """What an experiment does: the methods a table compares, its budget, and the ``robomatch`` commands
-that produce it, each marked ``done``, ``resume`` or ``todo`` from what its work folder holds.
+that produce it, each marked ``done``, ``resume`` or ``pending`` from what its work folder holds.
 
 Work folder layout (``ExperimentConfig.out``)::
 
@@ -36,7 +36,7 @@ from robomatch_bt.experiments.methods import (
 )
 
 Table = Literal["table3", "table5"]
-Status = Literal["done", "resume", "todo"]
+Status = Literal["done", "resume", "pending"]
 
 
 class ExperimentError(Exception):
@@ -244,7 +244,7 @@ class Step:
     argv: list[str]
     output: Path
     method: str | None = None
-    status: Status = "todo"
+    status: Status = "pending"
     detail: str = ""
 
     @property
