@@ -30,7 +30,7 @@ _EXPORTS = {
     "Executive": "robomatch_bt.executive",
     "RunResult": "robomatch_bt.result",
     "FailureContext": "robomatch_bt.replanner",
-    "SafetyFilter": "robomatch_bt.safety",
+    "SafetyFilter": "hardware.safety",
     "SkillNode": "robomatch_bt.nodes",
     "ConditionNode": "robomatch_bt.nodes",
     "TransitionLog": "robomatch_bt.transitions",

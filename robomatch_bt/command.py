@@ -71,16 +71,7 @@ class CommandResult:
 
 def cameras_needed(library: SkillLibrary, asked: tuple[str, ...] = ()) -> tuple[str, ...]:
     """The cameras ``asked`` for plus every camera a learned policy or checker in ``library`` reads."""
-    cameras = list(asked)
-    for skill in library:
-        wanted = list(skill.meta.get("cameras", []) or [])
-        checker_cfg = getattr(skill.checker, "cfg", None)
-        if checker_cfg is not None and getattr(checker_cfg, "camera", None):
-            wanted.append(checker_cfg.camera)
-        for cam in wanted:
-            if cam not in cameras:
-                cameras.append(str(cam))
-    return tuple(cameras)
+    return tuple(dict.fromkeys([*asked, *(cam for skill in library for cam in skill.cameras())]))
 
 
 def run_command(

@@ -21,6 +21,7 @@ import py_trees
 from py_trees.common import Status
 
 from hardware.interface import DT, Robot
+from hardware.safety import SafetyFilter
 from planners.spec import AnyNode, TreeSpecError
 from robomatch_bt.arbiter import Arbiter
 from robomatch_bt.compose import build
@@ -28,7 +29,6 @@ from robomatch_bt.context import TickContext
 from robomatch_bt.rate import rate_keeper
 from robomatch_bt.replanner import Failure, FailureContext, ReplanHook, Replanner
 from robomatch_bt.result import RunResult, RunStatus, percentiles_ms
-from robomatch_bt.safety import SafetyFilter
 from robomatch_bt.supervisor import Supervisor, WatchdogTrip
 from robomatch_bt.ticker import Ticker
 from robomatch_bt.transitions import Listener, TransitionLog, run_log

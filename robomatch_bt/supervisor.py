@@ -16,8 +16,8 @@ import numpy as np
 import py_trees
 
 from hardware.interface import Action, FloatArray, Observation, Robot
+from hardware.safety import SafetyFilter
 from robomatch_bt.nodes import SkillNode
-from robomatch_bt.safety import SafetyFilter
 from robomatch_bt.stall_guard import StallGuard
 
 log = logging.getLogger(__name__)

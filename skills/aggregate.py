@@ -21,8 +21,9 @@ from typing import Any
 import numpy as np
 
 from hardware.interface import DT, Action, Observation
+from hardware.safety import SafetyFilter
 from skills.base import NoArgs, Skill, restrict_to_arms
-from skills.evaluate import run_expert_prefix, wilson_interval
+from skills.evaluate import run_expert_prefix, run_skill_prefix, wilson_interval
 
 __all__ = ["CorrectedRollout", "RoundResult", "collect_corrections", "wilson_interval"]
 
@@ -95,15 +96,21 @@ def collect_corrections(
     rng_seed: int = 0,
     on_rollout: Callable[[CorrectedRollout], None] | None = None,
     on_step: StepProbe | None = None,
+    prefix: Sequence[Skill] = (),
 ) -> RoundResult:
     """Roll ``skill`` out on ``seeds`` of ``task``; where it fails, let the expert take over from a
     uniformly drawn step of the failed rollout (or, where it cannot finish from there, from half as
-    far in, up to ``TAKEOVER_TRIES`` points) and write the corrected rollout into ``out_dir``."""
+    far in, up to ``TAKEOVER_TRIES`` points) and write the corrected rollout into ``out_dir``.
+
+    With ``prefix`` (skills for the earlier subtasks) each rollout starts where a tree of them
+    hands over (``run_skill_prefix``); their steps are recorded as policy steps, so no training
+    imitates them."""
     from hardware.sim.robot import SimRobot, SimulationDiverged
 
     if skill.spec.subtask is None:
         raise ValueError(f"skill {skill.name!r} has no subtask; aggregation corrects per-subtask skills")
-    robot = SimRobot(task, seed=int(seeds[0]), cameras=tuple(cameras), image_size=image_size)
+    rendered = tuple(dict.fromkeys([*cameras, *(c for p in prefix for c in p.cameras())]))
+    robot = SimRobot(task, seed=int(seeds[0]), cameras=rendered, image_size=image_size)
     names = [s.name for s in robot.task.subtasks()]
     if skill.spec.subtask not in names:
         raise ValueError(f"task {task!r} has no subtask {skill.spec.subtask!r}; its subtasks are {names}")
@@ -113,7 +120,7 @@ def collect_corrections(
         for seed in seeds:
             try:
                 record = _corrected_rollout(
-                    robot, skill, names.index(skill.spec.subtask), int(seed), rng, timeout_s, on_step
+                    robot, skill, names.index(skill.spec.subtask), int(seed), rng, timeout_s, on_step, prefix
                 )
             except SimulationDiverged as exc:  # this seed is lost, not the round
                 log.warning("seed %d: %s; no episode kept", seed, exc)
@@ -134,7 +141,8 @@ def collect_corrections(
             if on_rollout is not None:
                 on_rollout(r)
     finally:
-        skill.policy.close()
+        for s in (skill, *prefix):
+            s.policy.close()
         robot.disconnect()
     return result
 
@@ -155,30 +163,44 @@ def _corrected_rollout(
     rng: np.random.Generator,
     timeout_s: float | None,
     on_step: StepProbe | None,
+    prefix_skills: Sequence[Skill] = (),
 ) -> _Recorded:
     sub = robot.task.subtasks()[idx]
     limit = int(round((timeout_s if timeout_s is not None else sub.timeout_s) / DT))
     obs = robot.reset(seed)
     prefix: list[tuple[Observation, Action, str]] = []
     marks: list[tuple[str, int]] = []
-    obs, ok = run_expert_prefix(
-        robot,
-        obs,
-        idx,
-        on_step=lambda o, a: prefix.append((o, a, "demo")),
-        on_subtask_end=lambda name: marks.append((name, len(prefix) - 1)),
-    )
+    safety = SafetyFilter(robot.spec)
+    if prefix_skills:
+        obs, ok, hold = run_skill_prefix(
+            robot,
+            obs,
+            prefix_skills,
+            safety=safety,
+            on_step=lambda o, a: prefix.append((o, a, "policy")),
+            on_subtask_end=lambda name: marks.append((name, len(prefix) - 1)),
+        )
+    else:
+        obs, ok = run_expert_prefix(
+            robot,
+            obs,
+            idx,
+            on_step=lambda o, a: prefix.append((o, a, "demo")),
+            on_subtask_end=lambda name: marks.append((name, len(prefix) - 1)),
+        )
+        hold = prefix[-1][1] if prefix else Action(qpos=obs.qpos.copy(), spec=robot.spec)
+        safety.reset(hold.qpos)
     if not ok:
         return _Recorded(CorrectedRollout(seed, False, 0, prefix_ok=False))
-    hold = prefix[-1][1] if prefix else Action(qpos=obs.qpos.copy(), spec=robot.spec)
     skill.policy.reset(NoArgs())
     snapshots = []
     own: list[tuple[Observation, Action]] = []
     success, run = False, 0
     for _ in range(limit):
         snapshots.append(robot.snapshot())
-        # as in a tree: the skill moves only what it declares, the rest holds its last command
-        action = hold = restrict_to_arms(skill.policy.act(obs), skill.spec.arms, hold, robot.spec)
+        # as in a tree: the skill moves only what it declares, the rest holds its last command,
+        # through the executive's safety filter
+        action = hold = safety(restrict_to_arms(skill.policy.act(obs), skill.spec.arms, hold, robot.spec))
         own.append((obs, action))
         robot.act(action)
         obs = robot.observe()

@@ -129,6 +129,14 @@ class Skill:
     def name(self) -> str:
         return self.spec.name
 
+    def cameras(self) -> tuple[str, ...]:
+        """The cameras this skill's learned policy and checker read (empty for a scripted one)."""
+        wanted = [str(c) for c in (self.meta.get("cameras") or [])]
+        camera = getattr(getattr(self.checker, "cfg", None), "camera", None)
+        if camera:
+            wanted.append(str(camera))
+        return tuple(dict.fromkeys(wanted))
+
     def instantiate(self) -> Skill:
         """This skill with a fresh policy and checker: what each tree element gets, so two nodes of
         one skill (e.g. ``open_gripper`` for each arm in a parallel) never share state."""

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from skills.base import Skill
-from skills.evaluate import EpisodeOutcome, evaluate_skill
+from skills.evaluate import EpisodeOutcome, SkillSource, evaluate_skill
 from skills.learned_checker import (
     CheckerConfig,
     CheckerReport,
@@ -48,9 +48,11 @@ def record_frames(
     confirm_steps: int = 25,
     timeout_s: float | None = None,
     on_episode: Callable[[EpisodeOutcome], None] | None = None,
+    prefix: Sequence[SkillSource] = (),
 ) -> tuple[LabelledFrames, list[EpisodeOutcome]]:
-    """Roll ``skill`` out on ``seeds`` (from the expert's prefix) and record every frame the checker
-    would see, labelled by the subtask's ground truth; one group per seed."""
+    """Roll ``skill`` out on ``seeds`` (from the expert's prefix, or from where the ``prefix``
+    skills hand over) and record every frame the checker would see, labelled by the subtask's
+    ground truth; one group per seed."""
     rec = FrameRecorder(cfg)
     cams = list(dict.fromkeys([*cameras, cfg.camera]))
     confirm_steps += cfg.hold_frames  # positives past the hold too
@@ -65,6 +67,7 @@ def record_frames(
         confirm_steps=confirm_steps,
         on_episode=on_episode,
         on_step=lambda seed, obs, done: rec.add(group_offset + seed, obs, done),
+        prefix=prefix,
     )
     return rec.frames(), result.outcomes
 
@@ -83,9 +86,13 @@ def fit_checker(
     timeout_s: float | None = None,
     on_episode: Callable[[EpisodeOutcome], None] | None = None,
     frames_file: str | Path | None = None,
+    prefix: Sequence[SkillSource] = (),
 ) -> tuple[LearnedChecker, CheckerReport, dict[str, Any]]:
     """Record frames from the policy's rollouts on ``seeds`` and the expert's on ``expert_seeds``,
     train and calibrate a checker. Returns it, its report and the data counts.
+
+    With ``prefix`` (the trained skills of the earlier subtasks) both kinds of rollout start where
+    a tree of those skills hands over, the states the checker will judge inside the whole task.
 
     With ``frames_file``, recorded frames are saved there (.npz) and, when it already exists,
     read from it instead of rolling out again (retraining with other settings is then quick)."""
@@ -107,12 +114,14 @@ def fit_checker(
         image_size=image_size,
         timeout_s=timeout_s,
         on_episode=on_episode,
+        prefix=prefix,
     )
     parts.append(frames)
     counts: dict[str, Any] = {
         "policy_rollouts": len(outcomes),
         "policy_reached": sum(o.reached for o in outcomes if o.prefix_ok),
         "policy_frames": len(frames),
+        "prefix": [p.name if isinstance(p, Skill) else "loaded" for p in prefix] or "expert",
     }
     if expert_skill is not None and expert_seeds:
         eframes, eout = record_frames(
@@ -124,6 +133,7 @@ def fit_checker(
             image_size=image_size,
             group_offset=EXPERT_GROUP_OFFSET,
             on_episode=on_episode,
+            prefix=prefix,
         )
         parts.append(eframes)
         counts.update({"expert_rollouts": len(eout), "expert_frames": len(eframes)})

@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from hardware.interface import DT, Action, Observation
+from hardware.safety import SafetyFilter
 from hardware.sim.sweep import SeedJob, SeedResult, run_sweep
 from skills.base import NoArgs, Skill, reset_checker, restrict_to_arms
 
@@ -201,6 +202,53 @@ def run_expert_prefix(
     return obs, True
 
 
+def run_skill_prefix(
+    robot: SimRobot,
+    obs: Observation,
+    skills: Sequence[Skill],
+    *,
+    safety: SafetyFilter | None = None,
+    on_step: PrefixStep | None = None,
+    on_subtask_end: SubtaskEnd | None = None,
+) -> tuple[Observation, bool, Action]:
+    """Run ``skills`` for the task's first ``len(skills)`` subtasks as a behaviour tree of them
+    would: each moves only its arms, every command passes the executive's safety filter
+    (``safety``, reset here; a fresh one by default), each skill is ended by its own checker
+    (never the simulator's predicate) or fails at its timeout. Returns the last observation,
+    whether every checker said done, and the last command sent (what the next skill's other arms
+    hold). The state a skill starts from inside the whole task, which the expert's prefix only
+    approximates (a learned grasp hands over sooner and lower than the scripted one)."""
+    subtasks = robot.task.subtasks()
+    if len(skills) > len(subtasks):
+        raise ValueError(f"{len(skills)} prefix skills for a task with {len(subtasks)} subtasks")
+    safety = safety if safety is not None else SafetyFilter(robot.spec)
+    safety.reset(obs.qpos)
+    hold = Action(qpos=obs.qpos.copy(), spec=robot.spec)
+    for sub, skill in zip(subtasks, skills):
+        if skill.spec.subtask != sub.name:
+            raise ValueError(
+                f"prefix skill {skill.name!r} is for subtask {skill.spec.subtask!r}, expected {sub.name!r}"
+            )
+        skill.policy.dt = DT
+        skill.policy.reset(NoArgs())
+        reset_checker(skill.checker, NoArgs(), obs, DT)
+        done = False
+        for _ in range(int(round(skill.spec.timeout_s / DT))):
+            hold = safety(restrict_to_arms(skill.policy.act(obs), skill.spec.arms, hold, robot.spec))
+            if on_step is not None:
+                on_step(obs, hold)
+            robot.act(hold)
+            obs = robot.observe()
+            if skill.checker.check(obs).done:
+                done = True
+                break
+        if not done:
+            return obs, False, hold
+        if on_subtask_end is not None:
+            on_subtask_end(sub.name)
+    return obs, True, hold
+
+
 StepProbe = Callable[[int, Observation, bool], None]
 """Called after every policy step of an attempt: (seed, observation, ground truth of the subtask)."""
 
@@ -222,12 +270,16 @@ class SkillEvalJob(SeedJob):
     confirm_steps: int = 25
     hold_steps: int = 10
     on_step: StepProbe | None = None
+    prefix: tuple[SkillSource, ...] = ()
+    """Skills for the earlier subtasks, run before each attempt as a tree would (empty: the expert)."""
 
     def setup(self) -> None:
         from hardware.sim.robot import SimRobot
 
         self._skill = self.skill if isinstance(self.skill, Skill) else self.skill()
-        robot = SimRobot(self.task, seed=0, cameras=self.cameras, image_size=self.image_size)
+        self._prefix = [s if isinstance(s, Skill) else s() for s in self.prefix]
+        cameras = tuple(dict.fromkeys([*self.cameras, *(c for p in self._prefix for c in p.cameras())]))
+        robot = SimRobot(self.task, seed=0, cameras=cameras, image_size=self.image_size)
         self._robot = robot
         subtasks = robot.task.subtasks()
         names = [s.name for s in subtasks]
@@ -235,6 +287,10 @@ class SkillEvalJob(SeedJob):
         if sub_name is not None and sub_name not in names:
             raise ValueError(f"task {self.task!r} has no subtask {sub_name!r}; its subtasks are {names}")
         self._idx = names.index(sub_name) if sub_name is not None else 0
+        if self._prefix and [p.spec.subtask for p in self._prefix] != names[: self._idx]:
+            raise ValueError(
+                f"prefix skills cover {[p.spec.subtask for p in self._prefix]}; {sub_name!r} starts after {names[: self._idx]}"
+            )
         self._sub = subtasks[self._idx] if sub_name is not None else None
         limit_s = (
             self.timeout_s
@@ -244,8 +300,9 @@ class SkillEvalJob(SeedJob):
         self._limit = int(round(limit_s / DT))
 
     def close(self) -> None:
-        if getattr(self, "_skill", None) is not None:
-            self._skill.policy.close()
+        for skill in [getattr(self, "_skill", None), *getattr(self, "_prefix", [])]:
+            if skill is not None:
+                skill.policy.close()
         if getattr(self, "_robot", None) is not None:
             self._robot.disconnect()
 
@@ -265,8 +322,13 @@ class SkillEvalJob(SeedJob):
         obs = robot.reset(int(seed))
         prefix_ok = True
         last = [Action(qpos=obs.qpos.copy(), spec=robot.spec)]
-        if self._sub is not None:
-            obs, prefix_ok = run_expert_prefix(robot, obs, self._idx, on_step=lambda o, a: last.__setitem__(0, a))
+        safety = SafetyFilter(robot.spec)
+        if self._prefix:
+            obs, prefix_ok, last[0] = run_skill_prefix(robot, obs, self._prefix, safety=safety)
+        else:
+            if self._sub is not None:
+                obs, prefix_ok = run_expert_prefix(robot, obs, self._idx, on_step=lambda o, a: last.__setitem__(0, a))
+            safety.reset(last[0].qpos)  # the skill's first command is limited from the expert's last
         hold, arms = last[0], skill.spec.arms
         outcome = EpisodeOutcome(int(seed), False, 0, prefix_ok)
         chunk_ms: list[float] = []
@@ -284,8 +346,10 @@ class SkillEvalJob(SeedJob):
             while steps < self._limit:
                 steps += 1
                 try:
-                    # as in a tree: the skill moves only what it declares, the rest holds
-                    hold = restrict_to_arms(policy.act(obs), arms, hold, robot.spec)
+                    # as in a tree: the skill moves only what it declares, the rest holds, and
+                    # every command passes the executive's safety filter (a far first target of a
+                    # chunk is approached at the filter's step limit, not in one step)
+                    hold = safety(restrict_to_arms(policy.act(obs), arms, hold, robot.spec))
                     robot.act(hold)
                 except SimulationDiverged as exc:  # the attempt fails; the sweep goes on
                     log.warning("seed %d: %s", seed, exc)
@@ -358,6 +422,7 @@ def evaluate_skill(
     ray: str | None = None,
     threads: int = 1,
     loader: Callable[[], Skill] | None = None,
+    prefix: Sequence[SkillSource] = (),
 ) -> EvalResult:
     """Success rate of ``skill`` on ``task`` over ``seeds`` (see the module docstring).
 
@@ -367,6 +432,9 @@ def evaluate_skill(
     success); ``"truth"`` ends it
     ``confirm_steps`` after the simulator's predicate first holds (the checker may agree then).
     Every step the checker is asked too, so its agreement with the ground truth is measured.
+    ``prefix`` (skills, or in parallel picklable loaders, for the subtasks before this one) starts
+    each attempt where a tree of those skills hands over (``run_skill_prefix``) instead of after
+    the expert's prefix; a seed whose prefix skill timed out is reported, not counted.
     The goal counts as reached only once the predicate has held for ``hold_steps`` control steps
     in a row (0.2 s by default): contact predicates flicker, and a finger brushing the cube for one
     step is not a handover.
@@ -384,7 +452,9 @@ def evaluate_skill(
     if parallel and loader is None:
         raise ValueError("parallel evaluation needs a loader that builds the skill in each worker")
     source: SkillSource = loader if parallel and loader is not None else skill
-    job = SkillEvalJob(source, task, tuple(cameras), image_size, timeout_s, stop_on, confirm_steps, hold_steps, on_step)
+    job = SkillEvalJob(
+        source, task, tuple(cameras), image_size, timeout_s, stop_on, confirm_steps, hold_steps, on_step, tuple(prefix)
+    )
     result = EvalResult(skill.name, task, skill.spec.subtask, stop_on)
 
     def outcome_of(r: SeedResult) -> tuple[EpisodeOutcome, list[float]]:

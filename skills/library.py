@@ -166,6 +166,27 @@ class SkillLibrary:
         return lib
 
 
+def prefix_skill_dirs(root: Path, task: str, subtasks: list[str], upto: str) -> list[Path]:
+    """The trained skill directories under ``root`` for ``task``'s subtasks before ``upto``, in
+    order: what a tree of them runs before the skill for ``upto`` starts. A missing one is an
+    error naming it (a tree with a scripted leaf in between is not what a prefix of skills means)."""
+    if upto not in subtasks:
+        raise ValueError(f"task {task!r} has no subtask {upto!r}; its subtasks are {subtasks}")
+    found: dict[str, Path] = {}
+    for f in sorted(Path(root).rglob(SKILL_FILE)):
+        try:
+            meta = json.loads(f.read_text())
+        except (OSError, json.JSONDecodeError):
+            continue
+        if meta.get("task") == task and meta.get("subtask") is not None:
+            found.setdefault(str(meta["subtask"]), f.parent)
+    wanted = subtasks[: subtasks.index(upto)]
+    missing = [n for n in wanted if n not in found]
+    if missing:
+        raise FileNotFoundError(f"no trained skill for subtask(s) {missing} of {task!r} under {root}")
+    return [found[n] for n in wanted]
+
+
 def load_skill_dir(directory: Path, **options: Any) -> Skill:
     """Load one trained skill directory through the loader registered for its kind (``options``
     are passed to it; a loader ignores none it does not know: it raises ``TypeError``)."""

@@ -16,10 +16,10 @@ import py_trees
 import pytest
 
 from hardware.interface import Action, ActionError, Observation, RobotSpec
+from hardware.safety import SafetyFilter
 from planners.spec import AnyNode
 from robomatch_bt.compose import build, sequence, skill
 from robomatch_bt.executive import Executive, FailureContext
-from robomatch_bt.safety import SafetyFilter
 from robomatch_bt.testing import FAKE_SPEC, FakeRobot, after_steps, hold, make_skill
 from robomatch_bt.transitions import TransitionEvent, TransitionLog, read_transitions
 from skills.library import SkillLibrary

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from hardware.interface import Action, Observation
+from hardware.safety import SafetyFilter
 from robomatch_bt.context import TickContext
 from robomatch_bt.nodes import SkillNode
-from robomatch_bt.safety import SafetyFilter
 from robomatch_bt.supervisor import Supervisor, WatchdogTrip
 from robomatch_bt.testing import FAKE_SPEC, FakeRobot, make_skill
 

@@ -24,11 +24,11 @@ from hardware.interface import (
     RobotSpec,
 )
 from hardware.lerobot import export_lerobot
+from hardware.safety import DEFAULT_MAX_GRIPPER_STEP, DEFAULT_MAX_JOINT_STEP, SafetyFilter
 from robomatch_bt.arbiter import Arbiter
 from robomatch_bt.compose import sequence, skill
 from robomatch_bt.context import Command
 from robomatch_bt.executive import Executive
-from robomatch_bt.safety import DEFAULT_MAX_GRIPPER_STEP, DEFAULT_MAX_JOINT_STEP, SafetyFilter
 from robomatch_bt.testing import ARM_LOWER, ARM_UPPER, FAKE_SPEC, FakeRobot, make_skill
 from skills.arms import restrict_to_arms
 from skills.library import SkillLibrary

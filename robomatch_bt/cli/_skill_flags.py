@@ -31,6 +31,32 @@ def add_backend_argument(p: argparse.ArgumentParser) -> None:
     )
 
 
+def add_prefix_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--prefix-skills",
+        metavar="DIR",
+        default=None,
+        help="start each attempt where a tree of the trained skills in DIR (e.g. trained) hands over: run "
+        "the skills of the earlier subtasks, each ended by its own checker (default: the scripted expert's "
+        "prefix, the state the demonstrations start from)",
+    )
+
+
+def prefix_loaders(args: argparse.Namespace, task: str, subtask: str | None, **options: Any) -> list[Any]:
+    """Picklable loaders of the ``--prefix-skills`` skills before ``subtask`` (empty without the flag)."""
+    from functools import partial
+    from pathlib import Path
+
+    from hardware.sim.tasks import get_task
+    from skills.library import load_skill_dir, prefix_skill_dirs
+
+    if not getattr(args, "prefix_skills", None) or subtask is None:
+        return []
+    names = [s.name for s in get_task(task).subtasks()]
+    dirs = prefix_skill_dirs(Path(args.prefix_skills), task, names, subtask)
+    return [partial(load_skill_dir, d, **options) for d in dirs]
+
+
 def add_plugin_argument(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--plugin",

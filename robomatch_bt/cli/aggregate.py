@@ -1,6 +1,7 @@
 """``robomatch aggregate``: improve a trained skill by data aggregation with the expert in the loop.
 
-Each round rolls the current policy out on fresh seeds (from the expert's prefix); where it
+Each round rolls the current policy out on fresh seeds (from the expert's prefix, or with
+``--prefix-skills`` from where a tree of the earlier subtasks' trained skills hands over); where it
 fails, the scripted expert takes over from a step of the failed rollout and finishes the
 subtask. Those corrected rollouts (steps marked policy / correction) join the demonstrations
 and the policy is fine-tuned from its current weights on all of it. After the last round the
@@ -17,11 +18,15 @@ import time
 from pathlib import Path
 from typing import Any
 
+from robomatch_bt.cli._skill_flags import add_prefix_argument, prefix_loaders
+
 EPILOG = """examples:
   robomatch aggregate --skill trained/grasp_cube --data data/cube --task transfer_cube --rounds 3 --episodes 30 \\
       --steps 1500 --out runs/grasp_agg
   robomatch aggregate --skill runs/grasp_agg/round_3/skill --data data/cube --data runs/grasp_agg/round_1/episodes \\
       --task transfer_cube --rounds 1 --episodes 30 --seeds-from 6000 --out runs/grasp_agg2
+  robomatch aggregate --skill trained/handover_cube --data data/cube --task transfer_cube --prefix-skills trained \
+      --rounds 1 --episodes 30 --out runs/handover_agg
 """
 
 
@@ -42,6 +47,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--seeds-from", type=int, default=5000, help="first rollout seed (default 5000; keep clear of eval)")
     p.add_argument("--steps", type=int, default=1500, help="fine-tuning steps per round (default 1500)")
     p.add_argument("--timeout", type=float, default=None, help="seconds per policy attempt (default: the subtask's)")
+    add_prefix_argument(p)
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--no-final-eval", action="store_true", help="skip rolling out the last round's policy")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -122,6 +128,7 @@ def run(args: argparse.Namespace) -> int:
     for k in range(1, args.rounds + 1):
         try:
             skill = load_skill_dir(current)
+            prefix = [load() for load in prefix_loaders(args, args.task, skill.spec.subtask)]
         except (ValueError, FileNotFoundError) as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
@@ -148,6 +155,7 @@ def run(args: argparse.Namespace) -> int:
                 rng_seed=k,
                 timeout_s=args.timeout,
                 on_rollout=tick,
+                prefix=prefix,
             )
         except ValueError as exc:
             print(f"error: {exc}", file=sys.stderr)
@@ -204,6 +212,7 @@ def run(args: argparse.Namespace) -> int:
             stop_on="truth",
             confirm_steps=0,
             on_episode=advance,
+            prefix=prefix_loaders(args, args.task, skill.spec.subtask),
         )
         bar.close()
         n = len(result.counted)

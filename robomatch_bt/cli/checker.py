@@ -1,7 +1,8 @@
 """``robomatch checker``: train a skill's learned success checker from its own rollouts.
 
 The skill runs from the expert's prefix on the given seeds (and the scripted expert on
-``--expert-seeds``); every frame is labelled with the simulator's ground truth, so the policy's
+``--expert-seeds``), or with ``--prefix-skills`` from where a tree of the earlier subtasks'
+trained skills hands over (the states the checker judges inside the whole task); every frame is labelled with the simulator's ground truth, so the policy's
 failures are the negatives. The threshold is calibrated on held-out rollouts so that no held-out
 failure says done. The checker is written into ``SKILL/checker`` and ``skill.json`` switched to
 it. Measure it afterwards on unseen seeds with ``robomatch eval --skill SKILL --stop-on checker``.
@@ -16,9 +17,12 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+from robomatch_bt.cli._skill_flags import add_prefix_argument, prefix_loaders
+
 EPILOG = """examples:
   robomatch checker --skill trained/grasp_cube --task transfer_cube --seeds 2000-2039 --expert-seeds 2100-2119
   robomatch checker --skill trained/handover_cube --task transfer_cube --seeds 2000-2039 --camera cam_left_wrist
+  robomatch checker --skill trained/handover_cube --task transfer_cube --seeds 2000-2039 --prefix-skills trained
 """
 
 
@@ -64,6 +68,7 @@ def register(subparsers: Any) -> None:
         metavar="FILE.npz",
         help="save the recorded frames here; if it exists, train from it instead of rolling out again",
     )
+    add_prefix_argument(p)
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=run)
@@ -103,6 +108,11 @@ def run(args: argparse.Namespace) -> int:
     )
     size = tuple(skill.meta.get("source_image_size") or (240, 320))
     subtask = skill.spec.subtask
+    try:
+        prefix = [load() for load in prefix_loaders(args, args.task, subtask, num_threads=args.threads)]
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     expert = None
     if expert_seeds:
         expert = sim_expert_library([args.task]).get(subtask or skill.name)
@@ -123,6 +133,7 @@ def run(args: argparse.Namespace) -> int:
             timeout_s=args.timeout,
             on_episode=report,
             frames_file=args.frames,
+            prefix=prefix,
         )
     except (ValueError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -20,8 +20,10 @@ from typing import Any
 from robomatch_bt.cli._skill_flags import (
     add_backend_argument,
     add_plugin_argument,
+    add_prefix_argument,
     library_from_args,
     library_options,
+    prefix_loaders,
 )
 from robomatch_bt.cli._sweep import add_sweep_arguments
 
@@ -62,6 +64,7 @@ def register(subparsers: Any) -> None:
         "as a one-leaf tree instead of the task's sequence of subtask skills",
     )
     p.add_argument("--task", required=True, help="simulated task whose scene the skill runs in")
+    add_prefix_argument(p)
     p.add_argument("--seeds", default="100-119", help="seeds, e.g. 100-119 or 3,5,8 (default 100-119)")
     p.add_argument(
         "--timeout",
@@ -239,6 +242,9 @@ def run(args: argparse.Namespace) -> int:
     if args.whole_task_skill and not args.skills:
         print("error: --whole-task-skill is for whole-task mode (--skills DIR)", file=sys.stderr)
         return 2
+    if args.prefix_skills and args.skills:
+        print("error: --prefix-skills is for one skill (--skill DIR); a whole task runs its own tree", file=sys.stderr)
+        return 2
     if args.skills:
         if args.report is None:  # whole-task mode always leaves its table and plot behind
             label = Path(args.skills).name if args.skills != "sim-experts" else "sim-experts"
@@ -277,6 +283,12 @@ def run_skill(args: argparse.Namespace, seeds: list[int], workers: int) -> int:
     policy_cfg: Any = getattr(skill.policy, "cfg", None)
     cams = meta.get("cameras") or (list(policy_cfg.cameras) if policy_cfg is not None else ["cam_high"])
     stop_on = args.stop_on or ("checker" if meta.get("checker") == "learned" else "truth")
+    try:
+        prefix = prefix_loaders(args, args.task, skill.spec.subtask, num_threads=threads, backend=args.backend)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        skill.policy.close()
+        return 2
     names = {f.name for f in fields(EpisodeOutcome)}
     done: dict[int, EpisodeOutcome] = {}
     if args.resume:
@@ -320,6 +332,7 @@ def run_skill(args: argparse.Namespace, seeds: list[int], workers: int) -> int:
                 loader=partial(
                     load_skill_dir, directory, background=args.background, num_threads=threads, backend=args.backend
                 ),
+                prefix=prefix,
             )
             if pending
             else EvalResult(skill.name, args.task, skill.spec.subtask, stop_on)
@@ -335,6 +348,7 @@ def run_skill(args: argparse.Namespace, seeds: list[int], workers: int) -> int:
     result = EvalResult(skill.name, args.task, skill.spec.subtask, stop_on, [done[s] for s in seeds], chunk_ms)
     d = result.to_dict()
     d["checker_kind"] = meta.get("checker", "sim")
+    d["prefix"] = args.prefix_skills or "expert"
     if args.report:
         write_json_atomic(args.report, d)
     if args.json:
