@@ -136,7 +136,9 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
     denom = 1.0 + z * z / n
     centre = (p + z * z / (2 * n)) / denom
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return max(0.0, centre - half), min(1.0, centre + half)
+    # in exact arithmetic the interval holds p; rounding can put an end a hair inside it (6 of 6
+    # gave 0.9999999999999999), which a plot's error bar then draws as a negative length
+    return max(0.0, min(p, centre - half)), min(1.0, max(p, centre + half))
 
 
 def parse_seeds(text: str) -> list[int]:

@@ -19,6 +19,10 @@ def test_wilson_interval_matches_known_values() -> None:
     assert lo == pytest.approx(0.7864, abs=1e-3) and hi == pytest.approx(0.9565, abs=1e-3)
     assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == 1.0
     assert all(v != v for v in wilson_interval(0, 0))  # nan for no trials
+    for n in range(1, 60):  # every interval holds its own rate (a plot's error bars are never negative)
+        for k in range(n + 1):
+            lo, hi = wilson_interval(k, n)
+            assert lo <= k / n <= hi
 
 
 def test_eval_whole_task_reports_each_stage(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
