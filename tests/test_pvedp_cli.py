@@ -120,3 +120,20 @@ def test_eval_of_one_skill_on_two_workers_repeats_the_serial_attempts(
     assert serial == parallel and [o["seed"] for o in parallel] == [3, 4]
     assert runs[1]["chunk_ms_median"] > 0  # latencies come back from the workers
     assert json.loads((tmp_path / "r2.json").read_text())["evaluated"] == 2
+
+
+def test_train_writes_the_noise_scale_the_skill_is_run_with(
+    trained: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--noise-scale 0`` (deterministic DDIM) lands in skill.json and in the loaded policy; an
+    out-of-range value is refused before any training."""
+    data = str(trained.parent.parent / "eps")
+    base = ["train", "--data", data, "--subtask", "reach", "--config", "tiny", "--steps", "2", "--no-progress"]
+    out = tmp_path / "reach0"
+    assert main([*base, "--out", str(out), "--noise-scale", "0"]) == 0
+    assert json.loads((out / "skill.json").read_text())["noise_scale"] == 0.0
+    skill = SkillLibrary.from_directory(out).get("reach")
+    assert isinstance(skill.policy, PVEDPPolicy) and skill.policy.noise_scale == 0.0
+    assert main([*base, "--out", str(tmp_path / "bad"), "--noise-scale", "2"]) == 2
+    assert "--noise-scale must be in [0, 1]" in capsys.readouterr().err
+    assert not (tmp_path / "bad").exists()

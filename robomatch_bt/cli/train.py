@@ -84,6 +84,14 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--aux-weight", type=float, default=None, help="weight of the auxiliary loss beside the denoising loss (1)"
     )
+    p.add_argument(
+        "--noise-scale",
+        type=float,
+        default=None,
+        metavar="S",
+        help="PVE-DP inference, written into skill.json: scale of DDIM's starting noise, 0 = deterministic "
+        "(fresh noise per chunk can jump a two-arm skill between modes; the hand-over needed 0; default 1)",
+    )
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     p.add_argument(
         "--init", default=None, metavar="SKILL_DIR", help="start from this trained skill's weights and normalisation"
@@ -156,6 +164,9 @@ def run(args: argparse.Namespace) -> int:
     from skills.families import get_family
     from skills.library import write_skill_json
 
+    if args.noise_scale is not None and not 0.0 <= args.noise_scale <= 1.0:
+        print(f"error: --noise-scale must be in [0, 1], got {args.noise_scale}", file=sys.stderr)
+        return 2
     if args.threads:
         torch.set_num_threads(args.threads)
     try:
@@ -208,11 +219,15 @@ def run(args: argparse.Namespace) -> int:
     timeout_s = 30.0
     arms = "all" if subtask is None else "both"  # a whole-task policy commands both arms and the base
     try:
+        from hardware.interface import DT
         from hardware.sim.tasks import get_task
 
-        for sub in get_task(task).subtasks():
+        sim_task = get_task(task)
+        for sub in sim_task.subtasks():
             if sub.name == subtask:
                 timeout_s, arms = float(sub.timeout_s), sub.arms
+        if subtask is None:  # an end-to-end policy gets the whole task's step limit
+            timeout_s = float(sim_task.max_steps) * DT
     except Exception:  # a real-robot task has no simulated definition: keep the defaults
         pass
     if not args.checker_only:
@@ -284,7 +299,11 @@ def run(args: argparse.Namespace) -> int:
             arms=arms,
             timeout_s=timeout_s,
             checker=checker,
-            extra={"cameras": list(cfg.cameras), "source_image_size": source_size},
+            extra={
+                "cameras": list(cfg.cameras),
+                "source_image_size": source_size,
+                **({"noise_scale": args.noise_scale} if args.noise_scale is not None else {}),
+            },
         )
     print(json.dumps(summary))
     return 0
