@@ -218,3 +218,39 @@ def test_a_takeover_past_saving_retries_from_earlier_in_the_rollout(tmp_path: Pa
     with EpisodeReader(list_episodes(tmp_path)[0]) as ep:
         sources = [STEP_SOURCES[i] for i in ep.step_source]
     assert sources.count("policy") == r.takeover_step and "correction" in sources
+
+
+def test_aggregation_from_a_prefix_of_skills_trains_on_the_corrections_only(tmp_path: Path) -> None:
+    """With prefix skills the hand-over starts where a tree's grasp hands over; the grasp's steps
+    are recorded as policy steps, so neither subtask's training imitates anything but the expert."""
+    from hardware.interface import Action, Observation
+    from robomatch_bt.testing import FunctionChecker
+    from skills.aggregate import collect_corrections
+    from skills.base import NoArgs, Policy, Skill, SkillSpec
+    from skills.sim_experts import sim_expert_library
+
+    class Still(Policy):
+        def reset(self, args: NoArgs) -> None:
+            self.start: np.ndarray | None = None
+
+        def act(self, obs: Observation) -> Action:
+            if self.start is None:
+                self.start = obs.qpos.copy()
+            return Action(qpos=self.start.copy(), base_vel=np.zeros(2))
+
+    grasp = sim_expert_library(["transfer_cube"]).get("grasp_cube")
+    spec = SkillSpec("handover_cube", "hand the cube over", arms="both", subtask="handover_cube")
+    skill = Skill(spec=spec, policy=Still(), checker=FunctionChecker(lambda obs: False))
+    result = collect_corrections(
+        skill, "transfer_cube", [11], tmp_path, cameras=(), timeout_s=1.0, rng_seed=0, prefix=(grasp,)
+    )
+    (r,) = result.rollouts
+    assert r.prefix_ok and not r.policy_success and r.corrected
+    with EpisodeReader(list_episodes(tmp_path)[0]) as ep:
+        sources = [STEP_SOURCES[i] for i in ep.step_source]
+        (_, grasp_end), (_, end) = ep.marks
+        trainable = ep.segments(trainable=True)
+    assert set(sources[: grasp_end + 1]) == {"policy"}  # the prefix skill's steps
+    assert sources[grasp_end + 1 : grasp_end + 1 + r.takeover_step] == ["policy"] * r.takeover_step
+    assert [(n, s) for n, s, _ in trainable] == [("handover_cube", grasp_end + 1 + r.takeover_step)]
+    assert set(sources[trainable[0][1] : end + 1]) == {"correction"}
