@@ -178,6 +178,8 @@ def run(args: argparse.Namespace) -> int:
         train_args += ["--init", str(current), "--steps", str(args.steps), "--name", skill.name]
         train_args += ["--config", str(policy_cfg.name), "--cameras", ",".join(policy_cfg.cameras)]
         train_args += _carried_settings(policy_cfg)
+        if skill.meta.get("noise_scale") is not None:  # the round's skill runs as this one did
+            train_args += ["--noise-scale", str(skill.meta["noise_scale"])]
         for d in data:
             train_args += ["--data", d]
         if args.no_progress:
