@@ -23,7 +23,7 @@ import numpy as np
 from hardware.interface import DT, Action, Observation
 from hardware.safety import SafetyFilter
 from skills.base import NoArgs, Skill, restrict_to_arms
-from skills.evaluate import run_expert_prefix, run_skill_prefix, wilson_interval
+from skills.evaluate import run_expert_prefix, run_expert_subtask, run_skill_prefix, wilson_interval
 
 __all__ = ["CorrectedRollout", "RoundResult", "collect_corrections", "wilson_interval"]
 
@@ -236,21 +236,15 @@ def _expert_from(
 ) -> list[tuple[Observation, Action]]:
     """The scripted expert's steps from ``snapshot`` until the subtask is done and its motion has
     settled, as in the demonstrations; empty if it does not finish within the subtask's timeout."""
-    obs = robot.restore(snapshot)
-    ctrl = robot.task.controllers()[sub.name]
-    ctrl.reset()
     corrections: list[tuple[Observation, Action]] = []
-    done = bool(sub.done(obs.sim))
-    for _ in range(int(round(sub.timeout_s / DT))):
-        if done and ctrl.settled:
-            break
-        action = ctrl.act(obs)
-        corrections.append((obs, action))
-        robot.act(action)
-        obs = robot.observe()
-        done = bool(sub.done(obs.sim))
-        if on_step is not None:
-            on_step(seed, obs, done)
+    _, done = run_expert_subtask(
+        robot,
+        robot.restore(snapshot),
+        sub,
+        robot.task.controllers()[sub.name],
+        on_step=lambda o, a: corrections.append((o, a)),
+        on_observe=None if on_step is None else (lambda o: on_step(seed, o, bool(sub.done(o.sim)))),
+    )
     return corrections if done and corrections else []
 
 

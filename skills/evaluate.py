@@ -169,6 +169,35 @@ SubtaskEnd = Callable[[str], None]
 """Called when a prefix subtask's predicate holds (its name)."""
 
 
+def run_expert_subtask(
+    robot: SimRobot,
+    obs: Observation,
+    sub: Any,
+    ctrl: Any,
+    *,
+    on_step: PrefixStep | None = None,
+    on_observe: Callable[[Observation], None] | None = None,
+) -> tuple[Observation, bool]:
+    """Run the scripted controller ``ctrl`` of subtask ``sub`` (reset here) from ``obs`` until the
+    predicate holds and the controller has settled, as in the demonstrations, or the subtask's
+    timeout passes. ``on_step`` sees each observation and the action taken from it, ``on_observe``
+    each observation after a step. Returns the last observation and whether the subtask is done."""
+    ctrl.reset()
+    for _ in range(int(round(sub.timeout_s / DT))):
+        assert obs.sim is not None
+        if sub.done(obs.sim) and ctrl.settled:
+            break
+        action = ctrl.act(obs)
+        if on_step is not None:
+            on_step(obs, action)
+        robot.act(action)
+        obs = robot.observe()
+        if on_observe is not None:
+            on_observe(obs)
+    assert obs.sim is not None
+    return obs, bool(sub.done(obs.sim))
+
+
 def run_expert_prefix(
     robot: SimRobot,
     obs: Observation,
@@ -177,27 +206,13 @@ def run_expert_prefix(
     on_step: PrefixStep | None = None,
     on_subtask_end: SubtaskEnd | None = None,
 ) -> tuple[Observation, bool]:
-    """Run the task's scripted expert through its first ``upto`` subtasks, each until its
-    predicate holds and its controller has settled, as in the demonstrations (or its timeout
-    passes). Returns the last observation and whether every prefix subtask was done: the state a
+    """Run the task's scripted expert through its first ``upto`` subtasks (``run_expert_subtask``
+    each). Returns the last observation and whether every prefix subtask was done: the state a
     skill for subtask ``upto`` starts from, the state its demonstrations start from."""
-    subtasks = robot.task.subtasks()
     controllers = robot.task.controllers()
-    for sub in subtasks[:upto]:
-        ctrl = controllers[sub.name]
-        ctrl.reset()
-        budget = int(round(sub.timeout_s / DT))
-        for _ in range(budget):
-            assert obs.sim is not None
-            if sub.done(obs.sim) and ctrl.settled:
-                break
-            action = ctrl.act(obs)
-            if on_step is not None:
-                on_step(obs, action)
-            robot.act(action)
-            obs = robot.observe()
-        assert obs.sim is not None
-        if not sub.done(obs.sim):
+    for sub in robot.task.subtasks()[:upto]:
+        obs, done = run_expert_subtask(robot, obs, sub, controllers[sub.name], on_step=on_step)
+        if not done:
             return obs, False
         if on_subtask_end is not None:
             on_subtask_end(sub.name)

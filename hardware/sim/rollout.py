@@ -131,7 +131,7 @@ def rollout_expert(
             success = True
             if settle < 0:
                 settle = settle_steps
-            if settle == 0 and not (finish_motion and not controllers[subtasks[-1].name].settled):
+            if settle == 0 and (not finish_motion or controllers[subtasks[-1].name].settled):
                 break
             settle = max(settle - 1, 0)
         elif settle >= 0:
