@@ -252,7 +252,9 @@ def _vector(name: str, value: Any, shape: tuple[int, ...]) -> FloatArray:
         raise ActionError(f"Action.{name} must be numeric with shape {shape}: {exc}") from exc
     if arr.shape != shape:
         raise ActionError(f"Action.{name} must have shape {shape}, got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    # the method form: np.all(np.isfinite(a)) costs twice as much on a few numbers, and this runs
+    # for every command of every tick
+    if not np.isfinite(arr).all():
         bad = [int(i) for i in np.flatnonzero(~np.isfinite(arr.ravel()))]
         raise ActionError(f"Action.{name} has non-finite values at indices {bad}")
     return arr
