@@ -183,6 +183,9 @@ class SimRobot(RobotBase):
             for kind in ("quat", "gyro", "acc")
         }
         self._body_names = [m.body(i).name for i in range(m.nbody)]
+        self._finger_span = rm.FINGER_OPEN - rm.FINGER_CLOSED
+        self._pair_names: dict[tuple[int, int], tuple[str, str]] = {}
+        """(lower body id, higher body id) -> their names sorted, built as pairs first touch."""
         self._free_bodies: list[tuple[str, int]] = [
             (m.body(int(m.jnt_bodyid[j])).name, int(m.jnt_qposadr[j]))
             for j in range(m.njnt)
@@ -273,12 +276,13 @@ class SimRobot(RobotBase):
             raise ActionError(f"SimRobot.act needs a hardware.interface.Action, got {type(action).__name__}")
         q = action.qpos
         ctrl = self.data.ctrl
-        ctrl[self._arm_act_idx] = np.clip(q[self._q14_arm], self._arm_lo, self._arm_hi)
-        finger = rm.gripper_to_finger(q[self._q14_grip])
+        # minimum/maximum and min/max: np.clip's dispatch cost more than the rest of this method
+        ctrl[self._arm_act_idx] = np.minimum(np.maximum(q[self._q14_arm], self._arm_lo), self._arm_hi)
+        finger = rm.FINGER_CLOSED + np.minimum(np.maximum(q[self._q14_grip], 0.0), 1.0) * self._finger_span
         ctrl[self._lfinger_act_idx] = finger
         ctrl[self._rfinger_act_idx] = -finger
-        v = float(np.clip(action.base_vel[0], -rm.MAX_BASE_LINEAR, rm.MAX_BASE_LINEAR))
-        w = float(np.clip(action.base_vel[1], -rm.MAX_BASE_ANGULAR, rm.MAX_BASE_ANGULAR))
+        v = min(max(float(action.base_vel[0]), -rm.MAX_BASE_LINEAR), rm.MAX_BASE_LINEAR)
+        w = min(max(float(action.base_vel[1]), -rm.MAX_BASE_ANGULAR), rm.MAX_BASE_ANGULAR)
         self._base_cmd = np.array([v, w])
         self._physics(rm.SUBSTEPS)
         self.step_count += 1
@@ -296,10 +300,10 @@ class SimRobot(RobotBase):
         if not len(self._free_spin_dofs):
             return
         w = self.data.qvel[self._free_spin_dofs].reshape(-1, 3)
-        speed = np.linalg.norm(w, axis=1)
-        fast = speed > MAX_SPIN
+        speed2 = np.einsum("ij,ij->i", w, w)  # squared: no square root unless something is too fast
+        fast = speed2 > MAX_SPIN * MAX_SPIN
         if fast.any():
-            w[fast] *= (MAX_SPIN / speed[fast])[:, None]
+            w[fast] *= (MAX_SPIN / np.sqrt(speed2[fast]))[:, None]
             self.data.qvel[self._free_spin_dofs] = w.reshape(-1)
             self.spin_limited += int(fast.sum())
 
@@ -318,20 +322,21 @@ class SimRobot(RobotBase):
         chord = (end - self._base_pose) / span
         d.qpos[q0 : q0 + 3] = self._base_pose
         d.qvel[v0 : v0 + 3] = chord
-        before = [int(d.warning[w].number) for w in self._divergence_warnings]
+        before = d.warning.number[self._divergence_warnings]  # a copy (fancy indexing)
         self._mj.mj_step(m, d, n)
         self._limit_spin()
         # mj_step checks qpos/qvel before each step only: check the state it ends in too, so that
         # no state beyond MuJoCo's divergence threshold (mjMAXVAL) is ever observed.
         self._mj.mj_checkPos(m, d)
         self._mj.mj_checkVel(m, d)
-        for w, count in zip(self._divergence_warnings, before):
-            if int(d.warning[w].number) != count:
-                kind = self._mj.mjtWarning(w).name.removeprefix("mjWARN_BAD").lower()
-                raise SimulationDiverged(
-                    f"the simulation diverged at step {self.step_count} (NaN or huge {kind} at DOF "
-                    f"{int(d.warning[w].lastinfo)}); MuJoCo reset its state, so this episode cannot go on: reset the robot"
-                )
+        after = d.warning.number[self._divergence_warnings]
+        if not np.array_equal(after, before):
+            w = self._divergence_warnings[int(np.flatnonzero(after != before)[0])]
+            kind = self._mj.mjtWarning(w).name.removeprefix("mjWARN_BAD").lower()
+            raise SimulationDiverged(
+                f"the simulation diverged at step {self.step_count} (NaN or huge {kind} at DOF "
+                f"{int(d.warning[w].lastinfo)}); MuJoCo reset its state, so this episode cannot go on: reset the robot"
+            )
         self._base_pose = end
         d.qpos[q0 : q0 + 3] = end
         d.qvel[v0 : v0 + 3] = chord
@@ -398,14 +403,18 @@ class SimRobot(RobotBase):
         m, d = self.model, self.data
         poses = {name: np.array(d.qpos[adr : adr + 7], dtype=np.float64) for name, adr in self._free_bodies}
         contacts: set[tuple[str, str]] = set()
-        for i in range(d.ncon):
-            c = d.contact[i]
-            if c.exclude != 0:  # inside a geom's gap, fused or without dofs: MuJoCo applies no force
-                continue
-            a = self._body_names[m.geom_bodyid[c.geom1]]
-            b = self._body_names[m.geom_bodyid[c.geom2]]
-            if a != b:
-                contacts.add((a, b) if a < b else (b, a))
+        if d.ncon:
+            con = d.contact
+            live = con.exclude == 0  # excluded: inside a geom's gap, fused or without dofs (no force)
+            b1 = m.geom_bodyid[con.geom1[live]]
+            b2 = m.geom_bodyid[con.geom2[live]]
+            for i, j in zip(np.minimum(b1, b2).tolist(), np.maximum(b1, b2).tolist(), strict=True):
+                if i != j:
+                    pair = self._pair_names.get((i, j))
+                    if pair is None:
+                        a, b = self._body_names[i], self._body_names[j]
+                        pair = self._pair_names[(i, j)] = (a, b) if a < b else (b, a)
+                    contacts.add(pair)
         grip = self.gripper_state()
         extras: dict[str, Any] = {
             "step": self.step_count,
