@@ -25,7 +25,14 @@ from hardware.safety import SafetyFilter
 from skills.base import NoArgs, Skill, restrict_to_arms
 from skills.evaluate import run_expert_prefix, run_expert_subtask, run_skill_prefix, wilson_interval
 
-__all__ = ["CorrectedRollout", "RoundResult", "collect_corrections", "wilson_interval"]
+__all__ = [
+    "CorrectedRollout",
+    "PrefixDemo",
+    "RoundResult",
+    "collect_corrections",
+    "collect_prefix_demos",
+    "wilson_interval",
+]
 
 log = logging.getLogger(__name__)
 
@@ -246,6 +253,97 @@ def _expert_from(
         on_observe=None if on_step is None else (lambda o: on_step(seed, o, bool(sub.done(o.sim)))),
     )
     return corrections if done and corrections else []
+
+
+@dataclass
+class PrefixDemo:
+    """One attempt of ``collect_prefix_demos``: the seed, whether the prefix skills handed over,
+    whether the expert then finished the subtask, and the episode written (None if not kept)."""
+
+    seed: int
+    prefix_ok: bool
+    done: bool
+    steps: int = 0
+    episode: str | None = None
+
+
+def collect_prefix_demos(
+    prefix: Sequence[Skill],
+    task: str,
+    subtask: str,
+    seeds: Sequence[int],
+    out_dir: str | Path,
+    *,
+    cameras: Sequence[str],
+    image_size: tuple[int, int] = (240, 320),
+    compress: str = "jpeg",
+    episodes: int | None = None,
+    on_attempt: Callable[[PrefixDemo], None] | None = None,
+) -> list[PrefixDemo]:
+    """Demonstrations of ``subtask`` that start where a tree of the ``prefix`` skills (one per
+    earlier subtask) hands over: the skills run as in a tree (``run_skill_prefix``), then the
+    scripted expert does the subtask from that state until it is done and settled. Each kept
+    episode marks the prefix's steps as policy steps (never imitated) and the expert's as
+    demonstration, so training on the subtask sees the start states the tree gives it, not only
+    the expert prefix's. Stops after ``episodes`` kept (default: one attempt per seed)."""
+    from hardware.sim.robot import SimRobot, SimulationDiverged
+
+    rendered = tuple(dict.fromkeys([*cameras, *(c for p in prefix for c in p.cameras())]))
+    robot = SimRobot(task, seed=int(seeds[0]), cameras=rendered, image_size=image_size)
+    subs = robot.task.subtasks()
+    names = [x.name for x in subs]
+    if subtask not in names:
+        raise ValueError(f"task {task!r} has no subtask {subtask!r}; its subtasks are {names}")
+    idx = names.index(subtask)
+    if [p.spec.subtask for p in prefix] != names[:idx]:
+        raise ValueError(
+            f"prefix skills cover {[p.spec.subtask for p in prefix]}; {subtask!r} starts after {names[:idx]}"
+        )
+    controllers = robot.task.controllers()
+    out: list[PrefixDemo] = []
+    kept = 0
+    try:
+        for seed in seeds:
+            if episodes is not None and kept >= episodes:
+                break
+            try:
+                ok, done, steps, marks = _prefix_then_expert(robot, int(seed), prefix, subs[idx], controllers[subtask])
+            except SimulationDiverged as exc:
+                log.warning("seed %d: %s; no episode kept", seed, exc)
+                ok, done, steps, marks = False, False, [], []
+            attempt = PrefixDemo(int(seed), ok, done, len(steps))
+            if ok and done and len(steps) > (marks[-1][1] + 1 if marks else 0):
+                attempt.episode = str(
+                    _write(out_dir, task, steps, [*marks, (subtask, len(steps) - 1)], tuple(cameras), compress)
+                )
+                kept += 1
+            out.append(attempt)
+            if on_attempt is not None:
+                on_attempt(attempt)
+    finally:
+        for s in prefix:
+            s.policy.close()
+        robot.disconnect()
+    return out
+
+
+def _prefix_then_expert(
+    robot: Any, seed: int, prefix: Sequence[Skill], sub: Any, ctrl: Any
+) -> tuple[bool, bool, list[tuple[Observation, Action, str]], list[tuple[str, int]]]:
+    """One seed of ``collect_prefix_demos``: (prefix handed over, expert done, steps, marks)."""
+    steps: list[tuple[Observation, Action, str]] = []
+    marks: list[tuple[str, int]] = []
+    obs, ok, _ = run_skill_prefix(
+        robot,
+        robot.reset(seed),
+        prefix,
+        on_step=lambda o, a: steps.append((o, a, "policy")),
+        on_subtask_end=lambda name: marks.append((name, len(steps) - 1)),
+    )
+    done = False
+    if ok:
+        _, done = run_expert_subtask(robot, obs, sub, ctrl, on_step=lambda o, a: steps.append((o, a, "demo")))
+    return ok, done, steps, marks
 
 
 def _write(

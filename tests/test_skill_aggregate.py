@@ -254,3 +254,42 @@ def test_aggregation_from_a_prefix_of_skills_trains_on_the_corrections_only(tmp_
     assert sources[grasp_end + 1 : grasp_end + 1 + r.takeover_step] == ["policy"] * r.takeover_step
     assert [(n, s) for n, s, _ in trainable] == [("handover_cube", grasp_end + 1 + r.takeover_step)]
     assert set(sources[trainable[0][1] : end + 1]) == {"correction"}
+
+
+def test_demonstrations_from_a_prefix_of_skills_start_where_the_tree_hands_over(tmp_path: Path) -> None:
+    """The grasp runs as a skill (ended by its checker), then the scripted expert hands over from
+    that state: a kept episode whose hand-over segment is all demonstration, grasp all policy."""
+    from skills.aggregate import collect_prefix_demos
+    from skills.sim_experts import sim_expert_library
+
+    grasp = sim_expert_library(["transfer_cube"]).get("grasp_cube")
+    (a,) = collect_prefix_demos([grasp], "transfer_cube", "handover_cube", [11], tmp_path, cameras=())
+    assert a.prefix_ok and a.done and a.episode is not None
+    with EpisodeReader(Path(a.episode)) as ep:
+        sources = [STEP_SOURCES[i] for i in ep.step_source]
+        (g, grasp_end), (h, end) = ep.marks
+        trainable = ep.segments(trainable=True)
+        cube_z = ep.object_poses["cube"][:, 2]
+    assert (g, h) == ("grasp_cube", "handover_cube") and end == len(sources) - 1
+    assert set(sources[: grasp_end + 1]) == {"policy"} and set(sources[grasp_end + 1 :]) == {"demo"}
+    assert trainable == [("handover_cube", grasp_end + 1, end + 1)]
+    assert cube_z[grasp_end] > cube_z[0]  # handed over with the cube off the table...
+    from hardware.sim.robot import SimRobot
+    from skills.evaluate import run_expert_prefix
+
+    robot = SimRobot("transfer_cube", seed=11, cameras=())
+    n = [0]
+    run_expert_prefix(robot, robot.reset(11), 1, on_step=lambda o, a: n.__setitem__(0, n[0] + 1))
+    robot.disconnect()
+    assert grasp_end + 1 < n[0] - 30  # ...as soon as the checker said so, not where the expert settles
+
+
+def test_collect_from_prefix_skills_needs_a_later_subtask(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    base = ["collect", "--task", "transfer_cube", "--episodes", "1", "--out", str(tmp_path / "d")]
+    assert main([*base, "--subtask", "handover_cube"]) == 2
+    assert "--prefix-skills and --subtask go together" in capsys.readouterr().err
+    (tmp_path / "lib").mkdir()
+    assert main([*base, "--prefix-skills", str(tmp_path / "lib"), "--subtask", "handover_cube"]) == 2
+    assert "no trained skill for subtask(s) ['grasp_cube']" in capsys.readouterr().err
+    assert main([*base, "--prefix-skills", str(tmp_path / "lib"), "--subtask", "grasp_cube"]) == 2
+    assert "first subtask" in capsys.readouterr().err

@@ -2,6 +2,11 @@
 
 Every attempt is a fresh seeded layout; the expert's subtask boundaries become the episodes'
 subtask marks; only successful rollouts are kept, and the summary says how many failed.
+
+With ``--prefix-skills DIR --subtask NAME`` the demonstrations are of one subtask, started where a
+tree of DIR's trained skills for the earlier subtasks hands over (each run until its own checker
+says done): the start states a skill meets inside the whole task, which the expert's own prefix
+only approximates. Those skills' steps are marked as policy steps, so training never imitates them.
 """
 
 from __future__ import annotations
@@ -11,6 +16,7 @@ import json
 import sys
 from typing import Any
 
+from robomatch_bt.cli._skill_flags import add_prefix_argument, prefix_loaders
 from robomatch_bt.cli._sweep import add_sweep_arguments
 
 EPILOG = """examples:
@@ -19,6 +25,8 @@ EPILOG = """examples:
   robomatch collect --task clean_trash --episodes 20 --out data/ct --compress jpeg --lerobot data/ct_lerobot
   robomatch collect --task transfer_cube --episodes 160 --out data/cube --image-size 240x320 --compress jpeg --workers 2
   robomatch collect --task transfer_cube --episodes 1000 --out /shared/cube --ray auto
+  robomatch collect --task transfer_cube --episodes 100 --out data/handover_from_tree --image-size 240x320 \
+      --compress jpeg --prefix-skills trained --subtask handover_cube --seed 9000
 """
 
 
@@ -68,6 +76,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--max-steps", type=int, default=None, help="step limit per rollout (default: the task's)")
     p.add_argument("--lerobot", default=None, metavar="DIR", help="also export the episodes as a LeRobot v3.0 dataset")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    add_prefix_argument(p)
+    p.add_argument("--subtask", default=None, help="with --prefix-skills: the subtask to demonstrate")
+    p.add_argument("--threads", type=int, default=1, help="with --prefix-skills: torch CPU threads (default 1)")
     add_sweep_arguments(p)
     p.set_defaults(func=run)
 
@@ -92,6 +103,8 @@ def run(args: argparse.Namespace) -> int:
     if args.task not in available_task_names():
         print(f"unknown task {args.task!r}; available: {', '.join(available_task_names())}", file=sys.stderr)
         return 2
+    if args.prefix_skills or args.subtask:
+        return run_from_prefix(args)
     cameras = CAMERA_NAMES if args.cameras is None else args.cameras
     bar = tqdm(total=args.episodes, desc=f"collect {args.task}", unit="ep", file=sys.stderr)
     tries = {"failed": 0}
@@ -148,3 +161,81 @@ def run(args: argparse.Namespace) -> int:
         if exported:
             print(f"LeRobot dataset: {exported}")
     return 0 if len(summary.kept) == args.episodes else 1
+
+
+def run_from_prefix(args: argparse.Namespace) -> int:
+    """``--prefix-skills DIR --subtask NAME``: demonstrations of one subtask from the states a tree
+    of the earlier subtasks' trained skills hands over in (one process, seeds from ``--seed``)."""
+    import torch
+    from tqdm import tqdm
+
+    from hardware.interface import CAMERA_NAMES
+    from skills.aggregate import collect_prefix_demos
+
+    if not (args.prefix_skills and args.subtask):
+        print("error: --prefix-skills and --subtask go together", file=sys.stderr)
+        return 2
+    if args.lerobot:
+        print("error: --lerobot exports whole expert demonstrations; not with --prefix-skills", file=sys.stderr)
+        return 2
+    torch.set_num_threads(max(1, args.threads))
+    try:
+        prefix = [load() for load in prefix_loaders(args, args.task, args.subtask, num_threads=args.threads)]
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if not prefix:
+        print(
+            f"error: {args.subtask!r} is the task's first subtask: use collect without --prefix-skills", file=sys.stderr
+        )
+        return 2
+    cameras = CAMERA_NAMES if args.cameras is None else args.cameras
+    limit = args.max_attempts if args.max_attempts is not None else 2 * args.episodes + 5
+    seeds = range(args.seed, args.seed + limit)
+    bar = tqdm(total=args.episodes, desc=f"collect {args.subtask} after trained skills", unit="ep", file=sys.stderr)
+    missed = {"prefix": 0, "expert": 0}
+
+    def tick(a: Any) -> None:
+        if a.episode:
+            bar.update(1)
+        else:
+            missed["prefix" if not a.prefix_ok else "expert"] += 1
+        bar.set_postfix(prefix_failed=missed["prefix"], expert_failed=missed["expert"])
+
+    try:
+        attempts = collect_prefix_demos(
+            prefix,
+            args.task,
+            args.subtask,
+            seeds,
+            args.out,
+            cameras=cameras,
+            image_size=args.image_size,
+            compress=args.compress,
+            episodes=args.episodes,
+            on_attempt=tick,
+        )
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        bar.close()
+    kept = [a for a in attempts if a.episode]
+    result = {
+        "task": args.task,
+        "subtask": args.subtask,
+        "prefix_skills": args.prefix_skills,
+        "kept": len(kept),
+        "prefix_failed_seeds": [a.seed for a in attempts if not a.prefix_ok],
+        "expert_failed_seeds": [a.seed for a in attempts if a.prefix_ok and not a.done],
+        "out": str(args.out),
+        "episodes": [a.episode for a in kept],
+    }
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(
+            f"kept {len(kept)} of {args.episodes} {args.subtask} demonstrations in {args.out}; prefix failed on "
+            f"{len(result['prefix_failed_seeds'])} seeds, the expert on {len(result['expert_failed_seeds'])}"
+        )
+    return 0 if len(kept) == args.episodes else 1
