@@ -62,6 +62,11 @@ def test_table5_writes_json_markdown_and_plot(table5: Path) -> None:
     assert {x["policy"] for r in summary["rows"][:4] for x in r["ran"]} == {"PVEDPPolicy"}
     assert {x["policy"] for x in summary["rows"][4]["ran"]} == {"ACTPolicy"}
     assert summary["rows"][0]["train_flags"] == ["--no-fe-ema", "--no-quat"]
+    # the shared recipe: every DP variant gets the aux targets and deterministic DDIM, ACT the shift
+    assert {tuple(r["recipe_flags"]) for r in summary["rows"][:4]} == {
+        ("--shift", "4", "--aux-objects", "cube,cube@right,cube@left", "--noise-scale", "0")
+    }
+    assert summary["rows"][4]["recipe_flags"] == ["--shift", "4"]
     assert summary["budget"]["demos"] == 1 and summary["budget"]["eval_seeds"] == "1000-1001"
     assert all(t["total_steps"] == 4 for t in summary["training"].values())
     assert summary["wall_time_s"]["total"] > 0 and summary["wall_time_s"]["train"] > 0

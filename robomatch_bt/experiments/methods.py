@@ -39,6 +39,26 @@ METHODS: dict[str, tuple[Method, ...]] = {
 TASKS: dict[str, tuple[str, ...]] = {"table5": tuple(paper.TABLE5), "table3": tuple(paper.TABLE3)}
 """The simulated tasks each table can be run on (those the paper reports)."""
 
+RECIPE_ALL: tuple[str, ...] = ("--shift", "4")
+"""Training flags every method gets: random-shift augmentation (the cpu-crop skills' recipe)."""
+
+RECIPE_PVEDP: dict[str, tuple[str, ...]] = {
+    "transfer_cube": ("--aux-objects", "cube,cube@right,cube@left"),
+    "insertion": ("--aux-objects", "peg,socket,peg@right,socket@left"),
+}
+"""Per task, what the DP variants also get (ACT takes no auxiliary targets): the objects'
+positions as auxiliary targets, in the world and in the gripper frames, and deterministic DDIM at
+run time. The recipe that made trained/handover_cube work; without it the ablation would
+measure mostly its absence (the same plain BC hand-over scored 0/20)."""
+
+
+def recipe_flags(task: str, policy: str) -> tuple[str, ...]:
+    """The ``robomatch train`` flags of the shared recipe for one method's family on ``task``."""
+    if policy != "pvedp":
+        return RECIPE_ALL
+    return (*RECIPE_ALL, *RECIPE_PVEDP.get(task, ()), "--noise-scale", "0")
+
+
 DEFAULT_PRESET = "cpu-crop"
 DEFAULT_IMAGE_SIZE = (240, 320)
 FIRST_EVAL_SEED = 1000

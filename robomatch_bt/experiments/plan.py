@@ -33,6 +33,7 @@ from robomatch_bt.experiments.methods import (
     METHODS,
     TASKS,
     Method,
+    recipe_flags,
 )
 
 Table = Literal["table3", "table5"]
@@ -292,6 +293,7 @@ def train_step(cfg: ExperimentConfig, method: Method, out: Path) -> Step:
     argv += ["--whole-task"] if method.whole_task else ["--subtask", out.name]
     argv += ["--policy", method.policy, "--config", cfg.preset, "--cameras", ",".join(cfg.cameras)]
     argv += ["--steps", str(steps), "--seed", str(cfg.seed), "--out", str(out), *method.flags]
+    argv += recipe_flags(cfg.task, method.policy)
     if cfg.threads:
         argv += ["--threads", str(cfg.threads)]
     if not cfg.progress:

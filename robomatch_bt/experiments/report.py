@@ -13,7 +13,7 @@ from typing import Any
 
 from robomatch_bt._version import __version__
 from robomatch_bt.experiments import paper
-from robomatch_bt.experiments.methods import Method
+from robomatch_bt.experiments.methods import Method, recipe_flags
 from robomatch_bt.experiments.plan import (
     ExperimentConfig,
     ExperimentError,
@@ -93,6 +93,7 @@ def _row(cfg: ExperimentConfig, method: Method, times: dict[str, Any]) -> dict[s
         "label": method.label,
         "policy": method.policy,
         "train_flags": list(method.flags),
+        "recipe_flags": list(recipe_flags(cfg.task, method.policy)),
         "whole_task_policy": method.whole_task,
         "skills": str(skills_dir(cfg, method)),
         "successes": r["successes"],
