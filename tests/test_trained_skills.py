@@ -19,11 +19,16 @@ from skills.pvedp.policy import PVEDPPolicy
 ROOT = Path(__file__).resolve().parents[1]
 TRAINED = ROOT / "trained"
 TRANSFER_CUBE = ("grasp_cube", "handover_cube")
+ALL = tuple(sorted(f.parent.name for f in TRAINED.glob("*/skill.json")))
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 
-@pytest.mark.parametrize("name", TRANSFER_CUBE)
+def test_every_subtask_with_a_trained_skill_is_listed() -> None:
+    assert set(TRANSFER_CUBE) <= set(ALL) and "insert_peg" in ALL
+
+
+@pytest.mark.parametrize("name", ALL)
 def test_each_trained_skill_is_complete(name: str) -> None:
     d = TRAINED / name
     meta = json.loads((d / "skill.json").read_text())
@@ -40,7 +45,7 @@ def test_each_trained_skill_is_complete(name: str) -> None:
 
 def test_the_library_loads_learned_policies_with_learned_checkers() -> None:
     lib = SkillLibrary.from_directory(TRAINED)
-    for name in TRANSFER_CUBE:
+    for name in ALL:
         skill = lib.get(name)
         assert isinstance(skill.policy, PVEDPPolicy) and isinstance(skill.checker, LearnedChecker)
 
