@@ -57,6 +57,16 @@ def fires_after(n: int) -> FunctionChecker:
     return FunctionChecker(check)
 
 
+def run_seed_3(job: SkillEvalJob) -> EpisodeOutcome:
+    """One attempt of ``job`` on seed 3, its worker set up and closed around it."""
+    job.setup()
+    try:
+        outcome, _ = job.run(3)
+    finally:
+        job.close()
+    return outcome
+
+
 def attempt(policy: ExpertGrasp, checker: FunctionChecker) -> EpisodeOutcome:
     spec = SkillSpec("grasp_cube", "grasp and lift the cube", arms="right", subtask="grasp_cube")
     job = SkillEvalJob(
@@ -66,12 +76,7 @@ def attempt(policy: ExpertGrasp, checker: FunctionChecker) -> EpisodeOutcome:
         stop_on="checker",
         hold_steps=HOLD,
     )
-    job.setup()
-    try:
-        outcome, _ = job.run(3)
-    finally:
-        job.close()
-    return outcome
+    return run_seed_3(job)
 
 
 def test_a_checker_that_fires_on_a_held_lift_is_a_success_it_agrees_with() -> None:
@@ -101,12 +106,7 @@ def handover_after(prefix: Skill) -> EpisodeOutcome:
         stop_on="truth",
         prefix=(prefix,),
     )
-    job.setup()
-    try:
-        outcome, _ = job.run(3)
-    finally:
-        job.close()
-    return outcome
+    return run_seed_3(job)
 
 
 def grasp_skill(checker: FunctionChecker, timeout_s: float = 6.0) -> Skill:
