@@ -23,7 +23,14 @@ import numpy as np
 from hardware.interface import DT, Action, Observation
 from hardware.safety import SafetyFilter
 from skills.base import NoArgs, Skill, restrict_to_arms
-from skills.evaluate import run_expert_prefix, run_expert_subtask, run_skill_prefix, wilson_interval
+from skills.evaluate import (
+    check_prefix,
+    run_expert_prefix,
+    run_expert_subtask,
+    run_skill_prefix,
+    wilson_interval,
+    with_prefix_cameras,
+)
 
 __all__ = [
     "CorrectedRollout",
@@ -116,8 +123,7 @@ def collect_corrections(
 
     if skill.spec.subtask is None:
         raise ValueError(f"skill {skill.name!r} has no subtask; aggregation corrects per-subtask skills")
-    rendered = tuple(dict.fromkeys([*cameras, *(c for p in prefix for c in p.cameras())]))
-    robot = SimRobot(task, seed=int(seeds[0]), cameras=rendered, image_size=image_size)
+    robot = SimRobot(task, seed=int(seeds[0]), cameras=with_prefix_cameras(cameras, prefix), image_size=image_size)
     names = [s.name for s in robot.task.subtasks()]
     if skill.spec.subtask not in names:
         raise ValueError(f"task {task!r} has no subtask {skill.spec.subtask!r}; its subtasks are {names}")
@@ -288,17 +294,13 @@ def collect_prefix_demos(
     the expert prefix's. Stops after ``episodes`` kept (default: one attempt per seed)."""
     from hardware.sim.robot import SimRobot, SimulationDiverged
 
-    rendered = tuple(dict.fromkeys([*cameras, *(c for p in prefix for c in p.cameras())]))
-    robot = SimRobot(task, seed=int(seeds[0]), cameras=rendered, image_size=image_size)
+    robot = SimRobot(task, seed=int(seeds[0]), cameras=with_prefix_cameras(cameras, prefix), image_size=image_size)
     subs = robot.task.subtasks()
     names = [x.name for x in subs]
     if subtask not in names:
         raise ValueError(f"task {task!r} has no subtask {subtask!r}; its subtasks are {names}")
     idx = names.index(subtask)
-    if [p.spec.subtask for p in prefix] != names[:idx]:
-        raise ValueError(
-            f"prefix skills cover {[p.spec.subtask for p in prefix]}; {subtask!r} starts after {names[:idx]}"
-        )
+    check_prefix(prefix, names, subtask)
     controllers = robot.task.controllers()
     out: list[PrefixDemo] = []
     kept = 0

@@ -219,6 +219,18 @@ def run_expert_prefix(
     return obs, True
 
 
+def with_prefix_cameras(cameras: Sequence[str], prefix: Sequence[Skill]) -> tuple[str, ...]:
+    """``cameras`` plus every camera the ``prefix`` skills read: what a robot running both renders."""
+    return tuple(dict.fromkeys([*cameras, *(c for p in prefix for c in p.cameras())]))
+
+
+def check_prefix(prefix: Sequence[Skill], subtasks: Sequence[str], subtask: str | None) -> None:
+    """Refuse ``prefix`` skills that are not the task's subtasks before ``subtask``, in order."""
+    before = list(subtasks[: subtasks.index(subtask)]) if subtask in subtasks else []
+    if prefix and [p.spec.subtask for p in prefix] != before:
+        raise ValueError(f"prefix skills cover {[p.spec.subtask for p in prefix]}; {subtask!r} starts after {before}")
+
+
 def run_skill_prefix(
     robot: SimRobot,
     obs: Observation,
@@ -295,8 +307,9 @@ class SkillEvalJob(SeedJob):
 
         self._skill = self.skill if isinstance(self.skill, Skill) else self.skill()
         self._prefix = [s if isinstance(s, Skill) else s() for s in self.prefix]
-        cameras = tuple(dict.fromkeys([*self.cameras, *(c for p in self._prefix for c in p.cameras())]))
-        robot = SimRobot(self.task, seed=0, cameras=cameras, image_size=self.image_size)
+        robot = SimRobot(
+            self.task, seed=0, cameras=with_prefix_cameras(self.cameras, self._prefix), image_size=self.image_size
+        )
         self._robot = robot
         subtasks = robot.task.subtasks()
         names = [s.name for s in subtasks]
@@ -304,10 +317,7 @@ class SkillEvalJob(SeedJob):
         if sub_name is not None and sub_name not in names:
             raise ValueError(f"task {self.task!r} has no subtask {sub_name!r}; its subtasks are {names}")
         self._idx = names.index(sub_name) if sub_name is not None else 0
-        if self._prefix and [p.spec.subtask for p in self._prefix] != names[: self._idx]:
-            raise ValueError(
-                f"prefix skills cover {[p.spec.subtask for p in self._prefix]}; {sub_name!r} starts after {names[: self._idx]}"
-            )
+        check_prefix(self._prefix, names, sub_name)
         self._sub = subtasks[self._idx] if sub_name is not None else None
         limit_s = (
             self.timeout_s
