@@ -3,8 +3,12 @@ and to a JSONL file that survives a crash.
 
 Each event is written and flushed to the operating system before ``emit`` returns, so an event
 logged before a process is killed is in the file afterwards. ``fsync`` (surviving a power loss
-too) runs per event, by default on a small background thread so that a slow disk never stalls
-the 50 Hz tick.
+too) runs by default on a small background thread so that a slow disk never stalls the 50 Hz
+tick, as a group commit: every ``fsync_interval_s`` one fsync covers all events written since
+the last (an fsync costs ~0.1 ms of CPU and a lockstep run can log hundreds of events a second;
+``emit`` itself takes no lock and wakes no thread). An event is on disk at most
+``fsync_interval_s`` plus one fsync after it was logged, and every event is on disk when
+``close`` returns.
 """
 
 from __future__ import annotations
@@ -107,8 +111,9 @@ class TransitionEvent(BaseModel):
 class TransitionLog:
     """Collects transition events: an in-memory list, listeners, and optionally a JSONL file.
 
-    ``fsync``: ``"background"`` (default) fsyncs each event on a helper thread, ``"sync"`` fsyncs
-    inside ``emit``, ``"off"`` only flushes (still safe against a killed process).
+    ``fsync``: ``"background"`` (default) fsyncs on a helper thread, at most once per
+    ``fsync_interval_s`` (module docstring), ``"sync"`` fsyncs inside ``emit``, ``"off"`` only
+    flushes (still safe against a killed process).
     """
 
     def __init__(
@@ -117,16 +122,23 @@ class TransitionLog:
         listeners: list[Listener] | None = None,
         fsync: Literal["background", "sync", "off"] = "background",
         keep_in_memory: bool = True,
+        fsync_interval_s: float = 0.02,
     ) -> None:
         if fsync not in ("background", "sync", "off"):
             raise ValueError(f"fsync must be 'background', 'sync' or 'off', got {fsync!r}")
+        if not fsync_interval_s > 0:
+            raise ValueError(f"fsync_interval_s must be > 0 seconds, got {fsync_interval_s!r}")
         self.path: Path | None = Path(path) if path is not None else None
         self.events: list[TransitionEvent] = []
         self._listeners: list[Listener] = list(listeners or [])
         self._keep = keep_in_memory
         self._fsync = fsync
         self._file: IO[str] | None = None
-        self._pending = threading.Event()
+        self._fsync_interval_s = float(fsync_interval_s)
+        self._dirty = False
+        """Written since the last fsync (a plain flag: ``emit`` takes no lock, wakes no thread)."""
+        self._closed = threading.Event()
+        """Set by ``close``: the fsync thread stops waiting out its interval."""
         self._closing = False
         self._thread: threading.Thread | None = None
         if self.path is not None:
@@ -156,7 +168,7 @@ class TransitionLog:
             if self._fsync == "sync":
                 os.fsync(f.fileno())
             elif self._fsync == "background":
-                self._pending.set()
+                self._dirty = True
         for listener in self._listeners:
             try:
                 listener(event)
@@ -164,17 +176,17 @@ class TransitionLog:
                 log.exception("transition listener %r raised; continuing", listener)
 
     def _fsync_loop(self) -> None:
-        while True:
-            self._pending.wait()
-            self._pending.clear()
+        """Every ``fsync_interval_s``: one fsync if anything was written since the last."""
+        while not self._closed.wait(self._fsync_interval_s):
+            if not self._dirty:
+                continue
+            self._dirty = False  # cleared first: a write during the fsync gets the next one
             f = self._file
-            if f is None:
-                return
+            if f is None or self._closing:
+                return  # close() fsyncs the rest itself
             try:
                 os.fsync(f.fileno())
             except (OSError, ValueError):
-                return
-            if self._closing:
                 return
 
     def flush(self) -> None:
@@ -194,7 +206,7 @@ class TransitionLog:
             self.flush()
         finally:
             self._file = None
-            self._pending.set()
+            self._closed.set()
             if self._thread is not None:
                 self._thread.join(timeout=2.0)
             f.close()

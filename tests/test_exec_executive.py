@@ -211,6 +211,54 @@ def test_transition_log_jsonl_memory_and_listeners(tmp_path: Path) -> None:
     assert ends[0].duration_s == pytest.approx(0.1)
 
 
+def test_background_fsync_is_a_group_commit_bounded_in_time(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A burst of events shares few fsyncs; a lone event is fsynced within the interval without a
+    close; close leaves every event on disk."""
+    import robomatch_bt.transitions as transitions
+
+    synced: list[int] = []
+    real_fsync = os.fsync
+
+    def counting_fsync(fd: int) -> None:
+        synced.append(sum(1 for _ in path.open()))  # lines in the file when this fsync ran
+        real_fsync(fd)
+
+    monkeypatch.setattr(transitions.os, "fsync", counting_fsync)
+    path = tmp_path / "run.jsonl"
+    tlog = TransitionLog(path, fsync="background", fsync_interval_s=0.2, keep_in_memory=False)
+    event = TransitionEvent(
+        run_id="r",
+        seq=1,
+        tick=0,
+        sim_time=0.0,
+        wall_time=0.0,
+        node_path="/a",
+        node_name="a",
+        node_type="SkillNode",
+        from_status="INVALID",
+        to_status="RUNNING",
+    )
+    for _ in range(20):  # 20 events 5 ms apart: well inside one interval
+        tlog.emit(event)
+        time.sleep(0.005)
+    deadline = time.monotonic() + 2.0
+    while (not synced or synced[-1] < 20) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert synced and synced[-1] == 20, f"the burst was not fsynced without a close: {synced}"
+    assert len(synced) <= 3, f"20 events in one interval took {len(synced)} fsyncs"
+    n = len(synced)
+    tlog.emit(event)  # a lone event later: on disk within the interval, no close needed
+    deadline = time.monotonic() + 2.0
+    while len(synced) == n and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert synced[-1] == 21
+    tlog.emit(event)
+    tlog.close()
+    assert synced[-1] == 22 and len(path.read_text().splitlines()) == 22
+    with pytest.raises(ValueError, match="fsync_interval_s"):
+        TransitionLog(None, fsync_interval_s=-1.0)
+
+
 def test_a_broken_listener_does_not_stop_the_run() -> None:
     def broken(event: TransitionEvent) -> None:
         raise ValueError("listener bug")
