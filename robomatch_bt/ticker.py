@@ -35,15 +35,15 @@ def state_record(obs: Observation) -> StateRecord:
     """s_t as logged at a subtask boundary."""
     return StateRecord(
         t=float(obs.t),
-        qpos=[float(v) for v in obs.qpos],
-        ee_quat=[[float(v) for v in row] for row in np.asarray(obs.ee_quat).reshape(-1, 4)],
-        base_pose=[float(v) for v in obs.base_pose],
+        qpos=np.asarray(obs.qpos, dtype=np.float64).tolist(),
+        ee_quat=np.asarray(obs.ee_quat, dtype=np.float64).reshape(-1, 4).tolist(),
+        base_pose=np.asarray(obs.base_pose, dtype=np.float64).tolist(),
     )
 
 
 def action_record(action: Action) -> ActionRecord:
     """a_t as logged at a subtask boundary."""
-    return ActionRecord(qpos=[float(v) for v in action.qpos], base_vel=[float(v) for v in action.base_vel])
+    return ActionRecord(qpos=action.qpos.tolist(), base_vel=action.base_vel.tolist())
 
 
 class _Seen(dict[Behaviour, Status]):
