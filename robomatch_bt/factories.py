@@ -13,10 +13,13 @@ The module itself is light (argument parsers import it); planners and skills loa
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
+
+log = logging.getLogger(__name__)
 
 if TYPE_CHECKING:
     from planners.base import Planner
@@ -168,4 +171,14 @@ def _base_library(skills: str, task: str | None, sim_checkers: bool, backend: st
                 meta={**skill.meta, "checker": "sim"},
             )
         library.add(skill, replace=True)
+    learned = {skill.name for skill in trained}
+    scripted = [s.name for s in library if s.spec.subtask is not None and s.name not in learned]
+    if scripted:
+        log.warning(
+            "no trained skill under %s for %s of %s: the scripted expert runs %s",
+            path,
+            ", ".join(scripted),
+            task,
+            "it" if len(scripted) == 1 else "them",
+        )
     return library

@@ -11,6 +11,7 @@ from __future__ import annotations
 import difflib
 import json
 import logging
+import os
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -25,6 +26,24 @@ SKILL_FILE = "skill.json"
 SKILL_FORMAT_VERSION = 1
 CHECKER_DIR = "checker"
 """A trained skill's learned success checker lives in this sub-folder (``skills.learned_checker``)."""
+
+
+def skill_files(root: str | Path) -> list[Path]:
+    """Every ``skill.json`` below ``root``, sorted, following symlinked folders: a library is often
+    assembled from links to training runs (``ln -s runs/ho_v3 lib/handover_cube``), and a link
+    skipped silently would leave that subtask to a fallback. Each real folder is visited once, so
+    a link cycle ends."""
+    found: list[Path] = []
+    visited: set[str] = set()
+    for dirpath, dirnames, filenames in os.walk(root, followlinks=True):
+        real = os.path.realpath(dirpath)
+        if real in visited:
+            dirnames[:] = []
+            continue
+        visited.add(real)
+        if SKILL_FILE in filenames:
+            found.append(Path(dirpath) / SKILL_FILE)
+    return sorted(found)
 
 
 def write_skill_json(
@@ -158,7 +177,7 @@ class SkillLibrary:
         if not root.is_dir():
             raise FileNotFoundError(f"skill directory {root} does not exist")
         lib = cls()
-        dirs = sorted(p.parent for p in root.rglob(SKILL_FILE))
+        dirs = [p.parent for p in skill_files(root)]
         if not dirs:
             raise FileNotFoundError(f"no trained skills under {root} (expected folders with {SKILL_FILE})")
         for d in dirs:
@@ -173,7 +192,7 @@ def prefix_skill_dirs(root: Path, task: str, subtasks: list[str], upto: str) -> 
     if upto not in subtasks:
         raise ValueError(f"task {task!r} has no subtask {upto!r}; its subtasks are {subtasks}")
     found: dict[str, Path] = {}
-    for f in sorted(Path(root).rglob(SKILL_FILE)):
+    for f in skill_files(root):
         try:
             meta = json.loads(f.read_text())
         except (OSError, json.JSONDecodeError):

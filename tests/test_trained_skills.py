@@ -50,6 +50,29 @@ def test_the_library_loads_learned_policies_with_learned_checkers() -> None:
         assert isinstance(skill.policy, PVEDPPolicy) and isinstance(skill.checker, LearnedChecker)
 
 
+def test_a_library_of_links_to_trained_skills_loads_them_and_names_what_stays_scripted(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    """A library assembled from symlinks (to training runs, to trained/) loads the linked skills;
+    a subtask left to the scripted expert is named in a warning, and a link cycle ends."""
+    import logging
+
+    from robomatch_bt.factories import load_library
+    from skills.library import skill_files
+
+    lib_dir = tmp_path / "lib"
+    lib_dir.mkdir()
+    (lib_dir / "grasp_cube").symlink_to(TRAINED / "grasp_cube", target_is_directory=True)
+    (lib_dir / "loop").symlink_to(lib_dir, target_is_directory=True)
+    assert [f.parent.name for f in skill_files(lib_dir)] == ["grasp_cube"]
+    with caplog.at_level(logging.WARNING, logger="robomatch_bt.factories"):
+        lib = load_library(str(lib_dir), task="transfer_cube")
+    assert isinstance(lib.get("grasp_cube").policy, PVEDPPolicy)
+    assert isinstance(lib.get("grasp_cube").checker, LearnedChecker)
+    assert not isinstance(lib.get("handover_cube").policy, PVEDPPolicy)
+    assert "handover_cube" in caplog.text and "grasp_cube" not in caplog.text
+
+
 def test_transfer_cube_from_a_sentence_on_learned_skills_only(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
