@@ -13,6 +13,18 @@ from robomatch_bt.transitions import TransitionEvent
 RunStatus = Literal["SUCCESS", "FAILURE", "INTERRUPTED"]
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM arrived (a process manager, ``kill``, a CI timeout); it unwinds like Ctrl-C."""
+
+    signal_name = "SIGTERM"
+
+
+def interruption(signal_name: str | None) -> KeyboardInterrupt:
+    """What to raise for a run interrupted by ``signal_name`` so that the program around it stops
+    too (the executive catches the interrupt to stop the robot and returns INTERRUPTED)."""
+    return Terminated("SIGTERM") if signal_name == "SIGTERM" else KeyboardInterrupt()
+
+
 class RunResult(BaseModel):
     """How a run ended and what ran."""
 

@@ -95,6 +95,7 @@ class TaskEvalJob(SeedJob):
 
     def run(self, seed: int) -> TaskOutcome:
         from robomatch_bt.executive import Executive
+        from robomatch_bt.result import interruption
 
         robot = self._robot
         t0 = time.perf_counter()
@@ -102,6 +103,8 @@ class TaskEvalJob(SeedJob):
         watch = _StageWatch(robot)
         ex = Executive(watch, self._library, dt=robot.spec.dt, lockstep=True)
         result = ex.run(self._tree, instruction=robot.task.instruction, max_seconds=self._limit)
+        if result.status == "INTERRUPTED":  # Ctrl-C or SIGTERM: the executive held the robot; stop the evaluation too
+            raise interruption(result.interrupted_by)
         final = watch.last if watch.last is not None else robot.observe()
         assert final.sim is not None
         ordered: dict[str, bool] = {}

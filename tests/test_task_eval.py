@@ -77,3 +77,39 @@ def test_a_subtask_is_evaluated_from_the_state_its_demonstrations_start_from() -
     assert len(steps) == marks[0].end
     assert obs.sim.object_poses["cube"][2] > rm.TABLE_HEIGHT + 0.05
     assert float(np.max(np.abs(obs.qvel[np.r_[0:6, 7:13]]))) < 0.05
+
+
+def test_sigterm_stops_a_whole_task_evaluation_not_just_its_current_run() -> None:
+    """The executive turns SIGTERM into an INTERRUPTED run (robot held); the evaluation around it
+    must then stop with exit status 143 instead of going on to the next seed."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    env = {**os.environ, "PYTHONUNBUFFERED": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    cmd = [sys.executable, "-m", "robomatch_bt", "-v", "eval", "--skills", "sim-experts", "--task", "transfer_cube"]
+    cmd += ["--seeds", "0-19", "--workers", "1"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    assert proc.stdout is not None
+    lines: list[str] = []
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:  # wait until the first seed has finished and the second runs
+        line = proc.stdout.readline()
+        if not line:
+            break
+        lines.append(line)
+        if "seed 0:" in line:
+            time.sleep(0.5)
+            proc.send_signal(signal.SIGTERM)
+            break
+    try:
+        out, _ = proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        raise AssertionError("the evaluation went on after SIGTERM") from None
+    text = "".join(lines) + out
+    assert any("seed 0:" in line for line in lines), text[-2000:]
+    assert proc.returncode == 143, text[-2000:]
+    assert "seed 19:" not in text and "interrupted by SIGTERM" in text

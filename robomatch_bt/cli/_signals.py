@@ -9,11 +9,9 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from types import FrameType
 
+from robomatch_bt.result import Terminated
 
-class Terminated(KeyboardInterrupt):
-    """SIGTERM arrived (a process manager, ``kill``, a CI timeout)."""
-
-    signal_name = "SIGTERM"
+__all__ = ["EXIT_CODES", "Terminated", "exit_code", "interrupt_on_sigterm", "signal_name"]
 
 
 def _on_sigterm(signum: int, frame: FrameType | None) -> None:
