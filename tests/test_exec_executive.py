@@ -220,7 +220,7 @@ def test_background_fsync_is_a_group_commit_bounded_in_time(tmp_path: Path, monk
     real_fsync = os.fsync
 
     def counting_fsync(fd: int) -> None:
-        synced.append(sum(1 for _ in path.open()))  # lines in the file when this fsync ran
+        synced.append(len(path.read_text().splitlines()))  # lines in the file when this fsync ran
         real_fsync(fd)
 
     monkeypatch.setattr(transitions.os, "fsync", counting_fsync)
@@ -238,14 +238,16 @@ def test_background_fsync_is_a_group_commit_bounded_in_time(tmp_path: Path, monk
         from_status="INVALID",
         to_status="RUNNING",
     )
-    for _ in range(20):  # 20 events 5 ms apart: well inside one interval
+    t0 = time.monotonic()
+    for _ in range(20):  # 20 events 5 ms apart: about half an interval (per-event fsyncs: 20)
         tlog.emit(event)
         time.sleep(0.005)
+    burst_s = time.monotonic() - t0
     deadline = time.monotonic() + 2.0
     while (not synced or synced[-1] < 20) and time.monotonic() < deadline:
         time.sleep(0.01)
     assert synced and synced[-1] == 20, f"the burst was not fsynced without a close: {synced}"
-    assert len(synced) <= 3, f"20 events in one interval took {len(synced)} fsyncs"
+    assert len(synced) <= 2 + burst_s / 0.2, f"20 events over {burst_s:.2f} s took {len(synced)} fsyncs"
     n = len(synced)
     tlog.emit(event)  # a lone event later: on disk within the interval, no close needed
     deadline = time.monotonic() + 2.0
