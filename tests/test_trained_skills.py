@@ -25,7 +25,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 
 def test_every_subtask_with_a_trained_skill_is_listed() -> None:
-    assert set(TRANSFER_CUBE) <= set(ALL) and "insert_peg" in ALL
+    assert set(TRANSFER_CUBE) <= set(ALL) and {"grasp_peg_and_socket", "insert_peg"} <= set(ALL)
 
 
 @pytest.mark.parametrize("name", ALL)
