@@ -300,7 +300,7 @@ def collect_prefix_demos(
     if subtask not in names:
         raise ValueError(f"task {task!r} has no subtask {subtask!r}; its subtasks are {names}")
     idx = names.index(subtask)
-    check_prefix(prefix, names, subtask)
+    check_prefix(prefix, names, subtask, empty_means_expert=False)  # these demos exist for the skills' hand-over
     controllers = robot.task.controllers()
     out: list[PrefixDemo] = []
     kept = 0

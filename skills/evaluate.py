@@ -224,10 +224,13 @@ def with_prefix_cameras(cameras: Sequence[str], prefix: Sequence[Skill]) -> tupl
     return tuple(dict.fromkeys([*cameras, *(c for p in prefix for c in p.cameras())]))
 
 
-def check_prefix(prefix: Sequence[Skill], subtasks: Sequence[str], subtask: str | None) -> None:
-    """Refuse ``prefix`` skills that are not the task's subtasks before ``subtask``, in order."""
+def check_prefix(
+    prefix: Sequence[Skill], subtasks: Sequence[str], subtask: str | None, *, empty_means_expert: bool = True
+) -> None:
+    """Refuse ``prefix`` skills that are not the task's subtasks before ``subtask``, in order. An
+    empty ``prefix`` passes when the caller runs the expert's prefix instead (``empty_means_expert``)."""
     before = list(subtasks[: subtasks.index(subtask)]) if subtask in subtasks else []
-    if prefix and [p.spec.subtask for p in prefix] != before:
+    if (prefix or not empty_means_expert) and [p.spec.subtask for p in prefix] != before:
         raise ValueError(f"prefix skills cover {[p.spec.subtask for p in prefix]}; {subtask!r} starts after {before}")
 
 

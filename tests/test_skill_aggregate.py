@@ -284,6 +284,20 @@ def test_demonstrations_from_a_prefix_of_skills_start_where_the_tree_hands_over(
     assert grasp_end + 1 < n[0] - 30  # ...as soon as the checker said so, not where the expert settles
 
 
+def test_demonstrations_from_a_prefix_need_its_skills(tmp_path: Path) -> None:
+    """No prefix skills for a later subtask is refused (the episode would start from the reset,
+    not from where a tree hands over), as is a prefix for the wrong subtasks."""
+    from skills.aggregate import collect_prefix_demos
+    from skills.sim_experts import sim_expert_library
+
+    handover = sim_expert_library(["transfer_cube"]).get("handover_cube")
+    with pytest.raises(ValueError, match="prefix skills cover"):
+        collect_prefix_demos([], "transfer_cube", "handover_cube", [11], tmp_path, cameras=())
+    with pytest.raises(ValueError, match="prefix skills cover"):
+        collect_prefix_demos([handover], "transfer_cube", "handover_cube", [11], tmp_path, cameras=())
+    assert not list(tmp_path.iterdir())
+
+
 def test_collect_from_prefix_skills_needs_a_later_subtask(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     base = ["collect", "--task", "transfer_cube", "--episodes", "1", "--out", str(tmp_path / "d")]
     assert main([*base, "--subtask", "handover_cube"]) == 2
