@@ -167,6 +167,11 @@ class _ImageStream:
             self.ds.id.write_direct_chunk((self.n, 0, 0, 0), frame.data)
         self.n += 1
 
+    def truncate(self, steps: int) -> None:
+        """Forget frames past ``steps`` (a step interrupted half way through its cameras)."""
+        self.n = min(self.n, steps)
+        del self.lengths[steps:]
+
     def finish(self) -> None:
         self.ds.resize(self.n, axis=0)
         if self.compress == "jpeg" and self.lengths:
@@ -330,7 +335,17 @@ class EpisodeWriter:
         low["base_action"].append(np.asarray(action.base_vel, dtype=np.float64).reshape(b))
         self._source.append(STEP_SOURCES.index(source))
         self._add_poses(obs)
+        # the step counts only from here: an interrupt (Ctrl-C) anywhere above leaves a half-added
+        # step that _drop_unfinished_step trims away before the file is written
         self._t.append(float(obs.t))
+
+    def _drop_unfinished_step(self) -> None:
+        """Trim every per-step record to the steps whose ``add`` finished."""
+        steps = len(self._t)
+        for rows in (*self._low.values(), self._source, *self._poses.values()):
+            del rows[steps:]
+        for stream in self._streams.values():
+            stream.truncate(steps)
 
     def _add_poses(self, obs: Observation) -> None:
         """The simulator's object poses, kept only while every step so far has had the same objects."""
@@ -361,6 +376,7 @@ class EpisodeWriter:
         return list(self._marks)
 
     def _write_small(self, f: h5py.File, complete: bool) -> float:
+        self._drop_unfinished_step()
         obs = f.require_group("observations")
         for key in ("qpos", "qvel", "effort", "ee_quat", "ee_gyro", "base_vel", "base_pose"):
             obs.create_dataset(key, data=np.asarray(self._low[key]))

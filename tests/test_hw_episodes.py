@@ -162,6 +162,34 @@ def test_exception_keeps_a_partial_that_never_reads_as_whole(tmp_path: Path) -> 
         EpisodeReader(tmp_path / "episode_000000.hdf5")
 
 
+class _InterruptedAt:
+    """An observation whose field ``name`` raises KeyboardInterrupt, as Ctrl-C landing mid-``add`` does."""
+
+    def __init__(self, obs: object, name: str) -> None:
+        self._obs, self._name = obs, name
+
+    def __getattr__(self, key: str) -> object:
+        if key == self._name:
+            raise KeyboardInterrupt
+        return getattr(self._obs, key)
+
+
+@pytest.mark.parametrize("compress", ["none", "jpeg"])
+@pytest.mark.parametrize("field", ["qvel", "base_pose", "sim", "t"])
+def test_ctrl_c_half_way_through_a_step_keeps_every_whole_step(tmp_path: Path, field: str, compress: str) -> None:
+    rng = np.random.default_rng(0)
+    with pytest.raises(KeyboardInterrupt), EpisodeWriter(tmp_path, task="t", cameras=CAMS, compress=compress) as w:  # type: ignore[arg-type]
+        for i in range(5):
+            w.add(make_obs(i, rng, CAMS), make_action(rng))
+        w.add(_InterruptedAt(make_obs(5, rng, CAMS), field), make_action(rng))  # type: ignore[arg-type]
+    with h5py.File(tmp_path / "episode_000000.hdf5.partial") as f:
+        assert not f.attrs["complete"] and f.attrs["n_steps"] == 5
+        for key in ("action", "base_action", "timestamps", "step_source", "observations/qpos", "observations/qvel"):
+            assert len(f[key]) == 5, key
+        for cam in CAMS:
+            assert len(f[f"observations/images/{cam}"]) == 5, cam
+
+
 def test_garbage_file_gives_a_clear_error(tmp_path: Path) -> None:
     bad = tmp_path / "episode_000000.hdf5"
     bad.write_bytes(b"\x89HDF\r\n" + os.urandom(200))
