@@ -87,6 +87,7 @@ def fit_checker(
     on_episode: Callable[[EpisodeOutcome], None] | None = None,
     frames_file: str | Path | None = None,
     prefix: Sequence[SkillSource] = (),
+    extra_frames: Sequence[str | Path] = (),
 ) -> tuple[LearnedChecker, CheckerReport, dict[str, Any]]:
     """Record frames from the policy's rollouts on ``seeds`` and the expert's on ``expert_seeds``,
     train and calibrate a checker. Returns it, its report and the data counts.
@@ -95,15 +96,18 @@ def fit_checker(
     a tree of those skills hands over, the states the checker will judge inside the whole task.
 
     With ``frames_file``, recorded frames are saved there (.npz) and, when it already exists,
-    read from it instead of rolling out again (retraining with other settings is then quick)."""
+    read from it instead of rolling out again (retraining with other settings is then quick).
+
+    ``extra_frames`` are more such files (e.g. an earlier, weaker policy of the same subtask, whose
+    many failures show what failing looks like), added to training and to the held-out rollouts
+    the threshold is calibrated on; they are not saved into ``frames_file``."""
+    extras = [_read_frames(f, cfg) for f in extra_frames]
     if frames_file is not None and Path(frames_file).is_file():
         meta_file = Path(frames_file).with_suffix(".json")
         saved: dict[str, Any] = json.loads(meta_file.read_text()) if meta_file.is_file() else {}
-        data = LabelledFrames.load(frames_file)
-        if data.images.shape[1:3] != tuple(cfg.image_size):
-            raise ValueError(f"{frames_file} holds {data.images.shape[1:3]} frames; the checker wants {cfg.image_size}")
-        log.info("checker frames read from %s (%d frames)", frames_file, len(data))
-        return _fit(data, cfg, seed, saved)
+        saved.pop("view", None)
+        data = _read_frames(frames_file, cfg)
+        return _fit(data, cfg, seed, saved, extras, extra_frames)
     parts = []
     frames, outcomes = record_frames(
         policy_skill,
@@ -142,13 +146,44 @@ def fit_checker(
     counts["negative_frames"] = int((data.labels <= 0.5).sum())
     if frames_file is not None:
         data.save(frames_file)
-        Path(frames_file).with_suffix(".json").write_text(json.dumps(counts))
-    return _fit(data, cfg, seed, counts)
+        Path(frames_file).with_suffix(".json").write_text(json.dumps({**counts, "view": _view(cfg)}))
+    return _fit(data, cfg, seed, counts, extras, extra_frames)
+
+
+def _view(cfg: CheckerConfig) -> dict[str, Any]:
+    """What a recorded frame shows: frames of another camera or crop must not be mixed in."""
+    return {"camera": cfg.camera, "crop": list(cfg.crop) if cfg.crop is not None else None}
+
+
+def _read_frames(path: str | Path, cfg: CheckerConfig) -> LabelledFrames:
+    meta_file = Path(path).with_suffix(".json")
+    view = json.loads(meta_file.read_text()).get("view") if meta_file.is_file() else None
+    if view is not None and view != _view(cfg):
+        raise ValueError(f"{path} holds frames of {view}; this checker looks at {_view(cfg)}: record them again")
+    data = LabelledFrames.load(path)
+    if data.images.shape[1:3] != tuple(cfg.image_size):
+        raise ValueError(f"{path} holds {data.images.shape[1:3]} frames; the checker wants {cfg.image_size}")
+    log.info("checker frames read from %s (%d frames)", path, len(data))
+    return data
 
 
 def _fit(
-    data: LabelledFrames, cfg: CheckerConfig, seed: int, counts: dict[str, Any]
+    data: LabelledFrames,
+    cfg: CheckerConfig,
+    seed: int,
+    counts: dict[str, Any],
+    extras: Sequence[LabelledFrames] = (),
+    extra_names: Sequence[str | Path] = (),
 ) -> tuple[LearnedChecker, CheckerReport, dict[str, Any]]:
+    if extras:
+        counts = {
+            **counts,
+            "extra_frames": {
+                str(name): {"frames": len(x), "rollouts": len(set(x.groups.tolist())), "positive": int(x.labels.sum())}
+                for name, x in zip(extra_names, extras, strict=True)
+            },
+        }
+        data = LabelledFrames.concat([data, *extras])
     if cfg.hold_frames > 1:
         data = LabelledFrames(
             data.images, data.states, held_labels(data.labels, data.groups, cfg.hold_frames), data.groups

@@ -171,6 +171,33 @@ def test_checker_cli_trains_on_rollouts_and_eval_reports_agreement(
     assert len(res["success_ci95"]) == 2
 
 
+def test_checker_cli_adds_frames_recorded_from_another_policy_and_refuses_another_view(
+    tiny_grasp: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import shutil
+
+    _, trained = tiny_grasp
+    weak, skill = tmp_path / "weak", tmp_path / "grasp_cube"
+    shutil.copytree(trained, weak)
+    shutil.copytree(trained, skill)
+    common = ["--task", "transfer_cube", "--timeout", "0.3", "--steps", "20", "--image-size", "24x32", "--json"]
+    weak_args = ["--seeds", "40-41", "--expert-seeds", "44-45", "--frames", str(tmp_path / "weak.npz")]
+    assert main(["checker", "--skill", str(weak), *weak_args, *common]) == 0
+    capsys.readouterr()
+    args = ["checker", "--skill", str(skill), "--seeds", "42-43", "--extra-frames", str(tmp_path / "weak.npz"), *common]
+    assert main(args) == 0
+    data = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["data"]
+    assert data["policy_rollouts"] == 2
+    extra = data["extra_frames"][str(tmp_path / "weak.npz")]
+    assert extra["rollouts"] == 4 and extra["positive"] >= 25  # the weak run's policy and expert rollouts
+    # frames of another camera would teach the checker a view it never sees: refused, with the fix
+    meta = json.loads((tmp_path / "weak.json").read_text())
+    (tmp_path / "weak.json").write_text(json.dumps({**meta, "view": {"camera": "cam_left_wrist", "crop": None}}))
+    assert main(args) == 2
+    assert "record them again" in capsys.readouterr().err
+    assert main([*args[:-len(common)], "--extra-frames", str(tmp_path / "missing.npz"), *common]) == 2
+
+
 def test_crops_are_fractions_applied_before_resizing() -> None:
     img = np.zeros((240, 320, 3), dtype=np.uint8)
     img[120:, 160:] = 255  # bottom-right quadrant white

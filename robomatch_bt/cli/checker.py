@@ -23,6 +23,9 @@ EPILOG = """examples:
   robomatch checker --skill trained/grasp_cube --task transfer_cube --seeds 2000-2039 --expert-seeds 2100-2119
   robomatch checker --skill trained/handover_cube --task transfer_cube --seeds 2000-2039 --camera cam_left_wrist
   robomatch checker --skill trained/handover_cube --task transfer_cube --seeds 2000-2039 --prefix-skills trained
+  # failures from a weaker policy of the same subtask (its own checker is thrown away), then the real one:
+  robomatch checker --skill runs/grasp_bc_copy --task transfer_cube --seeds 2200-2279 --frames runs/weak.npz
+  robomatch checker --skill trained/grasp_cube --task transfer_cube --seeds 2000-2039 --extra-frames runs/weak.npz
 """
 
 
@@ -67,6 +70,14 @@ def register(subparsers: Any) -> None:
         default=None,
         metavar="FILE.npz",
         help="save the recorded frames here; if it exists, train from it instead of rolling out again",
+    )
+    p.add_argument(
+        "--extra-frames",
+        action="append",
+        default=[],
+        metavar="FILE.npz",
+        help="more recorded frames to train and calibrate on (repeatable), saved by an earlier `checker --frames` "
+        "run, e.g. of a weaker policy of the same subtask: its failures are the negatives a good policy rarely shows",
     )
     add_prefix_argument(p)
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
@@ -134,8 +145,9 @@ def run(args: argparse.Namespace) -> int:
             on_episode=report,
             frames_file=args.frames,
             prefix=prefix,
+            extra_frames=args.extra_frames,
         )
-    except (ValueError, KeyError) as exc:
+    except (ValueError, KeyError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     save_skill_checker(args.skill, checker, rep, counts)
