@@ -132,9 +132,11 @@ class Skill:
     def cameras(self) -> tuple[str, ...]:
         """The cameras this skill's learned policy and checker read (empty for a scripted one)."""
         wanted = [str(c) for c in (self.meta.get("cameras") or [])]
-        camera = getattr(getattr(self.checker, "cfg", None), "camera", None)
+        cfg = getattr(self.checker, "cfg", None)
+        camera = getattr(cfg, "camera", None)
         if camera:
             wanted.append(str(camera))
+        wanted += [str(c) for c in getattr(cfg, "other_cameras", ())]
         return tuple(dict.fromkeys(wanted))
 
     def instantiate(self) -> Skill:

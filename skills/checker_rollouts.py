@@ -54,7 +54,7 @@ def record_frames(
     skills hand over) and record every frame the checker would see, labelled by the subtask's
     ground truth; one group per seed."""
     rec = FrameRecorder(cfg)
-    cams = list(dict.fromkeys([*cameras, cfg.camera]))
+    cams = list(dict.fromkeys([*cameras, cfg.camera, *cfg.other_cameras]))
     confirm_steps += cfg.hold_frames  # positives past the hold too
     result = evaluate_skill(
         skill,
@@ -152,7 +152,10 @@ def fit_checker(
 
 def _view(cfg: CheckerConfig) -> dict[str, Any]:
     """What a recorded frame shows: frames of another camera or crop must not be mixed in."""
-    return {"camera": cfg.camera, "crop": list(cfg.crop) if cfg.crop is not None else None}
+    view: dict[str, Any] = {"camera": cfg.camera, "crop": list(cfg.crop) if cfg.crop is not None else None}
+    if cfg.other_cameras:
+        view["other_cameras"] = list(cfg.other_cameras)
+    return view
 
 
 def _read_frames(path: str | Path, cfg: CheckerConfig) -> LabelledFrames:
@@ -161,8 +164,11 @@ def _read_frames(path: str | Path, cfg: CheckerConfig) -> LabelledFrames:
     if view is not None and view != _view(cfg):
         raise ValueError(f"{path} holds frames of {view}; this checker looks at {_view(cfg)}: record them again")
     data = LabelledFrames.load(path)
-    if data.images.shape[1:3] != tuple(cfg.image_size):
-        raise ValueError(f"{path} holds {data.images.shape[1:3]} frames; the checker wants {cfg.image_size}")
+    want = (*cfg.image_size, 3 * (1 + len(cfg.other_cameras)))
+    if data.images.shape[1:] != want:
+        raise ValueError(
+            f"{path} holds {data.images.shape[1:]} frames (H, W, 3 x cameras); this checker wants {want}: record them again"
+        )
     log.info("checker frames read from %s (%d frames)", path, len(data))
     return data
 

@@ -47,6 +47,9 @@ class CheckerConfig(BaseModel):
     image_size: tuple[int, int] = (48, 64)
     crop: tuple[float, float, float, float] | None = None
     """The region of ``camera`` it looks at (fractions: top, left, bottom, right), as a policy's crop."""
+    other_cameras: tuple[str, ...] = ()
+    """More cameras it looks at, each whole and through its own conv trunk: the wrist cameras show
+    an object between the fingers that a small overhead view cannot tell from one just below them."""
     quat: bool = True
     widths: tuple[int, int, int] = (16, 32, 64)
     positive_frames: int = 5
@@ -68,25 +71,43 @@ class CheckerConfig(BaseModel):
     the next skill's demonstrations start from."""
 
 
+def _trunk(widths: tuple[int, ...]) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    cin = 3
+    for w in widths:
+        layers += [nn.Conv2d(cin, w, 3, stride=2, padding=1), nn.GroupNorm(max(1, w // 8), w), nn.ReLU()]
+        cin = w
+    return nn.Sequential(*layers, nn.AdaptiveAvgPool2d(1), nn.Flatten())
+
+
 class CheckerNet(nn.Module):
-    """Three strided conv layers + global pooling on the image, an MLP on proprioception, one logit."""
+    """Per camera three strided conv layers + global pooling, an MLP on proprioception, one logit."""
 
     def __init__(self, cfg: CheckerConfig, state_dim: int) -> None:
         super().__init__()
-        layers: list[nn.Module] = []
-        cin = 3
-        for w in cfg.widths:
-            layers += [nn.Conv2d(cin, w, 3, stride=2, padding=1), nn.GroupNorm(max(1, w // 8), w), nn.ReLU()]
-            cin = w
-        self.conv = nn.Sequential(*layers, nn.AdaptiveAvgPool2d(1), nn.Flatten())
+        self.conv = _trunk(cfg.widths)
+        self.others = nn.ModuleList(_trunk(cfg.widths) for _ in cfg.other_cameras)
         self.state = nn.Sequential(nn.Linear(state_dim, 32), nn.ReLU())
-        self.head = nn.Linear(cin + 32, 1)
+        self.head = nn.Linear(cfg.widths[-1] * (1 + len(cfg.other_cameras)) + 32, 1)
 
     def forward(self, images: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
-        """images (B, H, W, 3) uint8-valued, state (B, S) normalised -> logits (B,)."""
+        """images (B, H, W, 3 x cameras) uint8-valued, state (B, S) normalised -> logits (B,)."""
         x = images.movedim(-1, 1).float() * (2.0 / 255.0) - 1.0
-        out: torch.Tensor = self.head(torch.cat([self.conv(x), self.state(state)], dim=-1)).squeeze(-1)
+        feats = [trunk(x[:, 3 * i : 3 * i + 3]) for i, trunk in enumerate([self.conv, *self.others])]
+        out: torch.Tensor = self.head(torch.cat([*feats, self.state(state)], dim=-1)).squeeze(-1)
         return out
+
+
+def checker_frame(obs: Observation, cfg: CheckerConfig) -> NDArray[np.uint8]:
+    """What the checker sees of ``obs``: each of its cameras resized (the first cropped), stacked
+    along the colour axis (H, W, 3 x cameras)."""
+    frames = []
+    for k, cam in enumerate((cfg.camera, *cfg.other_cameras)):
+        img = obs.images.get(cam)
+        if img is None:
+            raise KeyError(f"the learned checker needs camera {cam!r}; the observation has {sorted(obs.images)}")
+        frames.append(prepare_frame(np.asarray(img, dtype=np.uint8), cfg.image_size, cfg.crop if k == 0 else None))
+    return frames[0] if len(frames) == 1 else np.concatenate(frames, axis=-1)
 
 
 @dataclass
@@ -166,12 +187,7 @@ class FrameRecorder:
         self._groups: list[int] = []
 
     def add(self, group: int, obs: Observation, done: bool) -> None:
-        cam = self.cfg.camera
-        if cam not in obs.images:
-            raise KeyError(f"the checker's camera {cam!r} is not rendered; the observation has {sorted(obs.images)}")
-        self._images.append(
-            prepare_frame(np.asarray(obs.images[cam], dtype=np.uint8), self.cfg.image_size, self.cfg.crop)
-        )
+        self._images.append(checker_frame(obs, self.cfg))
         self._states.append(obs.proprio(quat=self.cfg.quat).astype(np.float32))
         self._labels.append(1.0 if done else 0.0)
         self._groups.append(int(group))
@@ -345,10 +361,7 @@ class LearnedChecker(SuccessChecker):
         return torch.sigmoid(logits).double().numpy()
 
     def check(self, obs: Observation) -> Check:
-        cam = self.cfg.camera
-        if cam not in obs.images:
-            raise KeyError(f"the learned checker needs camera {cam!r}; the observation has {sorted(obs.images)}")
-        img = prepare_frame(np.asarray(obs.images[cam], dtype=np.uint8), self.cfg.image_size, self.cfg.crop)
+        img = checker_frame(obs, self.cfg)
         score = float(self.scores(img[None], obs.proprio(quat=self.cfg.quat)[None])[0])
         self._streak = self._streak + 1 if score >= self.threshold else 0
         done = self._streak >= self.cfg.consecutive

@@ -19,6 +19,7 @@ from hardware.episodes import STEP_SOURCES, EpisodeReader, list_episodes
 from robomatch_bt.cli import main
 from skills.data import crop_frame, load_segments, prepare_frame
 from skills.learned_checker import LearnedChecker, ambiguous, calibrate_threshold, held_labels
+from skills.library import load_skill_dir
 from skills.pvedp.config import PVEDPConfig, preset
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -151,9 +152,13 @@ def test_checker_cli_trains_on_rollouts_and_eval_reports_agreement(
     rc = main(
         ["checker", "--skill", str(skill), "--task", "transfer_cube", "--seeds", "20-21", "--expert-seeds", "22-23"]
         + ["--timeout", "0.3", "--steps", "20", "--image-size", "24x32", "--json"]
+        + ["--camera", "cam_high,cam_right_wrist"]  # the wrist sees the cube between the fingers
     )
     assert rc == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    loaded = LearnedChecker.load(skill / "checker")
+    assert loaded.cfg.camera == "cam_high" and loaded.cfg.other_cameras == ("cam_right_wrist",)
+    assert "cam_right_wrist" in load_skill_dir(skill).cameras()  # rendered wherever the skill runs
     data = out["data"]
     assert data["policy_rollouts"] == 2 and data["expert_rollouts"] == 2
     assert data["positive_frames"] >= 2 * 25  # each expert success runs 25 steps past the goal

@@ -41,7 +41,12 @@ def register(subparsers: Any) -> None:
     p.add_argument("--task", required=True, help="simulated task the skill belongs to")
     p.add_argument("--seeds", required=True, help="policy rollout seeds, e.g. 2000-2039 (never the evaluation seeds)")
     p.add_argument("--expert-seeds", default=None, help="scripted-expert rollout seeds for extra positives")
-    p.add_argument("--camera", default=None, help="camera the checker looks at (default: the policy's first)")
+    p.add_argument(
+        "--camera",
+        default=None,
+        help="camera(s) the checker looks at, comma-separated (default: the policy's first); the first is cropped "
+        "as the policy crops it, the others are seen whole, e.g. cam_high,cam_left_wrist,cam_right_wrist",
+    )
     p.add_argument("--image-size", default="48x64", help="checker input HxW (default 48x64)")
     p.add_argument("--steps", type=int, default=600, help="classifier training steps (default 600)")
     p.add_argument("--consecutive", type=int, default=5, help="frames in a row above threshold to say done")
@@ -105,9 +110,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     cfg: Any = skill.policy.cfg  # type: ignore[attr-defined]
-    camera = args.camera or cfg.cameras[0]
+    camera, *others = [c.strip() for c in (args.camera or cfg.cameras[0]).split(",") if c.strip()] or [""]
     ccfg = CheckerConfig(
         camera=camera,
+        other_cameras=tuple(others),
         image_size=(h, w),
         crop=cfg.crops.get(camera),
         quat=cfg.quat,
