@@ -163,7 +163,7 @@ class Executive:
             ctx.obs = obs
             commands.clear()
             status = ticker.tick()
-            supervisor.check_skills(ticker.running, ctx.now())
+            supervisor.check_skills(ticker.running_skills, ctx.now())
             if status is Status.RUNNING:
                 action = supervisor.filter(arbiter.merge(commands))
                 robot.act(action)

@@ -13,7 +13,6 @@ from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 
 import numpy as np
-import py_trees
 
 from hardware.interface import Action, FloatArray, Observation, Robot
 from hardware.safety import SafetyFilter
@@ -110,15 +109,13 @@ class Supervisor:
         if not self.lockstep and observe_s > wd:
             raise WatchdogTrip(f"robot.observe() took {observe_s:.3f} s (watchdog {wd} s)")
 
-    def check_skills(self, running: Iterable[py_trees.behaviour.Behaviour], now: float) -> None:
+    def check_skills(self, running: Iterable[SkillNode], now: float) -> None:
         """Trip when a running skill's policy gave no action for longer than the watchdog, or (in
-        real time) took longer than it for its last one."""
+        real time) took longer than it for its last one (``running``: the skill leaves running)."""
         wd = self.watchdog_s
         if wd is None:
             return
         for node in running:
-            if not isinstance(node, SkillNode):
-                continue
             if now - node.last_output_at > wd:
                 raise WatchdogTrip(
                     f"policy of {node.skill.name!r} gave no action for {now - node.last_output_at:.2f} s"

@@ -21,6 +21,7 @@ from py_trees.common import Status
 
 from hardware.interface import Action, Observation
 from robomatch_bt.context import SubtaskRecord, TickContext, TransitionDetails, assign_paths
+from robomatch_bt.nodes import SkillNode
 from robomatch_bt.replanner import Failure
 from robomatch_bt.transitions import ActionRecord, CheckRecord, StateRecord, TransitionEvent, TransitionLog
 
@@ -68,6 +69,9 @@ class Ticker:
         self._seen = _Seen()
         self._running: dict[Behaviour, float] = {}
         """Nodes last seen RUNNING, and the run time at which they started."""
+        self._running_skills: dict[Behaviour, None] = {}
+        """The skill leaves among them (kept on each change, so the supervisor's per-tick watchdog
+        pass reads only these)."""
         self._seq = 0
 
     def bind(self, root: Behaviour) -> None:
@@ -77,6 +81,7 @@ class Ticker:
         ctx.paths = assign_paths(root)
         self._seen = _Seen()
         self._running = {}
+        self._running_skills = {}
         self.failure = None
         for node in root.iterate():
             bind = getattr(node, "bind", None)
@@ -88,6 +93,11 @@ class Ticker:
     def running(self) -> Iterable[Behaviour]:
         """The nodes RUNNING after the last tick."""
         return self._running.keys()
+
+    @property
+    def running_skills(self) -> Iterable[SkillNode]:
+        """The skill leaves RUNNING after the last tick."""
+        return self._running_skills.keys()  # type: ignore[return-value]
 
     def tick(self) -> Status:
         """Tick the tree once; every status change is reported. Returns the root's status."""
@@ -133,8 +143,13 @@ class Ticker:
         self._seen[node] = cur
         now = self.ctx.now()
         started = self._running.pop(node, None)
+        is_skill = isinstance(node, SkillNode)
+        if is_skill:
+            self._running_skills.pop(node, None)
         if cur is _RUNNING:
             self._running[node] = now
+            if is_skill:
+                self._running_skills[node] = None
         if cur is _INVALID and prev is not _RUNNING:
             return  # reset of a finished node: nothing to report
         describe = getattr(node, "describe_transition", None)

@@ -86,7 +86,12 @@ def test_a_retried_child_fails_and_restarts_inside_one_tick() -> None:
 def test_a_preempted_skill_is_reported_interrupted() -> None:
     lib = SkillLibrary([make_skill("quick", done=after_steps(4), arms="left"), make_skill("slow", arms="right")])
     rig = Rig(parallel(skill("quick"), skill("slow"), policy="one"), lib)
+    rig.step()
+    # the watchdog's per-tick pass reads only the running skill leaves, never the parallel above them
+    assert sorted(n.skill.name for n in rig.ticker.running_skills) == ["quick", "slow"]
+    assert len(list(rig.ticker.running)) == 3
     assert rig.run() is Status.SUCCESS
+    assert list(rig.ticker.running_skills) == []
     assert rig.changes("root/1") == [("INVALID", "RUNNING"), ("RUNNING", "INVALID")]
     slow = next(s for s in rig.ticker.subtasks if s.skill == "slow")
     assert slow.status == "INTERRUPTED" and slow.reason == "preempted" and slow.end_tick == 4
