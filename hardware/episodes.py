@@ -342,7 +342,8 @@ class EpisodeWriter:
     def _drop_unfinished_step(self) -> None:
         """Trim every per-step record to the steps whose ``add`` finished."""
         steps = len(self._t)
-        for rows in (*self._low.values(), self._source, *self._poses.values()):
+        per_step: list[list[Any]] = [*self._low.values(), self._source, *self._poses.values()]
+        for rows in per_step:
             del rows[steps:]
         for stream in self._streams.values():
             stream.truncate(steps)

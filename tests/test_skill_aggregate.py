@@ -200,7 +200,7 @@ def test_checker_cli_adds_frames_recorded_from_another_policy_and_refuses_anothe
     (tmp_path / "weak.json").write_text(json.dumps({**meta, "view": {"camera": "cam_left_wrist", "crop": None}}))
     assert main(args) == 2
     assert "record them again" in capsys.readouterr().err
-    assert main([*args[:-len(common)], "--extra-frames", str(tmp_path / "missing.npz"), *common]) == 2
+    assert main([*args[: -len(common)], "--extra-frames", str(tmp_path / "missing.npz"), *common]) == 2
 
 
 def test_crops_are_fractions_applied_before_resizing() -> None:
