@@ -1,10 +1,17 @@
 """SIGINT and SIGTERM for every ``robomatch`` command: both interrupt the main thread the same way
 (a ``KeyboardInterrupt``), so every ``finally`` that stops a robot or closes a log runs; only the
-exit status tells them apart (130 and 143, the shell's 128 + signal number)."""
+exit status tells them apart (130 and 143, the shell's 128 + signal number).
+
+A signal handler runs between two bytecodes of the main thread, which may be inside a weakref
+callback or a ``__del__`` that the garbage collector started: an exception raised there is
+"ignored" (printed as a traceback and dropped), so the interrupt would be lost. The handler
+sees that and delivers the signal again a few milliseconds later instead."""
 
 from __future__ import annotations
 
+import os
 import signal
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from types import FrameType
@@ -13,23 +20,51 @@ from robomatch_bt.result import Terminated
 
 __all__ = ["EXIT_CODES", "Terminated", "exit_code", "interrupt_on_sigterm", "signal_name"]
 
+REDELIVER_S = 0.005
+"""How long an interrupt that landed in a callback waits before it is delivered again."""
 
-def _on_sigterm(signum: int, frame: FrameType | None) -> None:
-    raise Terminated("SIGTERM")
+
+def _in_ignored_callback(frame: FrameType | None) -> bool:
+    """True when ``frame`` (or one of its two callers) is a weakref callback or a ``__del__``,
+    where Python drops any exception raised."""
+    for _ in range(3):
+        if frame is None:
+            return False
+        code = frame.f_code
+        if code.co_name == "__del__" or code.co_filename.endswith(("weakref.py", "_weakrefset.py")):
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _on_signal(signum: int, frame: FrameType | None) -> None:
+    if _in_ignored_callback(frame):
+        threading.Timer(REDELIVER_S, os.kill, (os.getpid(), signum)).start()
+        return
+    if signum == signal.SIGTERM:
+        raise Terminated("SIGTERM")
+    raise KeyboardInterrupt
 
 
 @contextmanager
 def interrupt_on_sigterm() -> Iterator[None]:
-    """Within the block, SIGTERM raises ``Terminated`` in the main thread (like Ctrl-C does)."""
+    """Within the block, SIGTERM raises ``Terminated`` in the main thread (like Ctrl-C does), and
+    neither signal is lost in a callback (module docstring). An ignored SIGINT (a background job
+    of a non-interactive shell) stays ignored."""
     try:
-        previous = signal.signal(signal.SIGTERM, _on_sigterm)
+        previous = signal.signal(signal.SIGTERM, _on_signal)
     except ValueError:  # not the main thread (e.g. a command run from a test's thread): leave it
         yield
         return
+    previous_int = signal.getsignal(signal.SIGINT)
+    if previous_int is signal.default_int_handler:
+        signal.signal(signal.SIGINT, _on_signal)
     try:
         yield
     finally:
         signal.signal(signal.SIGTERM, previous)
+        if previous_int is signal.default_int_handler:
+            signal.signal(signal.SIGINT, previous_int)
 
 
 def signal_name(exc: BaseException) -> str:

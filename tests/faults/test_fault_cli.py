@@ -16,6 +16,7 @@ import pytest
 
 from hardware.episodes import EpisodeReader, list_episodes
 from robomatch_bt.cli import main
+from robomatch_bt.cli._signals import Terminated
 from robomatch_bt.transitions import read_transitions
 
 ENV = {**os.environ, "MUJOCO_GL": "egl", "PYOPENGL_PLATFORM": "egl"}
@@ -160,6 +161,27 @@ def test_teleop_in_simulation_keeps_the_partial_episode(tmp_path: Path, sig: sig
     time.sleep(0.2)
     names = [p.name for p in out_dir.iterdir()]
     assert not [n for n in names if n.endswith(".tmp")], names
+
+
+@pytest.mark.parametrize("sig", SIGNALS)
+def test_an_interrupt_landing_in_a_callback_is_delivered_again_not_lost(sig: signal.Signals) -> None:
+    """Python drops an exception raised in a ``__del__`` or weakref callback (printing a
+    traceback): a signal that lands there must still interrupt the command."""
+    import gc
+
+    from robomatch_bt.cli._signals import interrupt_on_sigterm
+
+    class SignalledWhileCollected:
+        def __del__(self) -> None:
+            os.kill(os.getpid(), sig)  # the handler runs inside this __del__
+            time.sleep(0.01)
+
+    expected = KeyboardInterrupt if sig == signal.SIGINT else Terminated
+    with pytest.raises(expected), interrupt_on_sigterm():
+        SignalledWhileCollected()
+        gc.collect()
+        time.sleep(2.0)  # the redelivered signal interrupts this sleep
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handlers put back
 
 
 # -- tree files refused before any robot exists --------------------------------------------------------
