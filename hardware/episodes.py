@@ -206,12 +206,6 @@ class EpisodeWriter:
             raise ValueError(f"fps must be positive, got {fps}")
         self.directory = Path(directory)
         self.directory.mkdir(parents=True, exist_ok=True)
-        claimed, handle = self._claim(index)
-        self.index = claimed
-        self.path = episode_path(self.directory, self.index)
-        self.tmp_path = self.directory / f".{self.path.name}.tmp"
-        handle.attrs["complete"] = False
-        self._file: h5py.File | None = handle
         self.task = task
         self.instruction = instruction
         self.fps = float(fps)
@@ -247,6 +241,20 @@ class EpisodeWriter:
         self._pool = (
             ThreadPoolExecutor(workers, thread_name_prefix="jpeg") if compress == "jpeg" and workers > 1 else None
         )
+        # the temporary file is claimed last, and removed again if anything (Ctrl-C included) stops
+        # the constructor after it: no caller holds a writer yet that could keep or discard it
+        claimed, handle = self._claim(index)
+        try:
+            self.index = claimed
+            self.path = episode_path(self.directory, self.index)
+            self.tmp_path = self.directory / f".{self.path.name}.tmp"
+            self._file: h5py.File | None = handle
+            handle.attrs["complete"] = False
+        except BaseException:
+            handle.close()
+            (self.directory / f".{episode_path(self.directory, claimed).name}.tmp").unlink(missing_ok=True)
+            self._shutdown_pool()
+            raise
 
     def _claim(self, index: int | None) -> tuple[int, h5py.File]:
         """Create this episode's temporary file exclusively, so two recorders never share an index."""
