@@ -82,6 +82,11 @@ def episode_path(directory: str | os.PathLike[str], index: int) -> Path:
     return Path(directory) / f"episode_{index:06d}.hdf5"
 
 
+def _tmp_path(directory: Path, index: int) -> Path:
+    """Where episode ``index`` is written while it is recorded (hidden, never listed)."""
+    return directory / f".{episode_path(directory, index).name}.tmp"
+
+
 def list_episodes(directory: str | os.PathLike[str]) -> list[Path]:
     """Complete episode files in ``directory``, sorted by index (temporary/partial files skipped)."""
     root = Path(directory)
@@ -246,13 +251,13 @@ class EpisodeWriter:
         claimed, handle = self._claim(index)
         try:
             self.index = claimed
-            self.path = episode_path(self.directory, self.index)
-            self.tmp_path = self.directory / f".{self.path.name}.tmp"
+            self.path = episode_path(self.directory, claimed)
+            self.tmp_path = _tmp_path(self.directory, claimed)
             self._file: h5py.File | None = handle
             handle.attrs["complete"] = False
         except BaseException:
             handle.close()
-            (self.directory / f".{episode_path(self.directory, claimed).name}.tmp").unlink(missing_ok=True)
+            _tmp_path(self.directory, claimed).unlink(missing_ok=True)
             self._shutdown_pool()
             raise
 
@@ -267,7 +272,7 @@ class EpisodeWriter:
                     raise FileExistsError(f"episode {final} already exists; pass another index or index=None")
             else:
                 try:
-                    return i, h5py.File(self.directory / f".{final.name}.tmp", "x")
+                    return i, h5py.File(_tmp_path(self.directory, i), "x")
                 except (FileExistsError, OSError) as exc:
                     if not auto:
                         raise FileExistsError(f"episode {i} is being recorded by another writer ({exc})") from exc

@@ -101,13 +101,11 @@ def fit_checker(
     ``extra_frames`` are more such files (e.g. an earlier, weaker policy of the same subtask, whose
     many failures show what failing looks like), added to training and to the held-out rollouts
     the threshold is calibrated on; they are not saved into ``frames_file``."""
-    extras = [_read_frames(f, cfg) for f in extra_frames]
+    extras = {str(f): _read_frames(f, cfg)[0] for f in extra_frames}
     if frames_file is not None and Path(frames_file).is_file():
-        meta_file = Path(frames_file).with_suffix(".json")
-        saved: dict[str, Any] = json.loads(meta_file.read_text()) if meta_file.is_file() else {}
+        data, saved = _read_frames(frames_file, cfg)
         saved.pop("view", None)
-        data = _read_frames(frames_file, cfg)
-        return _fit(data, cfg, seed, saved, extras, extra_frames)
+        return _fit(data, cfg, seed, saved, extras)
     parts = []
     frames, outcomes = record_frames(
         policy_skill,
@@ -147,7 +145,7 @@ def fit_checker(
     if frames_file is not None:
         data.save(frames_file)
         Path(frames_file).with_suffix(".json").write_text(json.dumps({**counts, "view": _view(cfg)}))
-    return _fit(data, cfg, seed, counts, extras, extra_frames)
+    return _fit(data, cfg, seed, counts, extras)
 
 
 def _view(cfg: CheckerConfig) -> dict[str, Any]:
@@ -158,9 +156,11 @@ def _view(cfg: CheckerConfig) -> dict[str, Any]:
     return view
 
 
-def _read_frames(path: str | Path, cfg: CheckerConfig) -> LabelledFrames:
+def _read_frames(path: str | Path, cfg: CheckerConfig) -> tuple[LabelledFrames, dict[str, Any]]:
+    """A recorded frames file and the counts saved beside it, refused if it shows another view."""
     meta_file = Path(path).with_suffix(".json")
-    view = json.loads(meta_file.read_text()).get("view") if meta_file.is_file() else None
+    meta: dict[str, Any] = json.loads(meta_file.read_text()) if meta_file.is_file() else {}
+    view = meta.get("view")
     if view is not None and view != _view(cfg):
         raise ValueError(f"{path} holds frames of {view}; this checker looks at {_view(cfg)}: record them again")
     data = LabelledFrames.load(path)
@@ -170,7 +170,7 @@ def _read_frames(path: str | Path, cfg: CheckerConfig) -> LabelledFrames:
             f"{path} holds {data.images.shape[1:]} frames (H, W, 3 x cameras); this checker wants {want}: record them again"
         )
     log.info("checker frames read from %s (%d frames)", path, len(data))
-    return data
+    return data, meta
 
 
 def _fit(
@@ -178,18 +178,17 @@ def _fit(
     cfg: CheckerConfig,
     seed: int,
     counts: dict[str, Any],
-    extras: Sequence[LabelledFrames] = (),
-    extra_names: Sequence[str | Path] = (),
+    extras: dict[str, LabelledFrames] | None = None,
 ) -> tuple[LearnedChecker, CheckerReport, dict[str, Any]]:
     if extras:
         counts = {
             **counts,
             "extra_frames": {
-                str(name): {"frames": len(x), "rollouts": len(set(x.groups.tolist())), "positive": int(x.labels.sum())}
-                for name, x in zip(extra_names, extras, strict=True)
+                name: {"frames": len(x), "rollouts": len(set(x.groups.tolist())), "positive": int(x.labels.sum())}
+                for name, x in extras.items()
             },
         }
-        data = LabelledFrames.concat([data, *extras])
+        data = LabelledFrames.concat([data, *extras.values()])
     if cfg.hold_frames > 1:
         data = LabelledFrames(
             data.images, data.states, held_labels(data.labels, data.groups, cfg.hold_frames), data.groups

@@ -201,6 +201,8 @@ def test_checker_cli_adds_frames_recorded_from_another_policy_and_refuses_anothe
     assert main(args) == 2
     assert "record them again" in capsys.readouterr().err
     assert main([*args[: -len(common)], "--extra-frames", str(tmp_path / "missing.npz"), *common]) == 2
+    assert main([*args, "--camera", ","]) == 2
+    assert "names no camera" in capsys.readouterr().err
 
 
 def test_crops_are_fractions_applied_before_resizing() -> None:

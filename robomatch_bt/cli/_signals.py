@@ -16,7 +16,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from types import FrameType
 
-from robomatch_bt.result import Terminated
+from robomatch_bt.result import Terminated, interruption
 
 __all__ = ["EXIT_CODES", "Terminated", "exit_code", "interrupt_on_sigterm", "signal_name"]
 
@@ -41,9 +41,7 @@ def _on_signal(signum: int, frame: FrameType | None) -> None:
     if _in_ignored_callback(frame):
         threading.Timer(REDELIVER_S, os.kill, (os.getpid(), signum)).start()
         return
-    if signum == signal.SIGTERM:
-        raise Terminated("SIGTERM")
-    raise KeyboardInterrupt
+    raise interruption("SIGTERM" if signum == signal.SIGTERM else "SIGINT")
 
 
 @contextmanager

@@ -110,7 +110,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     cfg: Any = skill.policy.cfg  # type: ignore[attr-defined]
-    camera, *others = [c.strip() for c in (args.camera or cfg.cameras[0]).split(",") if c.strip()] or [""]
+    views = [c.strip() for c in (args.camera or cfg.cameras[0]).split(",") if c.strip()]
+    if not views:
+        print("error: --camera names no camera (e.g. --camera cam_right_wrist)", file=sys.stderr)
+        return 2
+    camera, *others = views
     ccfg = CheckerConfig(
         camera=camera,
         other_cameras=tuple(others),
