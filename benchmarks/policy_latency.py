@@ -92,18 +92,24 @@ def bench(name: str, repeats: int, backend: str, reference: PVEDPPolicy | None =
         return [policy._frame(_obs(cfg.cameras, cfg.image_size, rng)) for _ in range(cfg.n_obs_steps)]
 
     policy.predict_chunk(fresh_history())  # warm-up (and compilation)
-    enc_ms, total_ms = [], []
+    enc_all_ms, enc_ms, total_ms = [], [], []
     for _ in range(repeats):
         frames = fresh_history()
         t0 = time.perf_counter()
         with torch.inference_mode():
             policy._features(frames)
-        enc_ms.append((time.perf_counter() - t0) * 1e3)
+        enc_all_ms.append((time.perf_counter() - t0) * 1e3)
         for f in frames:
             f.features = None
+        # pipelined, as on the robot: the older observation steps were encoded when they arrived
+        # (in the policy's worker thread), so the chunk encodes its newest frame only
+        if len(frames) > 1:
+            with torch.inference_mode():
+                policy._features(frames[:-1])
         t0 = time.perf_counter()
         policy.predict_chunk(frames)
         total_ms.append((time.perf_counter() - t0) * 1e3)
+        enc_ms.append(policy.encode_ms[-1])
     diff = None
     if reference is not None:
         diffs = []
@@ -117,6 +123,7 @@ def bench(name: str, repeats: int, backend: str, reference: PVEDPPolicy | None =
         diff = max(diffs)
     total = statistics.median(total_ms)
     enc = statistics.median(enc_ms)
+    enc_all = statistics.median(enc_all_ms)
     budget = cfg.n_action_steps * DT * 1e3
     lead = policy.prefetch_lead
     row = {
@@ -131,6 +138,8 @@ def bench(name: str, repeats: int, backend: str, reference: PVEDPPolicy | None =
         "chunk_ms": round(total, 1),
         "encode_ms": round(enc, 1),
         "ddim_ms": round(total - enc, 1),
+        "encode_all_steps_ms": round(enc_all, 1),
+        "chunk_unpipelined_ms": round(total - enc + enc_all, 1),
         "chunk_budget_ms": budget,
         "headroom": round(budget / total, 2),
         "background_budget_ms": (lead + 1) * DT * 1e3,
@@ -170,35 +179,42 @@ def main() -> int:
                 row["speedup_vs_eager"] = round(eager_row["chunk_ms"] / row["chunk_ms"], 2)
                 group.append(row)
         rows.extend(group)
+    lerobot = None
+    if any(str(r["preset"]).startswith("paper") for r in rows):
+        lerobot = lerobot_chunk_ms(_cfg_of("paper:dp"), args.threads, args.repeats)
+        ms = float(lerobot["lerobot_chunk_ms"]) if lerobot is not None else LEROBOT_REFERENCE_MS["paper"]  # type: ignore[arg-type]
+        for r in rows:
+            if str(r["preset"]).startswith("paper"):
+                r["lerobot_chunk_ms"] = round(ms, 1)
+                r["lerobot_measured_now"] = lerobot is not None
+                r["x_lerobot"] = round(ms / float(r["chunk_ms"]), 2)
+                r["x_lerobot_unpipelined"] = round(ms / float(r["chunk_unpipelined_ms"]), 2)
     if args.json:
         print(json.dumps(rows))
         return 0
     print(f"PVE-DP chunk latency, {args.threads} threads, median of {args.repeats} (torch {torch.__version__})")
+    print("  chunk = what a chunk costs on its path: the newest frame's encoding (older steps were encoded")
+    print("  as they arrived) + the DDIM loop; 'all steps' encodes every observation step in the chunk")
     for r in rows:
         extra = ""
         if "speedup_vs_eager" in r:
             extra = f"  {r['speedup_vs_eager']:.2f}x eager, max |diff| {r['max_abs_diff_vs_eager']:.1e} (normalised)"
+        if "x_lerobot" in r:
+            extra += f"  {r['x_lerobot']:.2f}x LeRobot ({r['x_lerobot_unpipelined']:.2f}x encoding all steps)"
         print(
             f"  {r['preset']:<10} {r['backend']:<8} {r['precision']:<4} {int(r['params']) / 1e6:7.2f} M  "
             f"{r['cameras']} cam {r['image']:>7} n_obs {r['n_obs_steps']}  chunk {r['chunk_ms']:7.1f} ms "
-            f"(encode {r['encode_ms']:.1f}, DDIM x{r['ddim_steps']} {r['ddim_ms']:.1f})  50 Hz budget "
-            f"{r['chunk_budget_ms']:.0f} ms -> headroom x{r['headroom']:.2f}; background fits "
-            f"{r['background_budget_ms']:.0f} ms: {r['background_ok']}{extra}"
+            f"(encode {r['encode_ms']:.1f}, DDIM x{r['ddim_steps']} {r['ddim_ms']:.1f}; all steps "
+            f"{r['chunk_unpipelined_ms']:.1f})  50 Hz budget {r['chunk_budget_ms']:.0f} ms -> headroom "
+            f"x{r['headroom']:.2f}; background fits {r['background_budget_ms']:.0f} ms: {r['background_ok']}{extra}"
         )
-        if r["preset"] == "paper:dp" and r["backend"] == "eager":
-            lr = lerobot_chunk_ms(_cfg_of(str(r["preset"])), args.threads, args.repeats)
-            if lr is not None:
-                ms = float(lr["lerobot_chunk_ms"])  # type: ignore[arg-type]
-                print(
-                    f"             LeRobot DP, same size, measured now ({lr['params']:,} params, torch {lr['torch']}): "
-                    f"{ms:.1f} ms -> ours (eager) is {ms / float(r['chunk_ms']):.2f}x as fast"
-                )
-            else:
-                ref = LEROBOT_REFERENCE_MS["paper"]
-                print(
-                    f"             LeRobot DP at this size (BENCHMARKS.md reference, not re-measured): ~{ref:.0f} ms "
-                    f"-> ratio {ref / float(r['chunk_ms']):.2f}x"
-                )
+    if lerobot is not None:
+        print(
+            f"  LeRobot DP at paper size, measured in this run ({lerobot['params']:,} params, torch "
+            f"{lerobot['torch']}): {float(lerobot['lerobot_chunk_ms']):.1f} ms per chunk"  # type: ignore[arg-type]
+        )
+    elif "lerobot_chunk_ms" in (rows[0] if rows else {}):
+        print(f"  LeRobot DP at paper size: BENCHMARKS.md reference ~{LEROBOT_REFERENCE_MS['paper']:.0f} ms (no venv)")
     return 0
 
 

@@ -11,6 +11,10 @@ and its actions are taken ``prefetch_lead + 1`` steps further along the chunk so
 up in time with when they run. A robot at 50 Hz then never waits as long as one chunk takes
 less than ``prefetch_lead + 1`` control periods; the price is a plan that is that many steps
 older than the newest observation.
+
+Encoding is pipelined: a frame that the next chunk will read as an *older* observation step is
+encoded in the worker thread as soon as it arrives, while the robot steps on, so a chunk encodes
+only its newest frame (with ``n_obs_steps`` 2, half the encoding work leaves the chunk's path).
 """
 
 from __future__ import annotations
@@ -39,12 +43,14 @@ log = logging.getLogger(__name__)
 class _Frame:
     """One observation step as the network sees it; its features are computed at most once."""
 
-    __slots__ = ("features", "images", "state")
+    __slots__ = ("encoding", "features", "images", "state")
 
     def __init__(self, state: NDArray[np.float32], images: NDArray[np.uint8]) -> None:
         self.state = state
         self.images = images
         self.features: torch.Tensor | None = None
+        self.encoding: Future[None] | None = None
+        """Set while the worker thread encodes this frame ahead of its chunk."""
 
 
 class PVEDPPolicy(Policy):
@@ -119,6 +125,8 @@ class PVEDPPolicy(Policy):
         """Wall time of every chunk computed since the last reset (encoding + DDIM), ms."""
         self.wait_ms: list[float] = []
         """How long ``act`` blocked on a chunk, per chunk (0 when prefetching hid it)."""
+        self.encode_ms: list[float] = []
+        """Per chunk, the part of ``chunk_ms`` spent encoding frames (pipelining keeps it to the newest)."""
         self._options = {
             "device": device,
             "background": background,
@@ -144,6 +152,7 @@ class PVEDPPolicy(Policy):
         self._queue.clear()
         self.chunk_ms.clear()
         self.wait_ms.clear()
+        self.encode_ms.clear()
         self.reset_seed(self.seed)
 
     def act(self, obs: Observation) -> Action:
@@ -162,9 +171,9 @@ class PVEDPPolicy(Policy):
             self._queue.extend(actions)
         vec = self._queue.popleft()
         if self.background and self._pending is None and len(self._queue) == self.prefetch_lead:
-            if self._pool is None:
-                self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="pvedp-prefetch")
-            self._pending = self._pool.submit(self._compute, list(self._history), self.prefetch_lead + 1)
+            self._pending = self._worker().submit(self._compute, list(self._history), self.prefetch_lead + 1)
+        elif 1 <= self._steps_to_next_chunk() <= self.cfg.n_obs_steps - 1 and frame.features is None:
+            frame.encoding = self._worker().submit(self._encode_ahead, frame)
         return Action.from_vector(vec, self.cfg.robot)
 
     def close(self) -> None:
@@ -172,6 +181,26 @@ class PVEDPPolicy(Policy):
         if self._pool is not None:
             self._pool.shutdown(wait=True)
             self._pool = None
+
+    # -- pipelining --------------------------------------------------------------------------------
+    def _worker(self) -> ThreadPoolExecutor:
+        """The one worker thread: encodes ahead and prefetches chunks, in the order submitted."""
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="pvedp-prefetch")
+        return self._pool
+
+    def _steps_to_next_chunk(self) -> int:
+        """After this step's action: in how many ``act`` calls the next chunk reads its history."""
+        queued, lead, n_act = len(self._queue), self.prefetch_lead, self.cfg.n_action_steps
+        if not self.background:
+            return queued + 1  # computed when the queue is found empty
+        if self._pending is None:
+            return queued - lead
+        return queued + n_act - lead  # after the pending chunk refills the queue
+
+    def _encode_ahead(self, frame: _Frame) -> None:
+        with torch.inference_mode():
+            self._encode([frame])
 
     # -- inference -------------------------------------------------------------------------------
     def reset_seed(self, seed: int) -> None:
@@ -193,15 +222,25 @@ class PVEDPPolicy(Policy):
             )
         return _Frame(state, np.stack(imgs))
 
+    def _encode(self, frames: list[_Frame]) -> None:
+        imgs = torch.from_numpy(np.stack([f.images for f in frames])).to(self.device)
+        feats = self.engine.encode(imgs.movedim(-1, -3).float())
+        for f, x in zip(frames, feats):
+            f.features = x
+
     @torch.inference_mode()
     def _features(self, frames: list[_Frame]) -> torch.Tensor:
-        """(1, n_obs, n_cams * F): encodes, in one batch, only the frames never encoded before."""
+        """(1, n_obs, n_cams * F): encodes, in one batch, only the frames not encoded before (or
+        being encoded ahead: those it waits for)."""
+        t0 = time.perf_counter()
+        for f in frames:
+            if f.encoding is not None:
+                f.encoding.result()
+                f.encoding = None
         unencoded = [f for f in dict.fromkeys(frames) if f.features is None]
         if unencoded:
-            imgs = torch.from_numpy(np.stack([f.images for f in unencoded])).to(self.device)
-            feats = self.engine.encode(imgs.movedim(-1, -3).float())
-            for f, x in zip(unencoded, feats):
-                f.features = x
+            self._encode(unencoded)
+        self.encode_ms.append((time.perf_counter() - t0) * 1e3)
         return torch.stack([f.features for f in frames if f.features is not None]).unsqueeze(0)
 
     @torch.inference_mode()

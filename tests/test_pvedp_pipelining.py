@@ -1,0 +1,101 @@
+"""PVE-DP encodes a chunk's older frames ahead, in its worker thread, and that changes no action."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+import torch
+
+from hardware.interface import Observation
+from skills.pvedp.config import preset
+from skills.pvedp.model import PVEDPModel
+from skills.pvedp.normalize import MinMaxNormalizer
+from skills.pvedp.policy import PVEDPPolicy
+
+
+def _model() -> PVEDPModel:
+    torch.manual_seed(0)
+    return PVEDPModel(preset("tiny")).eval()  # n_obs_steps 2, horizon 8, 4 actions per chunk
+
+
+def _normalizer(model: PVEDPModel) -> MinMaxNormalizer:
+    cfg = model.cfg
+    return MinMaxNormalizer(
+        {
+            "state": {"min": -np.ones(cfg.state_dim), "max": np.ones(cfg.state_dim)},
+            "action": {"min": -np.ones(cfg.action_dim), "max": np.ones(cfg.action_dim)},
+        }
+    )
+
+
+def _observations(cfg: object, n: int) -> list[Observation]:
+    rng = np.random.default_rng(7)
+    h, w = cfg.image_size  # type: ignore[attr-defined]
+    return [
+        Observation(
+            t=i * 0.02,
+            qpos=rng.uniform(-1, 1, 14),
+            qvel=np.zeros(14),
+            effort=np.zeros(14),
+            ee_quat=np.tile([1.0, 0.0, 0.0, 0.0], (2, 1)),
+            ee_gyro=np.zeros((2, 3)),
+            base_vel=np.zeros(2),
+            base_pose=np.zeros(3),
+            images={c: rng.integers(0, 255, (h, w, 3), dtype=np.uint8) for c in cfg.cameras},  # type: ignore[attr-defined]
+        )
+        for i in range(n)
+    ]
+
+
+class _CountingEncoder:
+    """Wraps an engine's ``encode``: which thread encoded how many frames."""
+
+    def __init__(self, policy: PVEDPPolicy) -> None:
+        self.calls: list[tuple[str, int]] = []
+        inner = policy.engine.encode
+
+        def encode(images: torch.Tensor) -> torch.Tensor:
+            self.calls.append((threading.current_thread().name, int(images.shape[0])))
+            return inner(images)
+
+        policy.engine.encode = encode  # type: ignore[method-assign]
+
+
+def _run(policy: PVEDPPolicy, observations: list[Observation]) -> np.ndarray:
+    try:
+        return np.stack([policy.act(o).vector() for o in observations])
+    finally:
+        policy.close()
+
+
+@pytest.mark.parametrize("background", [False, True])
+def test_a_chunk_encodes_only_its_newest_frame(background: bool) -> None:
+    model = _model()
+    policy = PVEDPPolicy(model, _normalizer(model), seed=1, background=background, prefetch_lead=1)
+    counter = _CountingEncoder(policy)
+    _run(policy, _observations(model.cfg, 25))
+    chunks = len(policy.chunk_ms)
+    assert chunks >= 6
+    # one frame per encode call: the older observation step was encoded when it arrived, off the
+    # control thread; the very first chunk's history is its one frame repeated
+    assert all(n == 1 for _, n in counter.calls), counter.calls
+    ahead = [name for name, _ in counter.calls if name.startswith("pvedp-prefetch")]
+    assert len(ahead) >= chunks - 1, counter.calls
+    assert len(counter.calls) <= 2 * chunks  # each chunk's two frames encoded once, none wasted
+
+
+@pytest.mark.parametrize("background", [False, True])
+def test_encoding_ahead_changes_no_action(background: bool, monkeypatch: pytest.MonkeyPatch) -> None:
+    model = _model()
+    observations = _observations(model.cfg, 21)
+    pipelined = _run(PVEDPPolicy(model, _normalizer(model), seed=1, background=background), observations)
+    inline = PVEDPPolicy(model, _normalizer(model), seed=1, background=background)
+    monkeypatch.setattr(inline, "_steps_to_next_chunk", lambda: 0)  # never ahead: all in the chunk
+    counter = _CountingEncoder(inline)
+    reference = _run(inline, observations)
+    assert any(n == 2 for _, n in counter.calls)  # the reference really encoded both frames per chunk
+    # equal up to float rounding (a batch of one frame vs two takes other kernels); a wrong or stale
+    # frame would move actions by whole percent of their range
+    np.testing.assert_allclose(pipelined, reference, atol=1e-4)
