@@ -2,16 +2,18 @@
 
     MUJOCO_GL=egl python benchmarks/sim_throughput.py [--task clean_trash] [--steps 500]
 
-Rows: a bare ``mj_step`` loop on the same model (10 physics steps per control step, the
-baseline, run in this process), then ``SimRobot.act`` + ``observe`` with no camera, and with 1
+Rows: a bare ``mj_step`` loop on the same model, from the same reset state and with the same
+arm and base motion (10 physics steps per control step, the baseline, run in this process), then ``SimRobot.act`` + ``observe`` with no camera, and with 1
 and 3 cameras at 240x320 and 480x640. Each row prints steps/s, the real-time factor and the
 ratio to the bare baseline, in wall-clock time and in this process's CPU time (on a shared
-machine the CPU-time figure is the steadier one; the renderer's threads count in it). Goals: physics alone >= 50x real time; 3 cameras at 240x320 >= 1x.
+machine the CPU-time figure is the steadier one; the renderer's threads count in it). Goals: physics alone >= 50x real time and >= 0.7x the bare loop; 3 cameras at 240x320 >= 1x.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
+import math
 import os
 import sys
 import time
@@ -27,13 +29,32 @@ def _rates(steps: int, wall0: float, cpu0: float) -> Rate:
     return steps / (time.perf_counter() - wall0), steps / max(time.process_time() - cpu0, 1e-9)
 
 
-def bare_steps_per_s(model: object, steps: int) -> Rate:
+def wave(k: int) -> float:
+    """The left waist's target at control step ``k``: a gentle wave, so the physics does real work."""
+    return 0.3 * math.sin(k / 20)
+
+
+BASE_CMD = (0.1, 0.2)
+"""Base (v, omega) in every row, so both sides of a ratio move the same."""
+
+
+def bare_steps_per_s(task: str, steps: int) -> Rate:
+    """The baseline: ``mj_step`` x10 per control step from the state ``SimRobot`` starts in (its
+    reset seed 0), with the same waving target and base motion written straight into MjData."""
     import mujoco
 
-    data = mujoco.MjData(model)
-    mujoco.mj_forward(model, data)
+    from hardware.sim.robot import SimRobot
+
+    robot = SimRobot(task, seed=0, render=False)
+    model, data = robot.model, copy.copy(robot.data)
+    act = int(model.actuator("left_waist").id)
+    base = int(model.joint("base_x").dofadr[0])
+    v, w = BASE_CMD
     wall0, cpu0 = time.perf_counter(), time.process_time()
-    for _ in range(steps):
+    for k in range(steps):
+        data.ctrl[act] = wave(k)
+        yaw = data.qpos[base + 2]
+        data.qvel[base : base + 3] = (v * math.cos(yaw), v * math.sin(yaw), w)
         mujoco.mj_step(model, data, 10)
     return _rates(steps, wall0, cpu0)
 
@@ -48,11 +69,10 @@ def robot_steps_per_s(task: str, cameras: tuple[str, ...], size: tuple[int, int]
     robot.connect()
     obs = robot.observe()
     target = obs.qpos.copy()
-    # A gentle waving motion so the physics does real work.
     wall0, cpu0 = time.perf_counter(), time.process_time()
     for k in range(steps):
-        target[0] = 0.3 * np.sin(k / 20)
-        robot.act(Action(qpos=target, base_vel=np.array([0.1, 0.2])))
+        target[0] = wave(k)
+        robot.act(Action(qpos=target, base_vel=np.array(BASE_CMD)))
         obs = robot.observe()
     rate = _rates(steps, wall0, cpu0)
     assert set(obs.images) == set(cameras)
@@ -67,11 +87,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--render-steps", type=int, default=60, help="control steps per camera row (default 60)")
     args = parser.parse_args(argv)
 
-    from hardware.sim.robot import SimRobot
-
-    model = SimRobot(args.task, seed=0, render=False).model
-    bare_steps_per_s(model, 50)  # warm up
-    base = bare_steps_per_s(model, args.steps)
+    bare_steps_per_s(args.task, 50)  # warm up
+    base = bare_steps_per_s(args.task, args.steps)
     three = ("cam_high", "cam_left_wrist", "cam_right_wrist")
     rows: list[tuple[str, Rate]] = [("bare mj_step x10 (baseline)", base)]
     rows.append(("SimRobot, physics only", robot_steps_per_s(args.task, (), (240, 320), args.steps)))
@@ -88,7 +105,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{label:<34} {wall:>8.1f} {wall / 50:>6.1f}x {wall / base[0]:>8.2f} {cpu:>8.1f} {cpu / 50:>6.1f}x")
     physics = rows[1][1][0] / 50
     cams3 = rows[3][1][0] / 50
+    ratio = rows[1][1][1] / base[1]
     print(f"goals (wall): physics >= 50x: {'met' if physics >= 50 else 'NOT met'} ({physics:.1f}x); ", end="")
+    print(f"physics >= 0.7x bare (cpu): {'met' if ratio >= 0.7 else 'NOT met'} ({ratio:.2f}x); ", end="")
     print(f"3 cameras 240x320 >= 1x: {'met' if cams3 >= 1 else 'NOT met'} ({cams3:.2f}x)")
     return 0
 

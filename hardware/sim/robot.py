@@ -81,13 +81,6 @@ def unicycle_step(pose: Vec, v: float, omega: float, dt: float) -> FloatArray:
     return np.array([x + r * (math.sin(th1) - math.sin(th)), y - r * (math.cos(th1) - math.cos(th)), th1])
 
 
-def canonical_quat(q: Vec) -> FloatArray:
-    """Unit quaternion with w >= 0 (q and -q are the same rotation)."""
-    arr = np.asarray(q, dtype=np.float64)
-    arr = arr / np.linalg.norm(arr)
-    return -arr if arr[0] < 0 else arr
-
-
 class SimRobot(RobotBase):
     """The simulated RoboMatch running one task (a registered name, or a ``Task`` instance).
 
@@ -182,6 +175,9 @@ class SimRobot(RobotBase):
             for side in rm.SIDES
             for kind in ("quat", "gyro", "acc")
         }
+        # (side, component) index arrays into sensordata: one fancy-index read per observation
+        self._quat_idx = np.array([[self._sensor[(s, "quat")][0] + k for k in range(4)] for s in rm.SIDES])
+        self._gyro_idx = np.array([[self._sensor[(s, "gyro")][0] + k for k in range(3)] for s in rm.SIDES])
         self._body_names = [m.body(i).name for i in range(m.nbody)]
         self._finger_span = rm.FINGER_OPEN - rm.FINGER_CLOSED
         self._pair_names: dict[tuple[int, int], tuple[str, str]] = {}
@@ -299,7 +295,10 @@ class SimRobot(RobotBase):
         """
         if not len(self._free_spin_dofs):
             return
-        w = self.data.qvel[self._free_spin_dofs].reshape(-1, 3)
+        w = self.data.qvel[self._free_spin_dofs]
+        if float(np.einsum("i,i->", w, w)) <= MAX_SPIN * MAX_SPIN:  # all the spins together are slower than one may be
+            return
+        w = w.reshape(-1, 3)
         speed2 = np.einsum("ij,ij->i", w, w)  # squared: no square root unless something is too fast
         fast = speed2 > MAX_SPIN * MAX_SPIN
         if fast.any():
@@ -359,10 +358,6 @@ class SimRobot(RobotBase):
 
     # -- observing ---------------------------------------------------------------------------
 
-    def _sensor_data(self, side: str, kind: str) -> FloatArray:
-        adr, dim = self._sensor[(side, kind)]
-        return np.array(self.data.sensordata[adr : adr + dim], dtype=np.float64)
-
     def gripper_state(self) -> FloatArray:
         """Normalised gripper openings (left, right) from the left finger slides."""
         return rm.finger_to_gripper(self.data.qpos[self._lfinger_qadr])
@@ -379,8 +374,11 @@ class SimRobot(RobotBase):
         qpos[self._q14_grip] = rm.finger_to_gripper(d.qpos[self._lfinger_qadr])
         qvel[self._q14_grip] = rm.finger_speed_to_gripper(d.qvel[self._finger_dadr])
         effort[self._q14_grip] = d.actuator_force[self._lfinger_act_idx]
-        ee_quat = np.stack([canonical_quat(self._sensor_data(s, "quat")) for s in rm.SIDES])
-        ee_gyro = np.stack([self._sensor_data(s, "gyro") for s in rm.SIDES])
+        sensors = d.sensordata
+        ee_quat = sensors[self._quat_idx]  # (2, 4) copies, w first; made unit, with w >= 0 (q and -q are one rotation)
+        ee_quat /= np.sqrt(np.einsum("ij,ij->i", ee_quat, ee_quat))[:, None]
+        ee_quat[ee_quat[:, 0] < 0] *= -1.0
+        ee_gyro = sensors[self._gyro_idx]
         base_pose = np.array([self._base_pose[0], self._base_pose[1], wrap_angle(self._base_pose[2])])
         images: dict[str, Any] = {}
         if self.render_images and self.cameras:
