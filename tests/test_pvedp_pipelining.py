@@ -99,3 +99,51 @@ def test_encoding_ahead_changes_no_action(background: bool, monkeypatch: pytest.
     # equal up to float rounding (a batch of one frame vs two takes other kernels); a wrong or stale
     # frame would move actions by whole percent of their range
     np.testing.assert_allclose(pipelined, reference, atol=1e-4)
+
+
+def test_never_wait_holds_until_the_first_chunk_and_skips_the_actions_it_missed() -> None:
+    import time
+
+    model = _model()
+    cfg = model.cfg
+    observations = _observations(cfg, 30)
+    policy = PVEDPPolicy(model, _normalizer(model), seed=1, noise_scale=0.0, never_wait=True)
+    slow = policy.engine.denoise
+
+    def denoise(x: torch.Tensor, t: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        time.sleep(0.004)  # ten DDIM steps: a chunk takes >= 40 ms, two control periods
+        return slow(x, t, cond)
+
+    policy.engine.denoise = denoise  # type: ignore[method-assign]
+    got, act_s, held_after = [], [], []
+    try:
+        for obs in observations:
+            t0 = time.perf_counter()
+            got.append(policy.act(obs).vector())
+            act_s.append(time.perf_counter() - t0)
+            held_after.append(policy.held_steps)
+            time.sleep(0.02)  # the robot's 50 Hz period
+    finally:
+        policy.close()
+    held = next(k for k, h in enumerate(held_after) if h == k)  # the first step that was not a hold
+    assert held >= 2  # the first chunk was not ready for at least two periods
+    assert max(act_s) < 0.02  # and act never waited for it
+    first = observations[0]
+    for k in range(held):  # held: the arms where they were, the base stopped
+        np.testing.assert_allclose(got[k][:14], first.qpos)
+        np.testing.assert_array_equal(got[k][14:], 0.0)
+    # the first chunk was planned from the first frame and started where the time had got to
+    reference = PVEDPPolicy(model, _normalizer(model), seed=1, noise_scale=0.0)
+    frame0 = reference._frame(first)
+    chunk = reference.predict_chunk([frame0] * cfg.n_obs_steps)
+    # (a chunk later than all its actions still gives its last)
+    skipped = min(held, cfg.n_action_steps - 1)
+    np.testing.assert_allclose(got[held], chunk[cfg.n_obs_steps - 1 + skipped], atol=1e-4)
+
+
+def test_in_lockstep_a_policy_waits_so_a_seed_repeats_itself() -> None:
+    model = _model()
+    observations = _observations(model.cfg, 12)
+    a = _run(PVEDPPolicy(model, _normalizer(model), seed=1, background=True), observations)
+    b = _run(PVEDPPolicy(model, _normalizer(model), seed=1, background=True), observations)
+    np.testing.assert_array_equal(a, b)

@@ -69,6 +69,7 @@ class PVEDPPolicy(Policy):
         precision: str = "auto",
         background: bool = False,
         prefetch_lead: int | None = None,
+        never_wait: bool = False,
         num_inference_steps: int | None = None,
         n_action_steps: int | None = None,
         noise_scale: float = 1.0,
@@ -112,8 +113,17 @@ class PVEDPPolicy(Policy):
                 f"prefetch_lead {lead} must be in [0, {max(room, 0)}] for horizon {cfg.horizon}, "
                 f"n_obs_steps {cfg.n_obs_steps}, n_action_steps {cfg.n_action_steps}"
             )
-        self.background = background
+        self.background = background or never_wait
         self.prefetch_lead = lead
+        self.never_wait = never_wait
+        """Real time: ``act`` never blocks on a chunk. Until one is ready (the first of an episode,
+        or one that is late) the arms hold the last command and the base stops; when it arrives,
+        the actions whose time has passed are skipped. Off in lockstep simulation, where waiting
+        keeps a seed's rollout deterministic."""
+        self.held_steps = 0
+        """Steps ``act`` answered with a hold because no chunk was ready (``never_wait``)."""
+        self._late = 0
+        self._last: NDArray[np.float64] | None = None
         self.seed = seed
         self._history: collections.deque[_Frame] = collections.deque(maxlen=cfg.n_obs_steps)
         self._queue: collections.deque[NDArray[np.float64]] = collections.deque()
@@ -131,6 +141,7 @@ class PVEDPPolicy(Policy):
             "device": device,
             "background": background,
             "prefetch_lead": prefetch_lead,
+            "never_wait": never_wait,
             "num_inference_steps": num_inference_steps,
             "n_action_steps": n_action_steps,
             "noise_scale": noise_scale,
@@ -153,6 +164,7 @@ class PVEDPPolicy(Policy):
         self.chunk_ms.clear()
         self.wait_ms.clear()
         self.encode_ms.clear()
+        self.held_steps, self._late, self._last = 0, 0, None
         self.reset_seed(self.seed)
 
     def act(self, obs: Observation) -> Action:
@@ -161,6 +173,8 @@ class PVEDPPolicy(Policy):
         while len(self._history) < self.cfg.n_obs_steps:
             self._history.appendleft(self._history[0])  # the first step is repeated, as in training
         if not self._queue:
+            if self.never_wait and (self._pending is None or not self._pending.done()):
+                return self._hold(obs)
             t0 = time.perf_counter()
             if self._pending is not None:
                 actions = self._pending.result()
@@ -168,10 +182,12 @@ class PVEDPPolicy(Policy):
             else:
                 actions = self._compute(list(self._history), offset=0)
             self.wait_ms.append((time.perf_counter() - t0) * 1e3)
-            self._queue.extend(actions)
-        vec = self._queue.popleft()
-        if self.background and self._pending is None and len(self._queue) == self.prefetch_lead:
-            self._pending = self._worker().submit(self._compute, list(self._history), self.prefetch_lead + 1)
+            skip, self._late = min(self._late, len(actions) - 1), 0  # their time has passed
+            self._queue.extend(actions[skip:])
+        vec = self._last = self._queue.popleft()
+        if self.background and self._pending is None and len(self._queue) <= self.prefetch_lead:
+            # its first action is the one due when the queue runs out
+            self._pending = self._worker().submit(self._compute, list(self._history), len(self._queue) + 1)
         elif 1 <= self._steps_to_next_chunk() <= self.cfg.n_obs_steps - 1 and frame.features is None:
             frame.encoding = self._worker().submit(self._encode_ahead, frame)
         return Action.from_vector(vec, self.cfg.robot)
@@ -188,6 +204,19 @@ class PVEDPPolicy(Policy):
         if self._pool is None:
             self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="pvedp-prefetch")
         return self._pool
+
+    def _hold(self, obs: Observation) -> Action:
+        """No chunk ready: hold the last command (at first, where the arms are) with the base stopped,
+        and have a chunk computed from now on if none is on its way."""
+        if self._pending is None:
+            self._pending = self._worker().submit(self._compute, list(self._history), 0)
+        self._late += 1
+        self.held_steps += 1
+        robot = self.cfg.robot
+        vec = np.zeros(robot.action_dim)
+        vec[: robot.n_joints] = self._last[: robot.n_joints] if self._last is not None else obs.qpos
+        self._last = vec  # the pose held stays the one it started at
+        return Action.from_vector(vec, robot)
 
     def _steps_to_next_chunk(self) -> int:
         """After this step's action: in how many ``act`` calls the next chunk reads its history."""
