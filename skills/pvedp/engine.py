@@ -1,13 +1,14 @@
 """Inference engines for a PVE-DP network: the two calls a chunk makes, on the engine that runs
 them fastest here.
 
-A chunk is one ``encode`` of the frames not encoded before and ``num_inference_steps`` calls of
-``denoise`` (the U-Net) inside the DDIM loop. Three engines run them:
+A chunk is one ``encode`` of the frames not encoded before and one ``sample``: the DDIM loop,
+``num_inference_steps`` U-Net calls and updates. Three engines run them:
 
 - ``eager``: the torch modules as they are (the reference).
-- ``openvino``: both networks converted once to OpenVINO and compiled for this CPU, in bf16 where
-  the CPU has bf16 matrix units (AMX / AVX512-BF16), else fp32. Eager torch pays per-op overhead
-  that dominates small networks; OpenVINO fuses the graph and uses those units.
+- ``openvino``: the encoder and one whole DDIM step (U-Net + update) converted once to OpenVINO and
+  compiled for this CPU, in bf16 where the CPU has bf16 matrix units (AMX / AVX512-BF16), else
+  fp32. Eager torch pays per-op overhead that dominates small networks; OpenVINO fuses the graph
+  and uses those units.
 - ``compile``: ``torch.compile`` of the U-Net (slow first call; wins only on some shapes).
 
 ``make_engine`` falls back to eager, with a log line saying why, when an engine is missing or
@@ -47,8 +48,8 @@ class Engine(Protocol):
         """(N, n_cams, 3, H, W) float in [0, 255] -> (N, n_cams * feature_dim)."""
         ...
 
-    def denoise(self, x: Tensor, t: Tensor, cond: Tensor) -> Tensor:
-        """Predicted noise for (B, horizon, action_dim) at timesteps t (B,) given cond (B, C)."""
+    def sample(self, noise: Tensor, cond: Tensor) -> Tensor:
+        """The DDIM loop of the model's schedule from ``noise`` (B, horizon, action_dim) given cond."""
         ...
 
 
@@ -77,8 +78,12 @@ class EagerEngine:
         return self.model.encode_frames(images)
 
     def denoise(self, x: Tensor, t: Tensor, cond: Tensor) -> Tensor:
+        """Predicted noise for (B, horizon, action_dim) at timesteps t (B,) given cond (B, C)."""
         out: Tensor = self.unet(x, t, cond)
         return out
+
+    def sample(self, noise: Tensor, cond: Tensor) -> Tensor:
+        return self.model.schedule.sample(lambda x, t: self.denoise(x, t, cond), noise)
 
 
 class _Encoder(nn.Module):
@@ -90,6 +95,18 @@ class _Encoder(nn.Module):
 
     def forward(self, images: Tensor) -> Tensor:
         return self.model.encode_frames(images)
+
+
+class _DDIMStep(nn.Module):
+    """One whole DDIM step as a module: the U-Net and the update, so a compiled engine runs a
+    step as one call with nothing between steps but the next call (coefficients are inputs)."""
+
+    def __init__(self, model: PVEDPModel) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(self, x: Tensor, t: Tensor, cond: Tensor, coeffs: Tensor) -> Tensor:
+        return self.model.schedule.update(x, self.model.unet(x, t, cond), coeffs)
 
 
 class OpenVINOEngine:
@@ -121,10 +138,11 @@ class OpenVINOEngine:
             x = torch.zeros(1, cfg.horizon, cfg.action_dim)
             t = torch.zeros(1, dtype=torch.long)
             cond = torch.zeros(1, cfg.global_cond_dim)
-            unet = ov.convert_model(model.unet, example_input=(x, t, cond))
+            step = ov.convert_model(_DDIMStep(model), example_input=(x, t, cond, torch.ones(4)))
+        self._schedule = model.schedule
         self._lock = threading.Lock()  # one infer request per network; twins of a policy share them
         self._encoder = core.compile_model(enc, "CPU", options).create_infer_request()
-        self._unet = core.compile_model(unet, "CPU", options).create_infer_request()
+        self._step = core.compile_model(step, "CPU", options).create_infer_request()
         log.info(
             "PVE-DP on OpenVINO %s, %s, %d threads", ov.__version__, self.precision, options["INFERENCE_NUM_THREADS"]
         )
@@ -134,10 +152,16 @@ class OpenVINOEngine:
             out = self._encoder.infer([np.ascontiguousarray(images.numpy(), dtype=np.float32)])
             return torch.from_numpy(np.array(out[0]))
 
-    def denoise(self, x: Tensor, t: Tensor, cond: Tensor) -> Tensor:
+    def sample(self, noise: Tensor, cond: Tensor) -> Tensor:
+        """Ten (or however many) calls of the step graph; the inputs are shared with OpenVINO, not copied."""
+        b = noise.shape[0]
+        c = np.ascontiguousarray(cond.numpy(), dtype=np.float32)
+        x = np.ascontiguousarray(noise.numpy(), dtype=np.float32)
         with self._lock:
-            out = self._unet.infer([x.numpy(), t.numpy(), cond.numpy()])
-            return torch.from_numpy(np.array(out[0]))
+            for t, coeffs in self._schedule.steps:
+                tt = np.full((b,), t, dtype=np.int64)
+                x = np.array(self._step.infer([x, tt, c, np.asarray(coeffs, dtype=np.float32)], share_inputs=True)[0])
+        return torch.from_numpy(x)
 
 
 def make_engine(

@@ -281,7 +281,7 @@ class PVEDPPolicy(Policy):
             cond = self.model.global_cond(state, self._features(frames))
             shape = (1, self.cfg.horizon, self.cfg.action_dim)
             noise = torch.randn(shape, generator=self._gen, device=self.device) * self.noise_scale
-            chunk = self.model.schedule.sample(lambda x, t: self.engine.denoise(x, t, cond), noise)
+            chunk = self.engine.sample(noise, cond)
             out = self.normalizer.unnormalize("action", chunk[0].cpu().numpy().astype(np.float64))
             self.chunk_ms.append((time.perf_counter() - t0) * 1e3)
             return out

@@ -60,16 +60,25 @@ class DiffusionSchedule:
         shape = (-1,) + (1,) * (x0.dim() - 1)
         return ac.sqrt().view(shape) * x0 + (1 - ac).sqrt().view(shape) * noise
 
+    @property
+    def steps(self) -> list[tuple[int, tuple[float, float, float, float]]]:
+        """The DDIM steps in order: (timestep, (sqrt a_t, sqrt(1 - a_t), sqrt a_prev, sqrt(1 - a_prev)))."""
+        return [(t, tuple(c)) for t, *c in self._coeffs]  # type: ignore[misc]
+
+    def update(self, x: Tensor, eps: Tensor, coeffs: Tensor | tuple[float, float, float, float]) -> Tensor:
+        """One DDIM step x_t -> x_prev from the predicted epsilon: the one formula the eager loop
+        and the compiled engines' step graphs share."""
+        sa, s1a, sap, s1ap = coeffs[0], coeffs[1], coeffs[2], coeffs[3]
+        x0 = (x - s1a * eps) / sa
+        if self.cfg.clip_sample:
+            x0 = x0.clamp(-self.cfg.clip_sample_range, self.cfg.clip_sample_range)
+        return sap * x0 + s1ap * eps
+
     def sample(self, denoise: Callable[[Tensor, Tensor], Tensor], noise: Tensor) -> Tensor:
         """Run DDIM from ``noise``; ``denoise(x_t, t_batch)`` returns the predicted epsilon."""
         x = noise
-        lim = self.cfg.clip_sample_range
         b = x.shape[0]
-        for t, sa, s1a, sap, s1ap in self._coeffs:
+        for t, coeffs in self.steps:
             tt = torch.full((b,), t, dtype=torch.long, device=x.device)
-            eps = denoise(x, tt)
-            x0 = (x - s1a * eps) / sa
-            if self.cfg.clip_sample:
-                x0 = x0.clamp(-lim, lim)
-            x = sap * x0 + s1ap * eps
+            x = self.update(x, denoise(x, tt), coeffs)
         return x
