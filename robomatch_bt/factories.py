@@ -115,6 +115,7 @@ def load_library(
     sim_checkers: bool = False,
     backend: str | None = None,
     plugins: Sequence[str] = (),
+    realtime: bool = False,
 ) -> SkillLibrary:
     """``sim-experts`` for the scripted experts, or a directory of trained skills (``trained``
     is the repository's committed skills).
@@ -127,17 +128,22 @@ def load_library(
     ground-truth predicate instead, which measures the policies alone; a trained skill
     without a learned checker always is (a whole-task skill, trained with ``train
     --whole-task``, by the task's final success). ``backend`` is the learned policies' inference engine
-    (``eager``, ``openvino``, ``compile``; default: each skill's own choice). The skills of
+    (``eager``, ``openvino``, ``compile``; default: each skill's own choice). ``realtime`` (a robot
+    on the wall clock, e.g. the real one) tells every learned policy never to block a control
+    step: PVE-DP computes its chunks in the background and holds the last command until one is
+    ready. The skills of
     ``plugins`` (``MODULE:CALLABLE``) and of installed ``robomatch.skills`` entry points are
     added last; a name clash is a ``PluginError`` naming both sources.
     """
     from skills.plugins import add_plugins
 
-    library = _base_library(skills, task, sim_checkers, backend)
+    library = _base_library(skills, task, sim_checkers, backend, realtime)
     return add_plugins(library, plugins, base=f"--skills {skills}")
 
 
-def _base_library(skills: str, task: str | None, sim_checkers: bool, backend: str | None) -> SkillLibrary:
+def _base_library(
+    skills: str, task: str | None, sim_checkers: bool, backend: str | None, realtime: bool
+) -> SkillLibrary:
     from skills.base import Skill
     from skills.library import SkillLibrary
 
@@ -148,7 +154,10 @@ def _base_library(skills: str, task: str | None, sim_checkers: bool, backend: st
     path = Path(skills)
     if not path.is_dir():
         raise FileNotFoundError(f"--skills must be '{SIM_EXPERTS}' or a directory of trained skills; {path} is neither")
-    trained = SkillLibrary.from_directory(path, **({"backend": backend} if backend else {}))
+    options: dict[str, object] = {"backend": backend} if backend else {}
+    if realtime:
+        options["realtime"] = True
+    trained = SkillLibrary.from_directory(path, **options)
     if task is None:
         return trained  # no simulator needed: a real robot runs these
     from skills.sim_experts import sim_expert_library

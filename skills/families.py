@@ -18,7 +18,8 @@ What a family's functions receive and return:
   extra, init) -> result`` with ``steps``, ``first_loss``, ``final_loss``, ``seconds``; it writes
   the weights into ``out_dir`` (the trainer of ``skills.pvedp.train`` is the model to follow).
 - ``load(directory, **options) -> Skill``: the loader (options such as ``device``, ``seed``,
-  ``backend``; an option it does not know is a ``TypeError``).
+  ``backend``, ``realtime`` — the robot runs on the wall clock, never block a control step; an
+  option it does not know is a ``TypeError``).
 """
 
 from __future__ import annotations

@@ -50,6 +50,26 @@ def test_the_library_loads_learned_policies_with_learned_checkers() -> None:
         assert isinstance(skill.policy, PVEDPPolicy) and isinstance(skill.checker, LearnedChecker)
 
 
+def test_on_the_real_robot_learned_policies_never_block_a_control_step() -> None:
+    """``robomatch run --robot`` runs on the wall clock: its library's PVE-DP policies compute chunks
+    in the background and hold the last command when none is ready (``never_wait``); a simulated
+    run in lockstep keeps them blocking, so its outcomes do not depend on the machine's speed."""
+    import argparse
+
+    from robomatch_bt.cli._skill_flags import library_from_args
+
+    def loaded(robot: str | None) -> PVEDPPolicy:
+        args = argparse.Namespace(skills=str(TRAINED), robot=robot, backend=None, plugin=[], sim_checkers=False)
+        policy = library_from_args(args, None).get("grasp_cube").policy
+        assert isinstance(policy, PVEDPPolicy)
+        return policy
+
+    real = loaded("examples/real_robot.yaml")
+    assert real.never_wait and real.background
+    simulated = loaded(None)
+    assert not simulated.never_wait and not simulated.background
+
+
 def test_a_library_of_links_to_trained_skills_loads_them_and_names_what_stays_scripted(
     tmp_path: Path, caplog: pytest.LogCaptureFixture
 ) -> None:

@@ -74,6 +74,8 @@ def library_options(args: argparse.Namespace) -> dict[str, Any]:
         "sim_checkers": bool(getattr(args, "sim_checkers", False)),
         "backend": getattr(args, "backend", None),
         "plugins": list(getattr(args, "plugin", None) or ()),
+        # a real robot runs on the wall clock: its learned policies must never block a control step
+        "realtime": bool(getattr(args, "robot", None)),
     }
 
 

@@ -36,7 +36,11 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
     where.add_argument("--task", default=None, help="simulated task (default: inferred from the instruction)")
     where.add_argument("--seed", type=int, default=0, help="simulated layout seed (default 0)")
     where.add_argument(
-        "--robot", default=None, metavar="REAL.yaml", help="run on the real robot described by this file"
+        "--robot",
+        default=None,
+        metavar="REAL.yaml",
+        help="run on the real robot described by this file (on the wall clock: learned policies compute their "
+        "chunks in the background and hold the last command rather than block a 50 Hz step)",
     )
     how = p.add_argument_group("planning and skills")
     add_planner_arguments(how)

@@ -40,6 +40,7 @@ def load_skill(
     background: bool = False,
     backend: str | None = None,
     seed: int = 0,
+    realtime: bool = False,
 ) -> Skill:
     """Load a trained ACT skill directory (the ``act`` loader of ``SkillLibrary``).
 
@@ -48,11 +49,14 @@ def load_skill(
     taken too: ACT runs on eager torch only, so another ``backend`` falls back to eager with a
     warning (as PVE-DP does when an engine is missing); it does not prefetch (with temporal
     ensembling every step needs the newest observation), so ``background`` is ignored with a
-    warning; ``seed`` has no effect (inference is deterministic: z = 0)."""
+    warning and ``realtime`` (never block a wall-clock step) cannot be kept: it is logged;
+    ``seed`` has no effect (inference is deterministic: z = 0)."""
     if backend not in (None, "eager"):
         log.warning("ACT skill %s: backend %r is not available for ACT; using eager torch", directory, backend)
     if background:
         log.warning("ACT skill %s: no background prefetching for ACT; computing chunks in act()", directory)
+    if realtime:
+        log.info("ACT skill %s: chunks are computed in act(), so a slow one delays its control step", directory)
     del seed
     from skills.act.checkpoint import load_checkpoint
     from skills.act.policy import ACTPolicy

@@ -39,11 +39,14 @@ def load_skill(
     seed: int = 0,
     backend: str | None = None,
     precision: str = "auto",
+    realtime: bool = False,
 ) -> Skill:
     """Load a trained PVE-DP skill directory (the ``pvedp`` loader of ``SkillLibrary``).
 
     ``backend`` picks the inference engine (``eager``, ``openvino``, ``compile``; default: the
-    skill.json's ``backend``, else eager)."""
+    skill.json's ``backend``, else eager). ``realtime``: the robot runs on the wall clock, so the
+    policy never blocks a control step (``PVEDPPolicy(never_wait=True)``: chunks are computed in
+    the background and a step with none ready holds the last command)."""
     from skills.pvedp.checkpoint import load_checkpoint
     from skills.pvedp.policy import PVEDPPolicy
 
@@ -63,6 +66,7 @@ def load_skill(
         ckpt.normalizer,
         device=device,
         background=background,
+        never_wait=realtime,
         num_threads=num_threads,
         compile=compile,
         backend=backend or str(meta.get("backend", "eager")),
