@@ -137,3 +137,24 @@ def test_train_writes_the_noise_scale_the_skill_is_run_with(
     assert main([*base, "--out", str(tmp_path / "bad"), "--noise-scale", "2"]) == 2
     assert "--noise-scale must be in [0, 1]" in capsys.readouterr().err
     assert not (tmp_path / "bad").exists()
+
+
+def test_bf16_training_on_a_cpu_without_bf16_units_is_refused_before_any_work(
+    trained: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Without AMX-BF16 / AVX512-BF16 every bf16 convolution falls back to a slow loop (12x slower
+    than fp32 measured on an AVX2 CPU): ``--precision bf16`` says so and what to do, and writes
+    nothing; where the units exist it trains."""
+    from skills.pvedp import engine
+
+    data = str(trained.parent.parent / "eps")
+    base = ["train", "--data", data, "--subtask", "reach", "--config", "tiny", "--steps", "1", "--no-progress"]
+    base += ["--device", "cpu", "--precision", "bf16"]
+    monkeypatch.setattr(engine, "cpu_has_bf16", lambda: False)
+    assert main([*base, "--out", str(tmp_path / "refused")]) == 2
+    err = capsys.readouterr().err
+    assert "bf16 matrix units" in err and "leave --precision out" in err
+    assert not (tmp_path / "refused").exists()
+    monkeypatch.setattr(engine, "cpu_has_bf16", lambda: True)
+    assert main([*base, "--out", str(tmp_path / "bf16")]) == 0
+    assert (tmp_path / "bf16" / "skill.json").is_file()

@@ -57,7 +57,8 @@ def register(subparsers: Any) -> None:
         "--precision",
         choices=("fp32", "bf16"),
         default=None,
-        help="bf16: autocast + channels-last on bf16 matrix units (AMX); fp32 weights and optimiser (default fp32)",
+        help="bf16: autocast + channels-last on bf16 matrix units (AMX-BF16 / AVX512-BF16; refused on a CPU without "
+        "them, where it is ~12x slower); fp32 weights and optimiser (default fp32)",
     )
     p.add_argument(
         "--shift",
@@ -156,6 +157,17 @@ def _state_indices(text: str) -> tuple[int, ...]:
         raise ValueError(f"--hide-state takes 'grippers' or indices like 6,13; got {text!r}") from None
 
 
+def _on_cpu(device: str | None, torch: Any) -> bool:
+    """Whether training runs on the CPU (``--device``, default: cuda when present)."""
+    return device == "cpu" or (device is None and not torch.cuda.is_available())
+
+
+def _cpu_has_bf16() -> bool:
+    from skills.pvedp.engine import cpu_has_bf16
+
+    return cpu_has_bf16()
+
+
 def run(args: argparse.Namespace) -> int:
     import torch
 
@@ -166,6 +178,14 @@ def run(args: argparse.Namespace) -> int:
 
     if args.noise_scale is not None and not 0.0 <= args.noise_scale <= 1.0:
         print(f"error: --noise-scale must be in [0, 1], got {args.noise_scale}", file=sys.stderr)
+        return 2
+    if args.precision == "bf16" and _on_cpu(args.device, torch) and not _cpu_has_bf16():
+        print(
+            "error: --precision bf16 needs bf16 matrix units (AMX-BF16 or AVX512-BF16), which this CPU lacks: "
+            "every convolution would fall back to a slow loop (a cpu-crop step measured 12x slower than fp32 "
+            "on an AVX2-only CPU); leave --precision out to train in fp32",
+            file=sys.stderr,
+        )
         return 2
     if args.threads:
         torch.set_num_threads(args.threads)
