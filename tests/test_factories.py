@@ -29,7 +29,12 @@ def libraries(monkeypatch: pytest.MonkeyPatch) -> list[tuple[Any, ...]]:
     calls: list[tuple[Any, ...]] = []
 
     def record(
-        skills: str, task: str | None = None, sim_checkers: bool = False, backend: str | None = None, plugins: Any = ()
+        skills: str,
+        task: str | None = None,
+        sim_checkers: bool = False,
+        backend: str | None = None,
+        plugins: Any = (),
+        realtime: bool = False,
     ) -> Any:
         calls.append((skills, task, tuple(plugins)))
         raise Seen
