@@ -9,8 +9,8 @@ import logging
 import numpy as np
 import pytest
 import torch
+from pvedp_support import random_observation
 
-from hardware.interface import Observation
 from skills.pvedp.config import preset
 from skills.pvedp.engine import EagerEngine, cpu_has_bf16, make_engine
 from skills.pvedp.model import PVEDPModel
@@ -26,21 +26,6 @@ def _model() -> PVEDPModel:
     torch.manual_seed(0)
     cfg = preset("tiny").model_copy(update={"cameras": ("cam_high", "cam_left_wrist")})
     return PVEDPModel(cfg).eval()
-
-
-def _obs(rng: np.random.Generator, cfg: object) -> Observation:
-    h, w = cfg.image_size  # type: ignore[attr-defined]
-    return Observation(
-        t=0.0,
-        qpos=rng.uniform(-1, 1, 14),
-        qvel=np.zeros(14),
-        effort=np.zeros(14),
-        ee_quat=np.tile([1.0, 0.0, 0.0, 0.0], (2, 1)),
-        ee_gyro=np.zeros((2, 3)),
-        base_vel=np.zeros(2),
-        base_pose=np.zeros(3),
-        images={c: rng.integers(0, 255, (h, w, 3), dtype=np.uint8) for c in cfg.cameras},  # type: ignore[attr-defined]
-    )
 
 
 def _normalizer(model: PVEDPModel) -> MinMaxNormalizer:
@@ -68,7 +53,7 @@ def test_openvino_chunks_match_eager_fp32(precision: str, tol: float) -> None:
     rng = np.random.default_rng(0)
     worst = 0.0
     for _ in range(3):
-        obs = _obs(rng, model.cfg)
+        obs = random_observation(rng, model.cfg)
         frames = [eager._frame(obs)] * model.cfg.n_obs_steps
         a = eager.predict_chunk(frames)
         b = fast.predict_chunk([fast._frame(obs)] * model.cfg.n_obs_steps)

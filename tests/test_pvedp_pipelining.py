@@ -7,6 +7,7 @@ import threading
 import numpy as np
 import pytest
 import torch
+from pvedp_support import random_observation
 
 from hardware.interface import Observation
 from skills.pvedp.config import preset
@@ -32,21 +33,7 @@ def _normalizer(model: PVEDPModel) -> MinMaxNormalizer:
 
 def _observations(cfg: object, n: int) -> list[Observation]:
     rng = np.random.default_rng(7)
-    h, w = cfg.image_size  # type: ignore[attr-defined]
-    return [
-        Observation(
-            t=i * 0.02,
-            qpos=rng.uniform(-1, 1, 14),
-            qvel=np.zeros(14),
-            effort=np.zeros(14),
-            ee_quat=np.tile([1.0, 0.0, 0.0, 0.0], (2, 1)),
-            ee_gyro=np.zeros((2, 3)),
-            base_vel=np.zeros(2),
-            base_pose=np.zeros(3),
-            images={c: rng.integers(0, 255, (h, w, 3), dtype=np.uint8) for c in cfg.cameras},  # type: ignore[attr-defined]
-        )
-        for i in range(n)
-    ]
+    return [random_observation(rng, cfg, t=i * 0.02) for i in range(n)]
 
 
 class _CountingEncoder:
