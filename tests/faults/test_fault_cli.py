@@ -177,11 +177,17 @@ def test_an_interrupt_landing_in_a_callback_is_delivered_again_not_lost(sig: sig
             time.sleep(0.01)
 
     expected = KeyboardInterrupt if sig == signal.SIGINT else Terminated
-    with pytest.raises(expected), interrupt_on_sigterm():
-        SignalledWhileCollected()
-        gc.collect()
-        time.sleep(2.0)  # the redelivered signal interrupts this sleep
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handlers put back
+    # a launcher that starts us as a background job hands down SIGINT ignored (and the command
+    # rightly keeps it so): give this test the handler an interactive shell gives
+    inherited = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(expected), interrupt_on_sigterm():
+            SignalledWhileCollected()
+            gc.collect()
+            time.sleep(2.0)  # the redelivered signal interrupts this sleep
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handlers put back
+    finally:
+        signal.signal(signal.SIGINT, inherited)
 
 
 # -- tree files refused before any robot exists --------------------------------------------------------
