@@ -9,6 +9,9 @@ from pathlib import Path
 
 import pytest
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+from import_graph import import_cycles, import_graph, repo_graph
+
 ROOT = Path(__file__).resolve().parents[1]
 FORBIDDEN = {
     "hardware": {"skills", "planners", "robomatch_bt"},
@@ -69,73 +72,6 @@ def test_a_skill_author_needs_one_light_import() -> None:
     assert out.stdout.strip() == ""
 
 
-def module_name(path: Path, root: Path) -> str:
-    parts = list(path.relative_to(root).with_suffix("").parts)
-    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
-
-
-def import_graph(package_dir: Path) -> dict[str, set[str]]:
-    """Module -> the modules of the same package it imports, by any import statement: at the top,
-    inside a function (a lazy import is still a dependency) or under ``TYPE_CHECKING``."""
-    root = package_dir.parent
-    files = {module_name(p, root): p for p in package_dir.rglob("*.py")}
-    graph: dict[str, set[str]] = {m: set() for m in files}
-    for mod, path in files.items():
-        here = mod.split(".") if path.name == "__init__.py" else mod.split(".")[:-1]
-        for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
-            if isinstance(node, ast.Import):
-                names = [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom):
-                base = node.module or ""
-                if node.level:
-                    base = ".".join(here[: len(here) - node.level + 1] + ([node.module] if node.module else []))
-                # ``from pkg import sub`` imports the submodule ``pkg.sub`` when there is one
-                names = [f"{base}.{a.name}" if f"{base}.{a.name}" in files else base for a in node.names]
-            else:
-                continue
-            for name in names:
-                while name and name not in files:
-                    name = name.rpartition(".")[0]
-                if name and name != mod:
-                    graph[mod].add(name)
-    return graph
-
-
-def import_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
-    """Every set of modules that import each other, directly or round a loop (Tarjan's SCCs)."""
-    index: dict[str, int] = {}
-    low: dict[str, int] = {}
-    stack: list[str] = []
-    on_stack: set[str] = set()
-    found: list[list[str]] = []
-
-    def visit(v: str) -> None:
-        index[v] = low[v] = len(index)
-        stack.append(v)
-        on_stack.add(v)
-        for w in sorted(graph[v]):
-            if w not in index:
-                visit(w)
-                low[v] = min(low[v], low[w])
-            elif w in on_stack:
-                low[v] = min(low[v], index[w])
-        if low[v] == index[v]:
-            component = []
-            while True:
-                w = stack.pop()
-                on_stack.discard(w)
-                component.append(w)
-                if w == v:
-                    break
-            if len(component) > 1:
-                found.append(sorted(component))
-
-    for v in sorted(graph):
-        if v not in index:
-            visit(v)
-    return found
-
-
 @pytest.mark.parametrize("package", ["hardware", "skills", "planners", "robomatch_bt"])
 def test_no_import_cycle_among_the_modules_of_a_package(package: str) -> None:
     """A module never (even lazily) imports its own client: ``SimRobot`` does not know the expert
@@ -159,3 +95,15 @@ def test_the_cycle_finder_sees_lazy_and_type_checking_imports(tmp_path: Path) ->
     graph = import_graph(pkg)
     assert graph["pkg.free"] == {"pkg.sub.a"}
     assert sorted(import_cycles(graph)) == [["pkg.robot", "pkg.rollout"], ["pkg.sub.a", "pkg.sub.b"]]
+
+
+def test_the_whole_repository_has_no_import_cycle_and_its_drawing_says_so(tmp_path: Path) -> None:
+    """Across packages too (``scripts/import_graph.py`` draws docs/imports.png from this graph)."""
+    from import_graph import main
+
+    graph = repo_graph()
+    assert graph["robomatch_bt.executive"] >= {"robomatch_bt.ticker", "robomatch_bt.supervisor"}
+    assert not import_cycles(graph)
+    out = tmp_path / "imports.png"
+    assert main(["--out", str(out)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
