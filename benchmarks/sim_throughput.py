@@ -5,7 +5,7 @@
 Rows: a bare ``mj_step`` loop on the same model, from the same reset state and with the same
 arm and base motion (10 physics steps per control step, the baseline, run in this process), then ``SimRobot.act`` + ``observe`` with no camera, and with 1
 and 3 cameras at 240x320 and 480x640. Each row prints steps/s, the real-time factor and the
-ratio to the bare baseline, in wall-clock time and in this process's CPU time (on a shared
+ratio to the bare baseline (the physics rows: best of alternating repeats), in wall-clock time and in this process's CPU time (on a shared
 machine the CPU-time figure is the steadier one; the renderer's threads count in it). Goals: physics alone >= 50x real time and >= 0.7x the bare loop; 3 cameras at 240x320 >= 1x.
 """
 
@@ -27,6 +27,11 @@ Rate = tuple[float, float]
 
 def _rates(steps: int, wall0: float, cpu0: float) -> Rate:
     return steps / (time.perf_counter() - wall0), steps / max(time.process_time() - cpu0, 1e-9)
+
+
+def _best(runs: list[Rate]) -> Rate:
+    """The fastest wall-clock and the fastest CPU-time rate among repeated runs."""
+    return max(r[0] for r in runs), max(r[1] for r in runs)
 
 
 def wave(k: int) -> float:
@@ -84,14 +89,22 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--task", default="clean_trash")
     parser.add_argument("--steps", type=int, default=500, help="control steps per physics-only row (default 500)")
+    parser.add_argument("--repeats", type=int, default=5, help="alternating runs of the physics rows (default 5)")
     parser.add_argument("--render-steps", type=int, default=60, help="control steps per camera row (default 60)")
     args = parser.parse_args(argv)
 
     bare_steps_per_s(args.task, 50)  # warm up
-    base = bare_steps_per_s(args.task, args.steps)
+    # the two physics rows alternate, best of --repeats each: a busy neighbour slows whichever
+    # row it lands on, and the best of several alternating runs is what each loop can do here
+    bare_runs: list[Rate] = []
+    robot_runs: list[Rate] = []
+    for _ in range(args.repeats):
+        bare_runs.append(bare_steps_per_s(args.task, args.steps))
+        robot_runs.append(robot_steps_per_s(args.task, (), (240, 320), args.steps))
+    base = _best(bare_runs)
     three = ("cam_high", "cam_left_wrist", "cam_right_wrist")
     rows: list[tuple[str, Rate]] = [("bare mj_step x10 (baseline)", base)]
-    rows.append(("SimRobot, physics only", robot_steps_per_s(args.task, (), (240, 320), args.steps)))
+    rows.append(("SimRobot, physics only", _best(robot_runs)))
     for size in ((240, 320), (480, 640)):
         for cams in (("cam_high",), three):
             label = f"SimRobot, {len(cams)} camera{'s' if len(cams) > 1 else ''} {size[0]}x{size[1]}"

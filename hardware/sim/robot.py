@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -163,6 +163,15 @@ class SimRobot(RobotBase):
         self._lfinger_act_idx = np.array([a for a, _ in self._finger_act])
         self._rfinger_act_idx = np.array([b for _, b in self._finger_act])
         self._lfinger_qadr = np.array([a for a, _ in self._finger_qadr])
+        # the 14 observed joints in RobotSpec order, one gather each from qpos, qvel, actuator_force
+        # (the grippers read the left finger slide; observe() rescales those two entries)
+        obs_q = np.empty(14, dtype=int)
+        obs_d = np.empty(14, dtype=int)
+        obs_f = np.empty(14, dtype=int)
+        obs_q[self._q14_arm], obs_q[self._q14_grip] = self._arm_qadr, self._lfinger_qadr
+        obs_d[self._q14_arm], obs_d[self._q14_grip] = self._arm_dadr, self._finger_dadr
+        obs_f[self._q14_arm], obs_f[self._q14_grip] = self._arm_act_idx, self._lfinger_act_idx
+        self._obs_qadr, self._obs_dadr, self._obs_act = obs_q, obs_d, obs_f
         self._base_q0, self._base_v0 = self._base_qadr[0], self._base_dadr[0]
         if self._base_qadr != [self._base_q0 + k for k in range(3)] or self._base_dadr != [
             self._base_v0 + k for k in range(3)
@@ -258,6 +267,12 @@ class SimRobot(RobotBase):
                 d.ctrl[m.actuator(f"{side}_{j}").id] = q
         rng = np.random.default_rng(self.seed)
         self.task.reset(m, d, rng)
+        # (flag name, predicate) of every stage then subtask, read once per episode: sim_state
+        # evaluates each distinct predicate once per observation (a stage and its subtask often share one)
+        self._flag_predicates: list[tuple[str, Callable[[SimState], bool]]] = [
+            *((stage.name, stage.predicate) for stage in self.task.stages()),
+            *((sub.name, sub.done) for sub in self.task.subtasks()),
+        ]
         self._mj.mj_forward(m, d)
         self._base_pose = np.array([d.qpos[a] for a in self._base_qadr], dtype=np.float64)
         self._base_cmd = np.zeros(2)
@@ -339,7 +354,17 @@ class SimRobot(RobotBase):
         self._base_pose = end
         d.qpos[q0 : q0 + 3] = end
         d.qvel[v0 : v0 + 3] = chord
-        self._mj.mj_forward(m, d)
+        # What an observation reads, for the state just set: poses, contacts and frame sensors
+        # (position stage), velocities and gyros (velocity stage), actuator forces. Not the
+        # acceleration and constraint solve mj_forward adds: nothing observed needs them, and the
+        # next mj_step computes everything again from qpos/qvel/ctrl and the warm start, which
+        # only mj_step itself updates, so the trajectory is bitwise the same as with mj_forward.
+        mj = self._mj
+        mj.mj_fwdPosition(m, d)
+        mj.mj_sensorPos(m, d)
+        mj.mj_fwdVelocity(m, d)
+        mj.mj_sensorVel(m, d)
+        mj.mj_fwdActuation(m, d)
 
     def stop(self) -> None:
         """Hold the arms where they are and zero the base. Idempotent; never raises."""
@@ -365,15 +390,13 @@ class SimRobot(RobotBase):
     def observe(self) -> Observation:
         """The observation now: proprioception, IMUs, odometry, requested images, privileged state."""
         d = self.data
-        qpos = np.empty(14)
-        qvel = np.empty(14)
-        effort = np.empty(14)
-        qpos[self._q14_arm] = d.qpos[self._arm_qadr]
-        qvel[self._q14_arm] = d.qvel[self._arm_dadr]
-        effort[self._q14_arm] = d.actuator_force[self._arm_act_idx]
-        qpos[self._q14_grip] = rm.finger_to_gripper(d.qpos[self._lfinger_qadr])
-        qvel[self._q14_grip] = rm.finger_speed_to_gripper(d.qvel[self._finger_dadr])
-        effort[self._q14_grip] = d.actuator_force[self._lfinger_act_idx]
+        grip = self._q14_grip
+        qpos = d.qpos[self._obs_qadr]  # copies (fancy indexing)
+        qpos[grip] -= rm.FINGER_CLOSED  # rm.finger_to_gripper, in place on the two gripper entries
+        qpos[grip] /= self._finger_span
+        qvel = d.qvel[self._obs_dadr]
+        qvel[grip] /= self._finger_span  # rm.finger_speed_to_gripper
+        effort = d.actuator_force[self._obs_act]
         sensors = d.sensordata
         ee_quat = sensors[self._quat_idx]  # (2, 4) copies, w first; made unit, with w >= 0 (q and -q are one rotation)
         ee_quat /= np.sqrt(np.einsum("ij,ij->i", ee_quat, ee_quat))[:, None]
@@ -424,10 +447,12 @@ class SimRobot(RobotBase):
         extras.update(self.task.sim_extras(m, d))
         state = SimState(object_poses=poses, contacts=contacts, extras=extras)
         flags: dict[str, bool] = {}
-        for stage in self.task.stages():
-            flags[stage.name] = bool(stage.predicate(state))
-        for sub in self.task.subtasks():
-            flags[sub.name] = bool(sub.done(state))
+        values: dict[Callable[[SimState], bool], bool] = {}
+        for name, predicate in self._flag_predicates:
+            value = values.get(predicate)
+            if value is None:
+                value = values[predicate] = bool(predicate(state))
+            flags[name] = value
         state.stages = flags
         return state
 
