@@ -125,6 +125,7 @@ class SimRobot(RobotBase):
                 mujoco.mjtWarning.mjWARN_BADQACC,
             )
         ]
+        self._warning_counts = self.data.warning.number  # a live view of MjData's warning counters
         self._connected = False
         self.step_count = 0
         self.spin_limited = 0
@@ -179,6 +180,15 @@ class SimRobot(RobotBase):
             raise RuntimeError("the base joints base_x, base_y, base_yaw must be consecutive in the model")
         self._arm_lo = np.array([m.jnt_range[m.joint(f"{s}_{j}").id][0] for s in rm.SIDES for j in rm.ARM_JOINT_NAMES])
         self._arm_hi = np.array([m.jnt_range[m.joint(f"{s}_{j}").id][1] for s in rm.SIDES for j in rm.ARM_JOINT_NAMES])
+        # act(): actuator ids, the command entry each reads, its clip range and affine map
+        # (arms: the clipped target; fingers: FINGER_CLOSED + g * span, the right one negated)
+        span = rm.FINGER_OPEN - rm.FINGER_CLOSED
+        self._ctrl_idx = np.concatenate([self._arm_act_idx, self._lfinger_act_idx, self._rfinger_act_idx])
+        self._ctrl_src = np.concatenate([self._q14_arm, self._q14_grip, self._q14_grip])
+        self._ctrl_lo = np.concatenate([self._arm_lo, np.zeros(4)])
+        self._ctrl_hi = np.concatenate([self._arm_hi, np.ones(4)])
+        self._ctrl_scale = np.concatenate([np.ones(12), [span, span], [-span, -span]])
+        self._ctrl_offset = np.concatenate([np.zeros(12), [rm.FINGER_CLOSED] * 2, [-rm.FINGER_CLOSED] * 2])
         self._sensor = {
             (side, kind): (int(m.sensor(f"{side}_imu_{kind}").adr[0]), int(m.sensor(f"{side}_imu_{kind}").dim[0]))
             for side in rm.SIDES
@@ -285,13 +295,13 @@ class SimRobot(RobotBase):
         """Apply one control step: arm targets (clipped to the joint ranges), base (v, omega) clamped."""
         if not isinstance(action, Action):
             raise ActionError(f"SimRobot.act needs a hardware.interface.Action, got {type(action).__name__}")
-        q = action.qpos
-        ctrl = self.data.ctrl
-        # minimum/maximum and min/max: np.clip's dispatch cost more than the rest of this method
-        ctrl[self._arm_act_idx] = np.minimum(np.maximum(q[self._q14_arm], self._arm_lo), self._arm_hi)
-        finger = rm.FINGER_CLOSED + np.minimum(np.maximum(q[self._q14_grip], 0.0), 1.0) * self._finger_span
-        ctrl[self._lfinger_act_idx] = finger
-        ctrl[self._rfinger_act_idx] = -finger
+        # every actuator's target in one pass: arm joints clipped to their ranges, grippers to
+        # [0, 1] then mapped onto the finger slides (the right finger mirrors the left)
+        lo, hi = self._ctrl_lo, self._ctrl_hi
+        target = np.minimum(np.maximum(action.qpos[self._ctrl_src], lo), hi)
+        target *= self._ctrl_scale
+        target += self._ctrl_offset
+        self.data.ctrl[self._ctrl_idx] = target
         v = min(max(float(action.base_vel[0]), -rm.MAX_BASE_LINEAR), rm.MAX_BASE_LINEAR)
         w = min(max(float(action.base_vel[1]), -rm.MAX_BASE_ANGULAR), rm.MAX_BASE_ANGULAR)
         self._base_cmd = np.array([v, w])
@@ -336,16 +346,18 @@ class SimRobot(RobotBase):
         chord = (end - self._base_pose) / span
         d.qpos[q0 : q0 + 3] = self._base_pose
         d.qvel[v0 : v0 + 3] = chord
-        before = d.warning.number[self._divergence_warnings]  # a copy (fancy indexing)
+        counts = self._warning_counts
+        a, b, c = self._divergence_warnings
+        before = (int(counts[a]), int(counts[b]), int(counts[c]))
         self._mj.mj_step(m, d, n)
         self._limit_spin()
         # mj_step checks qpos/qvel before each step only: check the state it ends in too, so that
         # no state beyond MuJoCo's divergence threshold (mjMAXVAL) is ever observed.
         self._mj.mj_checkPos(m, d)
         self._mj.mj_checkVel(m, d)
-        after = d.warning.number[self._divergence_warnings]
-        if not np.array_equal(after, before):
-            w = self._divergence_warnings[int(np.flatnonzero(after != before)[0])]
+        after = (int(counts[a]), int(counts[b]), int(counts[c]))
+        if after != before:
+            w = next(w for w, n0, n1 in zip(self._divergence_warnings, before, after, strict=True) if n1 != n0)
             kind = self._mj.mjtWarning(w).name.removeprefix("mjWARN_BAD").lower()
             raise SimulationDiverged(
                 f"the simulation diverged at step {self.step_count} (NaN or huge {kind} at DOF "
