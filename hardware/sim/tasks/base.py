@@ -79,11 +79,11 @@ class Task(abc.ABC):
 
     @abc.abstractmethod
     def stages(self) -> list[Stage]:
-        """Reported progress stages, in order."""
+        """Reported progress stages, in order (``SimRobot`` reads them once per reset)."""
 
     @abc.abstractmethod
     def subtasks(self) -> list[Subtask]:
-        """Skill segments, in order; their names are skill names."""
+        """Skill segments, in order; their names are skill names (read once per reset)."""
 
     @abc.abstractmethod
     def add_to_scene(self, spec: Any) -> None:
