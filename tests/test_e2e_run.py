@@ -64,6 +64,17 @@ def test_transfer_cube_from_a_sentence(tmp_path: Path, capsys: pytest.CaptureFix
     skills = [t["skill"] for t in s["subtasks"]]  # type: ignore[union-attr]
     assert "grasp_cube" in skills and "handover_cube" in skills
     assert skills.index("grasp_cube") < skills.index("handover_cube")
+    assert s["ground_truth"] == {"task_success": True}  # beside the tree's verdict, the simulator's
+
+
+def test_a_run_cut_short_says_the_simulator_saw_the_task_undone(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code, s = _run_json(
+        capsys, "hand the cube over to the other arm", "--seed", "1", "--max-seconds", "0.4", "--log-dir", str(tmp_path)
+    )
+    assert code != 0 and s["status"] != "SUCCESS"
+    assert s["ground_truth"] == {"task_success": False}
 
 
 def test_an_instruction_nobody_can_do_fails_before_the_robot_moves(

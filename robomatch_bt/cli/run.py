@@ -337,12 +337,18 @@ def run_cli(args: argparse.Namespace) -> int:
         except (ValueError, OSError) as exc:
             print(f"warning: no film strip: {exc}", file=sys.stderr)
     if task is not None:
-        summary = {"task": task, "seed": args.seed, **summary}
+        summary = {"task": task, "seed": args.seed, **summary, "ground_truth": _ground_truth(robot)}
     if args.json:
         print(json.dumps(summary))
     else:
         _print_report(summary)
     return result.exit_code()
+
+
+def _ground_truth(robot: Any) -> dict[str, Any]:
+    """What the simulator says of the state the run ended in (the task's own success predicate),
+    beside what the tree concluded: a learned checker can be wrong."""
+    return {"task_success": bool(robot.task.success(robot.sim_state()))}
 
 
 def _print_report(s: dict[str, Any]) -> None:
@@ -358,6 +364,9 @@ def _print_report(s: dict[str, Any]) -> None:
     print(f"  {'subtask':<24} {'status':<10} {'duration':>9}")
     for sub in s["subtasks"]:
         print(f"  {sub['skill']:<24} {sub['status']:<10} {sub.get('duration_s', 0.0):>8.2f}s")
+    if s.get("ground_truth"):
+        done = s["ground_truth"]["task_success"]
+        print(f"  simulator's ground truth: the task is {'done' if done else 'NOT done'}")
     print(
         f"  {s['ticks']} ticks, {s['sim_time']:.1f} s robot time, {s['wall_time']:.1f} s wall, replans: {s['replans']}"
     )
