@@ -31,7 +31,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from hardware.interface import DT, Observation
+from hardware.interface import DT
+from robomatch_bt.testing import random_observation
 from skills.pvedp.config import preset
 from skills.pvedp.model import PVEDPModel, count_parameters
 from skills.pvedp.normalize import MinMaxNormalizer
@@ -39,20 +40,6 @@ from skills.pvedp.policy import PVEDPPolicy
 
 LEROBOT_REFERENCE_MS = {"paper": 580.0}
 """BENCHMARKS.md: LeRobot DP, 3 cameras 240x320, U-Net (256, 512, 1024), 2 threads: ~560-600 ms/chunk."""
-
-
-def _obs(cameras: tuple[str, ...], size: tuple[int, int], rng: np.random.Generator) -> Observation:
-    return Observation(
-        t=0.0,
-        qpos=rng.uniform(-1, 1, 14),
-        qvel=np.zeros(14),
-        effort=np.zeros(14),
-        ee_quat=np.tile([1.0, 0.0, 0.0, 0.0], (2, 1)),
-        ee_gyro=np.zeros((2, 3)),
-        base_vel=np.zeros(2),
-        base_pose=np.zeros(3),
-        images={c: rng.integers(0, 255, (*size, 3), dtype=np.uint8) for c in cameras},
-    )
 
 
 LEROBOT_PYTHON = Path("/tmp/lerobot-venv/bin/python")
@@ -89,7 +76,7 @@ def bench(name: str, repeats: int, backend: str, reference: PVEDPPolicy | None =
     rng = np.random.default_rng(0)
 
     def fresh_history() -> list:
-        return [policy._frame(_obs(cfg.cameras, cfg.image_size, rng)) for _ in range(cfg.n_obs_steps)]
+        return [policy._frame(random_observation(rng, cfg.cameras, cfg.image_size)) for _ in range(cfg.n_obs_steps)]
 
     policy.predict_chunk(fresh_history())  # warm-up (and compilation)
     enc_all_ms, enc_ms, total_ms = [], [], []
@@ -114,7 +101,7 @@ def bench(name: str, repeats: int, backend: str, reference: PVEDPPolicy | None =
     if reference is not None:
         diffs = []
         for k in range(3):
-            obs = _obs(cfg.cameras, cfg.image_size, np.random.default_rng(100 + k))
+            obs = random_observation(np.random.default_rng(100 + k), cfg.cameras, cfg.image_size)
             reference.reset_seed(k)
             policy.reset_seed(k)
             a = reference.predict_chunk([reference._frame(obs)] * cfg.n_obs_steps)

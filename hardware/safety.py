@@ -61,8 +61,8 @@ class SafetyFilter:
         self.max_step[n:] = np.inf  # the base has speed limits, not step limits
         self.clamped_steps = 0
         """Ticks on which at least one value was changed by the filter."""
-        self._last: FloatArray | None = None
-        self._last_list: list[float] | None = None
+        self._last: list[float] | None = None
+        """The last command sent, as plain floats (what filter_vector limits the next step from)."""
         # (lower, upper, max step) per entry as plain floats, read by filter_vector
         self._bounds = list(zip(self.lower.tolist(), self.upper.tolist(), self.max_step.tolist(), strict=True))
 
@@ -70,13 +70,12 @@ class SafetyFilter:
         """Start from the robot's measured joint positions (the first step is limited from here)."""
         n = self.n_joints
         q = np.clip(np.asarray(qpos, dtype=np.float64), self.lower[:n], self.upper[:n])
-        self._last = np.concatenate([q, np.zeros(self.size - n)])
-        self._last_list = self._last.tolist()
+        self._last = [*q.tolist(), *([0.0] * (self.size - n))]
 
     @property
     def last_target(self) -> FloatArray | None:
         """The last joint targets sent (n_joints,), or None before the first."""
-        return None if self._last is None else self._last[: self.n_joints]
+        return None if self._last is None else np.array(self._last[: self.n_joints])
 
     def filter_vector(self, cmd: FloatArray) -> Action:
         """Filter one command in the robot's layout (joint targets, then the base) into a new safe ``Action``."""
@@ -87,7 +86,7 @@ class SafetyFilter:
             raise ActionError("refusing a non-finite command (NaN or inf) at the safety filter")
         out = values[:]
         moved = False
-        last = self._last_list
+        last = self._last
         if last is None:
             for i, (lo, hi, _) in enumerate(self._bounds):
                 x = values[i]
@@ -108,9 +107,8 @@ class SafetyFilter:
                     out[i], moved = lo, True
         if moved:
             self.clamped_steps += 1
-        self._last_list = out
+        self._last = out
         arr = np.array(out)
-        self._last = arr
         n = self.n_joints
         return _trusted_action(arr[:n], arr[n:])
 

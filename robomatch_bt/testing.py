@@ -6,6 +6,7 @@
 - ``make_skill``: a skill from two plain functions.
 - ``run_tree_in_sim``: run a tree on a simulated task and seed with the simulated-expert skills.
 - ``assert_subtask_order``: the skills that succeeded, in order.
+- ``random_observation``: a RoboMatch observation with random joints and camera images.
 """
 
 from __future__ import annotations
@@ -250,3 +251,22 @@ def assert_subtask_order(result: RunResult, expected: Sequence[str]) -> None:
             f"expected subtasks to succeed in order {list(expected)}, got {got} "
             f"(run {result.status}: {result.reason}; all subtasks: {ran})"
         )
+
+
+def random_observation(
+    rng: np.random.Generator, cameras: Sequence[str], image_size: tuple[int, int], t: float = 0.0
+) -> Observation:
+    """A RoboMatch observation with random joint positions and random uint8 images of ``cameras``
+    at ``image_size`` (H, W), everything else at rest: input for a policy's numerics or timing."""
+    h, w = image_size
+    return Observation(
+        t=t,
+        qpos=rng.uniform(-1, 1, 14),
+        qvel=np.zeros(14),
+        effort=np.zeros(14),
+        ee_quat=np.tile([1.0, 0.0, 0.0, 0.0], (2, 1)),
+        ee_gyro=np.zeros((2, 3)),
+        base_vel=np.zeros(2),
+        base_pose=np.zeros(3),
+        images={c: rng.integers(0, 255, (h, w, 3), dtype=np.uint8) for c in cameras},
+    )

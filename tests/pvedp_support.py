@@ -94,19 +94,3 @@ def observation_from(reader: object, i: int, cameras: tuple[str, ...] = ("cam_hi
         base_pose=r.base_pose[i],  # type: ignore[attr-defined]
         images={c: r.image(c, i) for c in cameras},  # type: ignore[attr-defined]
     )
-
-
-def random_observation(rng: np.random.Generator, cfg: object, t: float = 0.0) -> Observation:
-    """A RoboMatch observation with random joints and random images of ``cfg``'s cameras and size."""
-    h, w = cfg.image_size  # type: ignore[attr-defined]
-    return Observation(
-        t=t,
-        qpos=rng.uniform(-1, 1, 14),
-        qvel=np.zeros(14),
-        effort=np.zeros(14),
-        ee_quat=np.tile([1.0, 0.0, 0.0, 0.0], (2, 1)),
-        ee_gyro=np.zeros((2, 3)),
-        base_vel=np.zeros(2),
-        base_pose=np.zeros(3),
-        images={c: rng.integers(0, 255, (h, w, 3), dtype=np.uint8) for c in cfg.cameras},  # type: ignore[attr-defined]
-    )

@@ -9,8 +9,8 @@ import logging
 import numpy as np
 import pytest
 import torch
-from pvedp_support import random_observation
 
+from robomatch_bt.testing import random_observation
 from skills.pvedp.config import preset
 from skills.pvedp.engine import EagerEngine, cpu_has_bf16, make_engine
 from skills.pvedp.model import PVEDPModel
@@ -53,7 +53,7 @@ def test_openvino_chunks_match_eager_fp32(precision: str, tol: float) -> None:
     rng = np.random.default_rng(0)
     worst = 0.0
     for _ in range(3):
-        obs = random_observation(rng, model.cfg)
+        obs = random_observation(rng, model.cfg.cameras, model.cfg.image_size)
         frames = [eager._frame(obs)] * model.cfg.n_obs_steps
         a = eager.predict_chunk(frames)
         b = fast.predict_chunk([fast._frame(obs)] * model.cfg.n_obs_steps)

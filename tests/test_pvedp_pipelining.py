@@ -7,9 +7,9 @@ import threading
 import numpy as np
 import pytest
 import torch
-from pvedp_support import random_observation
 
 from hardware.interface import Observation
+from robomatch_bt.testing import random_observation
 from skills.pvedp.config import preset
 from skills.pvedp.model import PVEDPModel
 from skills.pvedp.normalize import MinMaxNormalizer
@@ -33,7 +33,7 @@ def _normalizer(model: PVEDPModel) -> MinMaxNormalizer:
 
 def _observations(cfg: object, n: int) -> list[Observation]:
     rng = np.random.default_rng(7)
-    return [random_observation(rng, cfg, t=i * 0.02) for i in range(n)]
+    return [random_observation(rng, cfg.cameras, cfg.image_size, t=i * 0.02) for i in range(n)]  # type: ignore[attr-defined]
 
 
 class _CountingEncoder:

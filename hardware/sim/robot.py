@@ -182,7 +182,7 @@ class SimRobot(RobotBase):
         self._arm_hi = np.array([m.jnt_range[m.joint(f"{s}_{j}").id][1] for s in rm.SIDES for j in rm.ARM_JOINT_NAMES])
         # act(): actuator ids, the command entry each reads, its clip range and affine map
         # (arms: the clipped target; fingers: FINGER_CLOSED + g * span, the right one negated)
-        span = rm.FINGER_OPEN - rm.FINGER_CLOSED
+        self._finger_span = span = rm.FINGER_OPEN - rm.FINGER_CLOSED
         self._ctrl_idx = np.concatenate([self._arm_act_idx, self._lfinger_act_idx, self._rfinger_act_idx])
         self._ctrl_src = np.concatenate([self._q14_arm, self._q14_grip, self._q14_grip])
         self._ctrl_lo = np.concatenate([self._arm_lo, np.zeros(4)])
@@ -198,7 +198,6 @@ class SimRobot(RobotBase):
         self._quat_idx = np.array([[self._sensor[(s, "quat")][0] + k for k in range(4)] for s in rm.SIDES])
         self._gyro_idx = np.array([[self._sensor[(s, "gyro")][0] + k for k in range(3)] for s in rm.SIDES])
         self._body_names = [m.body(i).name for i in range(m.nbody)]
-        self._finger_span = rm.FINGER_OPEN - rm.FINGER_CLOSED
         self._pair_names: dict[tuple[int, int], tuple[str, str]] = {}
         """(lower body id, higher body id) -> their names sorted, built as pairs first touch."""
         self._free_bodies: list[tuple[str, int]] = [
