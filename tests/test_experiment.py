@@ -13,6 +13,7 @@ from typing import Any
 import pytest
 
 from robomatch_bt.cli import main
+from robomatch_bt.experiments.index import ordering, write_index
 from robomatch_bt.experiments.plan import ExperimentError, configure, parse_seed_count, seed_spec
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -73,6 +74,29 @@ def test_table5_writes_json_markdown_and_plot(table5: Path) -> None:
     md = path.with_suffix(".md").read_text()
     assert "| method | whole task | rate | 95% CI | paper |" in md and "| PVE-DP | " in md and "| 100% |" in md
     assert path.with_suffix(".png").stat().st_size > 1000
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(LIMIT_S)
+def test_the_results_page_puts_both_tasks_of_table5_beside_the_papers(table5: Path) -> None:
+    page = (table5 / "results.md").read_text()
+    assert "## Table V, both tasks" in page
+    dp = next(line for line in page.splitlines() if line.startswith("| DP | "))
+    assert "| 80% |" in dp and "| 36% |" in dp and "not run" in dp  # insertion was not measured here
+    assert "- transfer_cube, ordering ours: " in page and "the paper's (same methods): PVE-DP > DP + quat" in page
+    assert "### Table V in simulation: the PVE-DP ablation (transfer_cube)" in page
+    assert "![table5_transfer_cube](results/table5_transfer_cube.png)" in page
+
+    # a person's discussion of the table is kept on the page when it is written again
+    (table5 / "results" / "table5_transfer_cube.discussion.md").write_text("## Why ours differ\n\nFewer steps.\n")
+    write_index(table5 / "results")
+    page = (table5 / "results.md").read_text()
+    assert "### Why ours differ\n\nFewer steps." in page
+
+
+def test_ordering_ranks_methods_and_joins_ties() -> None:
+    assert ordering({"dp": 0.5, "pvedp": 0.9, "act": 0.5}) == "PVE-DP > DP = ACT"
+    assert ordering({}) == ""
 
 
 @pytest.mark.slow

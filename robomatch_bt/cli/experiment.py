@@ -84,6 +84,13 @@ def _add_table_arguments(p: argparse.ArgumentParser, table: str) -> None:
     )
     p.add_argument("--threads", type=int, default=None, help="torch threads for training and evaluation")
     p.add_argument(
+        "--backend",
+        choices=("eager", "openvino", "compile"),
+        default=None,
+        help="inference engine of the evaluations (eval --backend; default: each skill's, else eager). Not part "
+        "of the budget: a rerun may change it",
+    )
+    p.add_argument(
         "--config",
         default=DEFAULT_PRESET,
         metavar="PRESET",
@@ -151,6 +158,7 @@ def _config(args: argparse.Namespace) -> Any:
         results=args.results,
         workers=args.workers,
         threads=args.threads,
+        backend=args.backend,
         eval_seconds=args.eval_seconds,
         progress=not args.no_progress,
     )

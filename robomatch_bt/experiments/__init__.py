@@ -7,6 +7,8 @@
 - ``run``: runs the pending commands through an executor, keeps their wall time across
   interruptions, then writes the report.
 - ``report``: the table as JSON, Markdown and a plot.
+- ``index``: ``docs/results.md``, every measured table on one page with Table V's tasks side by
+  side and each table's discussion.
 
 Nothing here trains or evaluates by itself: every step is an ordinary ``robomatch`` command.
 """

@@ -69,6 +69,8 @@ class ExperimentConfig(BaseModel):
     results: Path = Path("docs/results")
     workers: int | None = None
     threads: int | None = None
+    backend: str | None = None
+    """``robomatch eval --backend`` of every evaluation (None: eval's default); outside the budget."""
     eval_seconds: float | None = None
     """Robot seconds per evaluated run (None: ``robomatch eval``'s default, 1.5 x the task's step limit)."""
     progress: bool = True
@@ -99,6 +101,7 @@ def configure(
     results: str | Path = "docs/results",
     workers: int | None = None,
     threads: int | None = None,
+    backend: str | None = None,
     eval_seconds: float | None = None,
     progress: bool = True,
 ) -> ExperimentConfig:
@@ -131,6 +134,7 @@ def configure(
         results=Path(results),
         workers=workers,
         threads=threads,
+        backend=backend,
         eval_seconds=eval_seconds,
         progress=progress,
     )
@@ -319,6 +323,8 @@ def eval_step(cfg: ExperimentConfig, method: Method) -> Step:
         argv += ["--workers", str(cfg.workers)]
     if cfg.threads:
         argv += ["--threads", str(cfg.threads)]
+    if cfg.backend:
+        argv += ["--backend", cfg.backend]
     if cfg.eval_seconds:
         argv += ["--timeout", f"{cfg.eval_seconds:g}"]
     step = Step("eval", f"eval {report.stem}", argv, report, method.key)

@@ -72,8 +72,21 @@ def wall_times(state: dict[str, Any], steps: list[Step]) -> dict[str, Any]:
         **rounded,
         "total": round(sum(kinds.values()), 1),
         "per_method": {k: {kk: round(vv, 1) for kk, vv in v.items()} for k, v in per_method.items()},
-        "machine": f"{platform.machine()}, {os.cpu_count()} cores, {platform.system()}",
+        "machine": "; ".join(sorted({m for r in recorded.values() for m in r.get("machines", [])})) or machine(),
     }
+
+
+def machine() -> str:
+    """The CPU this ran on, as people name it (``AMD EPYC, x86_64, 2 cores, Linux``)."""
+    model = ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip() + ", "
+                break
+    except OSError:
+        pass
+    return f"{model}{platform.machine()}, {os.cpu_count()} cores, {platform.system()}"
 
 
 def _row(cfg: ExperimentConfig, method: Method, times: dict[str, Any]) -> dict[str, Any]:

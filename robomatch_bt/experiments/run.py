@@ -4,7 +4,8 @@ The executor runs one ``robomatch`` command (``robomatch experiment`` runs them 
 process through the CLI) and returns its exit status. Wall time per step is added up in
 ``OUT/experiment.json`` across interruptions, so a table run over several sessions still states
 what it cost. A rerun with another budget (``plan.BUDGET_FIELDS``) is refused: its data and
-weights would not be the ones the folder holds.
+weights would not be the ones the folder holds. After the table, the results folder's page
+(``index``: ``docs/results.md``) is written again.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from robomatch_bt.experiments import report
+from robomatch_bt.experiments import index, report
 from robomatch_bt.experiments.plan import (
     STATE_FILE,
     ExperimentConfig,
@@ -112,6 +113,8 @@ def run(
             record = state["steps"].setdefault(step.name, {"kind": step.kind, "seconds": 0.0, "runs": 0})
             record["seconds"] = round(record["seconds"] + time.perf_counter() - t0, 2)
             record["runs"] += 1
+            if report.machine() not in record.setdefault("machines", []):
+                record["machines"].append(report.machine())  # a table run over sessions may change machine
             save_state(cfg, state)
         if code != 0:
             raise StepFailed(step, code, target)
@@ -119,4 +122,5 @@ def run(
             partial_data_dir(cfg).rename(data_dir(cfg))
     summary = report.build(cfg, state)
     report.write(cfg, summary)
+    index.write_index(cfg.results)
     return summary

@@ -1,0 +1,118 @@
+"""``docs/results.md``: every measured table of the results folder on one page, Table V's two tasks
+side by side with the paper's ordering beside ours, each table's own Markdown and plot, and the
+discussion a person wrote for it (``<table>_<task>.discussion.md``, kept across reruns).
+
+Written again after every ``robomatch experiment`` run from the JSON reports that exist, so the
+page never shows a figure that is not in a report."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+from robomatch_bt.experiments import paper
+from robomatch_bt.experiments.methods import METHODS
+
+TABLE_ORDER = ("table5_transfer_cube", "table5_insertion", "table3_clean_trash", "table3_deliver_tool")
+DISCUSSION_SUFFIX = ".discussion.md"
+
+
+def index_path(results: Path) -> Path:
+    """The page for a results folder: ``docs/results`` -> ``docs/results.md``."""
+    return results.with_suffix(".md")
+
+
+def load_tables(results: Path) -> dict[str, dict[str, Any]]:
+    """``<table>_<task>`` -> its report, for the tables ``robomatch experiment`` wrote there."""
+    tables: dict[str, dict[str, Any]] = {}
+    for path in sorted(results.glob("table*_*.json")):
+        try:
+            summary = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+        if isinstance(summary, dict) and summary.get("table") in METHODS and summary.get("rows") is not None:
+            tables[path.stem] = summary
+    return tables
+
+
+def _cell(row: dict[str, Any] | None) -> str:
+    if row is None:
+        return "not run"
+    lo, hi = row["ci95"]
+    return f"{row['successes']}/{row['n']} = {100 * row['rate']:.0f}% ({100 * lo:.0f}-{100 * hi:.0f})"
+
+
+def ordering(rates: dict[str, float]) -> str:
+    """Methods from best to worst, ties joined by ``=`` (``PVE-DP > DP + quat = DP``)."""
+    labels = {m.key: m.label for m in METHODS["table5"]}
+    ranked = sorted(rates.items(), key=lambda kv: -kv[1])
+    text = ""
+    for i, (key, rate) in enumerate(ranked):
+        if i:
+            text += " = " if abs(rate - ranked[i - 1][1]) < 1e-9 else " > "
+        text += labels.get(key, key)
+    return text
+
+
+def table5_side_by_side(tables: dict[str, dict[str, Any]]) -> list[str]:
+    """Table V as the paper prints it: one row per method, both tasks, ours beside the paper's."""
+    tasks = list(paper.TABLE5)
+    rows = {t: {r["method"]: r for r in tables[f"table5_{t}"]["rows"]} for t in tasks if f"table5_{t}" in tables}
+    if not rows:
+        return []
+    head = " | ".join(f"{t} (ours, Wilson 95%) | {t} (paper)" for t in tasks)
+    lines = ["## Table V, both tasks", "", f"| method | {head} |", "| --- |" + " --- | --- |" * len(tasks)]
+    for m in METHODS["table5"]:
+        cells = [f"{_cell(rows.get(t, {}).get(m.key))} | {paper.TABLE5[t][m.key]:g}%" for t in tasks]
+        lines.append(f"| {m.label} | " + " | ".join(cells) + " |")
+    lines.append("")
+    for t in tasks:
+        ours = {k: r["rate"] for k, r in rows.get(t, {}).items()}
+        if not ours:
+            continue
+        theirs = {k: v / 100 for k, v in paper.TABLE5[t].items() if k in ours}
+        lines.append(f"- {t}, ordering ours: {ordering(ours)}; the paper's (same methods): {ordering(theirs)}.")
+    lines.append("")
+    return lines
+
+
+def _demote(markdown: str) -> str:
+    """A table's page as a section of this one (its headings one level down)."""
+    return "\n".join("#" + line if line.startswith("#") else line for line in markdown.splitlines())
+
+
+def render(results: Path, tables: dict[str, dict[str, Any]]) -> str:
+    from robomatch_bt.experiments.report import markdown
+
+    rel = results.name
+    lines = [
+        "# Results: the paper's tables in simulation",
+        "",
+        "Measured by `robomatch experiment table5 | table3` on this repository's simulator (the budget, machine",
+        "and wall time are under each table); every figure comes from the JSON report beside it in",
+        f"`{rel}/`. Written again by each `robomatch experiment` run; a table's discussion lives in",
+        f"`{rel}/<table>_<task>{DISCUSSION_SUFFIX}`.",
+        "",
+    ]
+    if not tables:
+        lines += ["No table has been measured yet: run `robomatch experiment table5 --task transfer_cube`.", ""]
+    lines += table5_side_by_side(tables)
+    names = sorted(tables, key=lambda n: (TABLE_ORDER.index(n) if n in TABLE_ORDER else len(TABLE_ORDER), n))
+    for name in names:
+        lines += [_demote(markdown(tables[name])), f"![{name}]({rel}/{name}.png)", ""]
+        discussion = results / f"{name}{DISCUSSION_SUFFIX}"
+        if discussion.is_file():
+            lines += [_demote(discussion.read_text().strip()), ""]
+    return "\n".join(lines).rstrip() + "\n"
+
+
+def write_index(results: Path) -> Path:
+    """Write ``index_path(results)`` from the reports in ``results``; returns its path."""
+    path = index_path(results)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(render(results, load_tables(results)))
+    os.replace(tmp, path)
+    return path
