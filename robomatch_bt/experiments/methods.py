@@ -45,6 +45,7 @@ RECIPE_ALL: tuple[str, ...] = ("--shift", "4")
 RECIPE_PVEDP: dict[str, tuple[str, ...]] = {
     "transfer_cube": ("--aux-objects", "cube,cube@right,cube@left"),
     "insertion": ("--aux-objects", "peg,socket,peg@right,socket@left"),
+    "clean_trash": ("--aux-objects", "trash,trash@right"),
 }
 """Per task, what the DP variants also get (ACT takes no auxiliary targets): the objects'
 positions as auxiliary targets, in the world and in the gripper frames, and deterministic DDIM at
