@@ -86,6 +86,10 @@ def test_the_results_page_puts_both_tasks_of_table5_beside_the_papers(table5: Pa
     assert "- transfer_cube, ordering ours: " in page and "the paper's (same methods): PVE-DP > DP + quat" in page
     assert "### Table V in simulation: the PVE-DP ablation (transfer_cube)" in page
     assert "![table5_transfer_cube](results/table5_transfer_cube.png)" in page
+    combined = json.loads((table5 / "results" / "table5.json").read_text())
+    assert combined["tasks"] == ["transfer_cube"] and len(combined["rows"]) == 5
+    assert combined["rows"][3]["tasks"]["transfer_cube"]["paper"] == 1.0 and combined["rows"][3]["label"] == "PVE-DP"
+    assert (table5 / "results" / "table5.png").stat().st_size > 1000
 
     # a person's discussion of the table is kept on the page when it is written again
     (table5 / "results" / "table5_transfer_cube.discussion.md").write_text("## Why ours differ\n\nFewer steps.\n")

@@ -1,6 +1,7 @@
 """``docs/results.md``: every measured table of the results folder on one page, Table V's two tasks
-side by side with the paper's ordering beside ours, each table's own Markdown and plot, and the
-discussion a person wrote for it (``<table>_<task>.discussion.md``, kept across reruns).
+side by side with the paper's ordering beside ours (also as ``table5.json`` and ``table5.png``),
+each table's own Markdown and plot, and the discussion a person wrote for it
+(``<table>_<task>.discussion.md``, kept across reruns).
 
 Written again after every ``robomatch experiment`` run from the JSON reports that exist, so the
 page never shows a figure that is not in a report."""
@@ -78,6 +79,81 @@ def table5_side_by_side(tables: dict[str, dict[str, Any]]) -> list[str]:
     return lines
 
 
+def table5_combined(tables: dict[str, dict[str, Any]]) -> dict[str, Any] | None:
+    """Table V over both tasks (``<results>/table5.json``): per method and task ours and the paper's,
+    and each task's ordering; None until one task is measured."""
+    measured = {t: tables[f"table5_{t}"] for t in paper.TABLE5 if f"table5_{t}" in tables}
+    if not measured:
+        return None
+    rows = []
+    for m in METHODS["table5"]:
+        per_task: dict[str, Any] = {}
+        for t, summary in measured.items():
+            r = next((r for r in summary["rows"] if r["method"] == m.key), None)
+            if r is not None:
+                keep = ("successes", "n", "rate", "ci95")
+                per_task[t] = {**{k: r[k] for k in keep}, "paper": paper.TABLE5[t][m.key] / 100}
+        rows.append({"method": m.key, "label": m.label, "tasks": per_task})
+    order = {}
+    for t, summary in measured.items():
+        ours = {r["method"]: r["rate"] for r in summary["rows"]}
+        theirs = {k: v / 100 for k, v in paper.TABLE5[t].items() if k in ours}
+        order[t] = {"ours": ordering(ours), "paper": ordering(theirs)}
+    return {
+        "format_version": 1,
+        "table": "table5",
+        "tasks": list(measured),
+        "rows": rows,
+        "ordering": order,
+        "budgets": {t: s["budget"] for t, s in measured.items()},
+        "sources": {t: f"table5_{t}.json" for t in measured},
+    }
+
+
+def plot_table5(combined: dict[str, Any], path: Path) -> Path:
+    """Grouped bars: per method, each task's success (Wilson 95%) and the paper's as a hatched bar."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = combined["tasks"]
+    rows = combined["rows"]
+    fig, axes = plt.subplots(1, len(tasks), figsize=(5.2 * len(tasks), 3.6), squeeze=False)
+    for ax, t in zip(axes[0], tasks, strict=True):
+        xs = range(len(rows))
+        ours = [r["tasks"].get(t) for r in rows]
+        rate = [o["rate"] if o else 0.0 for o in ours]
+        err = [
+            [o["rate"] - o["ci95"][0] if o else 0.0 for o in ours],
+            [o["ci95"][1] - o["rate"] if o else 0.0 for o in ours],
+        ]
+        ax.bar([x - 0.2 for x in xs], rate, 0.4, yerr=err, capsize=4, color="#4c72b0", label="ours (Wilson 95%)")
+        ax.bar(
+            [x + 0.2 for x in xs],
+            [paper.TABLE5[t][r["method"]] / 100 for r in rows],
+            0.4,
+            color="#bbbbbb",
+            hatch="//",
+            label="paper",
+        )
+        for x, o in zip(xs, ours, strict=True):
+            if o is None:
+                ax.text(x - 0.2, 0.02, "not run", rotation=90, fontsize=7, ha="center", va="bottom")
+        ax.set_xticks(list(xs), [r["label"] for r in rows], rotation=15, ha="right")
+        ax.set_ylim(-0.03, 1.05)
+        ax.set_title(f"{t}, N={combined['budgets'][t]['n_seeds']}", fontsize=9)
+        ax.grid(True, axis="y", alpha=0.3)
+    axes[0][0].set_ylabel("whole-task success")
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle("Table V in simulation: the PVE-DP ablation", fontsize=10)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
 def _demote(markdown: str) -> str:
     """A table's page as a section of this one (its headings one level down)."""
     return "\n".join("#" + line if line.startswith("#") else line for line in markdown.splitlines())
@@ -99,6 +175,8 @@ def render(results: Path, tables: dict[str, dict[str, Any]]) -> str:
     if not tables:
         lines += ["No table has been measured yet: run `robomatch experiment table5 --task transfer_cube`.", ""]
     lines += table5_side_by_side(tables)
+    if any(n.startswith("table5_") for n in tables):
+        lines += [f"![Table V]({rel}/table5.png)", ""]
     names = sorted(tables, key=lambda n: (TABLE_ORDER.index(n) if n in TABLE_ORDER else len(TABLE_ORDER), n))
     for name in names:
         lines += [_demote(markdown(tables[name])), f"![{name}]({rel}/{name}.png)", ""]
@@ -110,9 +188,17 @@ def render(results: Path, tables: dict[str, dict[str, Any]]) -> str:
 
 def write_index(results: Path) -> Path:
     """Write ``index_path(results)`` from the reports in ``results``; returns its path."""
+    tables = load_tables(results)
+    combined = table5_combined(tables)
+    if combined is not None:
+        out = results / "table5.json"
+        tmp = out.with_name(f".{out.name}.tmp")
+        tmp.write_text(json.dumps(combined, indent=1))
+        os.replace(tmp, out)
+        plot_table5(combined, results / "table5.png")
     path = index_path(results)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(render(results, load_tables(results)))
+    tmp.write_text(render(results, tables))
     os.replace(tmp, path)
     return path
