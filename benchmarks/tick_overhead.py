@@ -13,7 +13,10 @@ Two bare baselines on the same nodes, with the observation set by hand:
 ``py_trees.trees.BehaviourTree(root).tick()`` (what a py_trees user calls) and draining the
 ``root.tick()`` generator at C speed (the least any tick can cost). The goal (<= 1.05x and
 < 1 % of the 20 ms period) is reported against both. Timing on a shared machine is noisy: CPU time of this process (``time.process_time``, which
-also counts the log's fsync thread) is measured, and the minimum over repeats is reported. Run: ``python benchmarks/tick_overhead.py [--ticks N] [--repeats R]``.
+also counts the log's fsync thread) is measured, and the minimum over repeats is reported. The
+goal against ``BehaviourTree.tick`` is judged on the median ratio of ``--pairs`` short paired
+runs (the order alternating), since each pair sees the machine at one speed. Run:
+``python benchmarks/tick_overhead.py [--ticks N] [--repeats R] [--pairs P]``.
 """
 
 from __future__ import annotations
@@ -165,6 +168,14 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ticks", type=int, default=3000)
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument(
+        "--pairs",
+        type=int,
+        default=20,
+        help="short paired runs (BehaviourTree.tick, executive; the order alternating) whose median ratio is the "
+        "noise-robust figure: on a shared VM the speed drifts by tens of percent over seconds",
+    )
+    ap.add_argument("--pair-ticks", type=int, default=1000, help="ticks of each run of a pair")
     ap.add_argument("--json", action="store_true")
     ap.add_argument(
         "--fsync", default="background", choices=["background", "sync", "off"], help="transition log fsync mode"
@@ -179,7 +190,18 @@ def main() -> int:
             gen.append(bare_per_tick(args.ticks, generator=True))
             t, info = executive_per_tick(args.ticks, Path(tmp) / f"run{r}.jsonl", args.fsync)
             execu.append(t)
+        ratios = []
+        for r in range(args.pairs):
+            path = Path(tmp) / f"pair{r}.jsonl"
+            if r % 2:
+                e_pair = executive_per_tick(args.pair_ticks, path, args.fsync)[0]
+                b_pair = bare_per_tick(args.pair_ticks)
+            else:
+                b_pair = bare_per_tick(args.pair_ticks)
+                e_pair = executive_per_tick(args.pair_ticks, path, args.fsync)[0]
+            ratios.append(e_pair / b_pair)
     b, g, e = min(bare), min(gen), min(execu)
+    paired = float(np.median(ratios)) if ratios else None
     out = {
         "nodes": 50,
         "ticks": args.ticks,
@@ -188,6 +210,9 @@ def main() -> int:
         "bare_root_tick_generator_us": round(g * 1e6, 2),
         "executive_us_per_tick": round(e * 1e6, 2),
         "ratio_vs_BehaviourTree_tick": round(e / b, 4),
+        "paired_median_ratio_vs_BehaviourTree_tick": None if paired is None else round(paired, 4),
+        "paired_ratio_quartiles": [round(float(q), 4) for q in np.percentile(ratios, [25, 75])] if ratios else None,
+        "pairs": args.pairs,
         "ratio_vs_root_generator": round(e / g, 4),
         "overhead_vs_generator_us": round((e - g) * 1e6, 2),
         "overhead_pct_of_20ms": round(100 * max(e - g, 0.0) / 0.02, 4),
@@ -203,7 +228,10 @@ def main() -> int:
             print(f"{k:>28}: {v}")
         pct_ok = out["overhead_pct_of_20ms"] < 1.0
         for base in ("BehaviourTree_tick", "root_generator"):
-            met = out[f"ratio_vs_{base}"] <= 1.05 and pct_ok
+            ratio = out[f"ratio_vs_{base}"]
+            if base == "BehaviourTree_tick" and paired is not None:
+                ratio = paired  # the figure the goal is judged on: robust to the machine's drift
+            met = ratio <= 1.05 and pct_ok
             print(f"{'goal vs ' + base:>28}: {'met' if met else 'NOT met'} (<= 1.05x and < 1% of 20 ms)")
     return 0
 
