@@ -203,16 +203,20 @@ def _aux_name(name: str) -> tuple[str, str | None]:
 
 
 def _in_gripper_frame(world: NDArray[Any], qpos: NDArray[Any], base_pose: NDArray[Any], side: str) -> NDArray[Any]:
-    """Per step, world points -> the ``side`` gripper's frame (base frame from the recorded odometry)."""
-    from hardware.kinematics import arm_fk, quat_rotate
-    from hardware.sim.model import world_to_base
+    """Per step, world points -> the ``side`` gripper's frame (base frame from the recorded odometry),
+    for the whole episode in one numpy pass (forward kinematics of every step at once)."""
+    from hardware.kinematics import arm_fk_many, quat_rotate
 
     first = 0 if side == "left" else 7
-    out = np.empty_like(world, dtype=np.float64)
-    for i, (p, q, b) in enumerate(zip(world, qpos, base_pose, strict=True)):
-        ee = arm_fk(side, q[first : first + 6])
-        inv = ee.quat * np.array([1.0, -1.0, -1.0, -1.0])
-        out[i] = quat_rotate(inv, world_to_base(b, p) - ee.pos)
+    pos, quat = arm_fk_many(side, np.asarray(qpos, dtype=np.float64)[:, first : first + 6])
+    world = np.asarray(world, dtype=np.float64)
+    base = np.asarray(base_pose, dtype=np.float64)
+    # world_to_base for every step: translate to the base, rotate by -theta about z
+    dx, dy = world[:, 0] - base[:, 0], world[:, 1] - base[:, 1]
+    c, s = np.cos(base[:, 2]), np.sin(base[:, 2])
+    in_base = np.stack([c * dx + s * dy, -s * dx + c * dy, world[:, 2]], axis=1)
+    inverse = quat * np.array([1.0, -1.0, -1.0, -1.0])
+    out: NDArray[Any] = quat_rotate(inverse, in_base - pos)
     return out
 
 

@@ -11,7 +11,7 @@ import pytest
 pytest.importorskip("mujoco")
 
 from hardware.interface import Action
-from hardware.kinematics import arm_fk, ee_poses, quat_rotate
+from hardware.kinematics import arm_fk, arm_fk_many, ee_poses, quat_rotate
 from hardware.sim import model as rm
 from hardware.sim.robot import SimRobot
 
@@ -76,3 +76,20 @@ def test_bad_joint_vectors_get_clear_errors() -> None:
         arm_fk("middle", np.zeros(6))
     with pytest.raises(ValueError, match="14 joint entries"):
         ee_poses(np.zeros(12))
+
+
+def test_many_poses_at_once_are_the_single_pose_results_exactly() -> None:
+    rng = np.random.default_rng(3)
+    joints = rng.uniform(-3.0, 3.0, size=(64, 6))
+    for side in ("left", "right"):
+        pos, quat = arm_fk_many(side, joints)
+        assert pos.shape == (64, 3) and quat.shape == (64, 4)
+        for k in range(len(joints)):
+            one = arm_fk(side, joints[k])
+            np.testing.assert_array_equal(pos[k], one.pos)
+            np.testing.assert_array_equal(quat[k], one.quat)
+        assert np.all(quat[:, 0] >= 0) and np.allclose(np.linalg.norm(quat, axis=1), 1.0)
+    with pytest.raises(ValueError, match=r"\(N, 6\)"):
+        arm_fk_many("left", np.zeros(6))
+    with pytest.raises(ValueError, match="side must be"):
+        arm_fk_many("middle", np.zeros((2, 6)))
