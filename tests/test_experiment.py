@@ -181,6 +181,30 @@ def test_another_budget_in_the_same_folder_is_refused(tmp_path: Path, capsys: py
     assert "another budget" in err and "steps 2 there, 3 asked" in err
 
 
+def test_a_running_step_keeps_its_wall_time_on_disk(tmp_path: Path) -> None:
+    """A table takes several sessions and a session's end may kill the process outright: the wall
+    time of the step it was in is saved while the step runs, not only when it ends."""
+    import time
+
+    from robomatch_bt.experiments.run import StepFailed, run
+
+    cfg = configure(
+        "table5", "transfer_cube", demos=1, steps=2, seeds="2", preset="tiny", image_size=(48, 64), out=tmp_path
+    )
+    seen: list[float] = []
+
+    def slow_collect(step: Any, log_file: Path) -> int:
+        time.sleep(0.5)
+        seen.append(_state(tmp_path)["steps"]["collect transfer_cube"]["seconds"])  # still running
+        return 1
+
+    with pytest.raises(StepFailed, match="collect transfer_cube failed"):
+        run(cfg, slow_collect, clock_every=0.1)
+    assert seen and seen[0] >= 0.3
+    record = _state(tmp_path)["steps"]["collect transfer_cube"]
+    assert record["runs"] == 1 and record["seconds"] >= 0.5 and record["machines"]
+
+
 def test_settings_that_cannot_make_the_table_are_refused() -> None:
     with pytest.raises(ExperimentError, match="transfer_cube or insertion"):
         configure("table5", "clean_trash", out="x")

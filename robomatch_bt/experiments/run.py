@@ -14,6 +14,7 @@ import json
 import logging
 import os
 import shutil
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -82,15 +83,56 @@ def log_file(cfg: ExperimentConfig, step: Step) -> Path:
     return cfg.out / "logs" / f"{step.slug}.log"
 
 
+class StepClock:
+    """A step's wall time in ``OUT/experiment.json``, written every ``every`` seconds while it runs
+    and once when it ends: a process killed outright (a session's end, SIGKILL) loses at most
+    ``every`` seconds of the record, not the whole step."""
+
+    def __init__(self, cfg: ExperimentConfig, state: dict[str, Any], step: Step, every: float = 60.0) -> None:
+        self.cfg, self.state, self.every = cfg, state, every
+        self.record = state["steps"].setdefault(step.name, {"kind": step.kind, "seconds": 0.0, "runs": 0})
+        self._base = float(self.record["seconds"])
+        self._t0 = 0.0
+        self._lock = threading.Lock()
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._keep, name="experiment-step-clock", daemon=True)
+
+    def __enter__(self) -> StepClock:
+        self._t0 = time.perf_counter()
+        machines = self.record.setdefault("machines", [])
+        if report.machine() not in machines:
+            machines.append(report.machine())  # a table run over sessions may change machine
+        self._write()
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._done.set()
+        self._thread.join()
+        self.record["runs"] += 1
+        self._write()
+
+    def _keep(self) -> None:
+        while not self._done.wait(self.every):
+            self._write()
+
+    def _write(self) -> None:
+        with self._lock:
+            self.record["seconds"] = round(self._base + time.perf_counter() - self._t0, 2)
+            save_state(self.cfg, self.state)
+
+
 def run(
     cfg: ExperimentConfig,
     execute: Executor,
     on_step: Callable[[Step, int, int], None] | None = None,
+    clock_every: float = 60.0,
 ) -> dict[str, Any]:
     """Run the steps not done yet, in order, then write the report; returns the report.
 
     ``on_step(step, index, total)`` is called before each step (done ones included), with the
-    status it has at that moment. A failed step raises ``StepFailed``; what finished stays."""
+    status it has at that moment. A failed step raises ``StepFailed``; what finished stays.
+    ``clock_every``: how often a running step's wall time is saved (``StepClock``)."""
     state = load_state(cfg)
     save_state(cfg, state)
     steps = plan(cfg)
@@ -104,18 +146,10 @@ def run(
         if step.kind == "collect" and partial_data_dir(cfg).exists():
             shutil.rmtree(partial_data_dir(cfg))  # an interrupted collection starts again (seeds are fixed)
         log.info("%s: %s", step.name, step.command)
-        t0 = time.perf_counter()
         target = log_file(cfg, step)
         target.parent.mkdir(parents=True, exist_ok=True)
-        try:
+        with StepClock(cfg, state, step, clock_every):
             code = execute(step, target)
-        finally:
-            record = state["steps"].setdefault(step.name, {"kind": step.kind, "seconds": 0.0, "runs": 0})
-            record["seconds"] = round(record["seconds"] + time.perf_counter() - t0, 2)
-            record["runs"] += 1
-            if report.machine() not in record.setdefault("machines", []):
-                record["machines"].append(report.machine())  # a table run over sessions may change machine
-            save_state(cfg, state)
         if code != 0:
             raise StepFailed(step, code, target)
         if step.kind == "collect":
