@@ -22,7 +22,20 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 # time can pass the suite's 600 s limit, which counts the fixture's setup.
 LIMIT_S = 1800
 
-TINY = ["--config", "tiny", "--demos", "1", "--steps", "2", "--seeds", "2", "--image-size", "48x64"]
+TINY = [
+    "--config",
+    "tiny",
+    "--cameras",
+    "cam_high",
+    "--demos",
+    "1",
+    "--steps",
+    "2",
+    "--seeds",
+    "2",
+    "--image-size",
+    "48x64",
+]
 TINY += ["--eval-seconds", "1", "--workers", "1", "--threads", "1", "--no-progress"]
 
 
@@ -71,8 +84,15 @@ def test_table5_writes_json_markdown_and_plot(table5: Path) -> None:
     assert summary["budget"]["demos"] == 1 and summary["budget"]["eval_seeds"] == "1000-1001"
     assert all(t["total_steps"] == 4 for t in summary["training"].values())
     assert summary["wall_time_s"]["total"] > 0 and summary["wall_time_s"]["train"] > 0
+    for r in summary["rows"]:  # each skill alone from the expert's prefix: where whole-task success is 0 for all
+        assert [a["subtask"] for a in r["alone"]] == ["grasp_cube", "handover_cube"]
+        assert all(a["n"] + a["prefix_failures"] == 2 and 0 <= a["successes"] <= a["n"] for a in r["alone"])
     md = path.with_suffix(".md").read_text()
     assert "| method | whole task | rate | 95% CI | paper |" in md and "| PVE-DP | " in md and "| 100% |" in md
+    assert (
+        "Each skill alone, started from the scripted expert's prefix" in md
+        and "| method | grasp_cube | handover_cube |" in md
+    )
     assert path.with_suffix(".png").stat().st_size > 1000
 
 
@@ -107,7 +127,7 @@ def test_ordering_ranks_methods_and_joins_ties() -> None:
 @pytest.mark.timeout(LIMIT_S)
 def test_a_rerun_skips_finished_work_and_resumes_an_unfinished_training(table5: Path) -> None:
     runs = {k: v["runs"] for k, v in _state(table5)["steps"].items()}
-    assert set(runs.values()) == {1} and len(runs) == 1 + 5 * 3
+    assert set(runs.values()) == {1} and len(runs) == 1 + 5 * (2 + 1 + 2)  # collect; per method 2 trainings, 3 evals
     assert main(_argv("table5", "transfer_cube", table5)) == 0
     assert {k: v["runs"] for k, v in _state(table5)["steps"].items()} == runs  # nothing ran again
 
@@ -116,7 +136,11 @@ def test_a_rerun_skips_finished_work_and_resumes_an_unfinished_training(table5: 
     assert main([*_argv("table5", "transfer_cube", table5), "--dry-run", "--json"]) == 0
     assert main(_argv("table5", "transfer_cube", table5)) == 0
     again = {k: v["runs"] for k, v in _state(table5)["steps"].items()}
-    assert {k for k, v in again.items() if v == 2} == {"train pvedp/handover_cube", "eval pvedp_1s"}
+    assert {k for k, v in again.items() if v == 2} == {
+        "train pvedp/handover_cube",
+        "eval pvedp_1s",
+        "eval pvedp.handover_cube",  # the skill alone is measured again too; grasp_cube's report stands
+    }
 
 
 @pytest.mark.slow
@@ -132,7 +156,7 @@ def test_dry_run_lists_what_exists_and_what_would_run(table5: Path, capsys: pyte
     fresh = table5.parent / "fresh"
     assert main([*_argv("table5", "insertion", fresh), "--dry-run"]) == 0
     out = capsys.readouterr().out
-    assert "0 done, 0 to resume, 16 to run" in out
+    assert "0 done, 0 to resume, 26 to run" in out
     assert "robomatch collect --task insertion --episodes 1" in out
     assert "train act/insert_peg" in out and "--policy act" in out
     assert not fresh.exists()  # a dry run writes nothing
@@ -222,4 +246,5 @@ def test_seeds_are_a_count_or_a_list() -> None:
     assert parse_seed_count("1000-1002,1005") == [1000, 1001, 1002, 1005]
     assert seed_spec([1000, 1001, 1002, 1005, 1007, 1008]) == "1000-1002,1005,1007-1008"
     cfg = configure("table3", "clean_trash", out="x")
-    assert (cfg.demos, cfg.steps, cfg.preset, cfg.cameras) == (50, 8000, "cpu-crop", ("cam_high", "cam_right_wrist"))
+    assert (cfg.demos, cfg.steps, cfg.preset) == (50, 8000, "cpu-crop")
+    assert cfg.cameras == ("cam_high", "cam_left_wrist", "cam_right_wrist")  # the paper's three, whatever the preset

@@ -96,7 +96,12 @@ def _add_table_arguments(p: argparse.ArgumentParser, table: str) -> None:
         metavar="PRESET",
         help=f"policy preset of every method: cpu-small, cpu-crop, paper, tiny (default {DEFAULT_PRESET})",
     )
-    p.add_argument("--cameras", default=None, help="comma-separated cameras of every policy (default: the preset's)")
+    p.add_argument(
+        "--cameras",
+        default=None,
+        help="comma-separated cameras of every policy (default: the paper's three, "
+        "cam_high,cam_left_wrist,cam_right_wrist)",
+    )
     p.add_argument(
         "--image-size", type=_size, default=(240, 320), metavar="HxW", help="frames recorded and rendered (240x320)"
     )

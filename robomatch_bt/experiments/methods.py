@@ -61,5 +61,9 @@ def recipe_flags(task: str, policy: str) -> tuple[str, ...]:
 
 
 DEFAULT_PRESET = "cpu-crop"
+DEFAULT_CAMERAS = ("cam_high", "cam_left_wrist", "cam_right_wrist")
+"""Every method's cameras unless ``--cameras`` says otherwise: the paper's three. A bimanual
+subtask needs each arm's wrist view: with cpu-crop's two (cam_high, right wrist), DP grasped
+insertion's socket with a blind left arm and touched nothing on 14 of 14 seeds."""
 DEFAULT_IMAGE_SIZE = (240, 320)
 FIRST_EVAL_SEED = 1000

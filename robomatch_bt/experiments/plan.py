@@ -7,6 +7,7 @@ Work folder layout (``ExperimentConfig.out``)::
     data/<task>/               demonstrations (collected into data/<task>.partial, renamed when complete)
     skills/<method>/<skill>/   one trained skill per subtask, or <task>_e2e for an end-to-end method
     eval/<method>[_<S>s].json  ``robomatch eval`` whole-task reports (+ .md, .png); _<S>s: --eval-seconds S
+    eval/<method>.<subtask>.json  table5: each skill alone from the scripted expert's prefix
     logs/<step>.log            each command's standard output
 
 A training is done when its ``skill.json`` exists and its trainer's ``train_state.json`` reached
@@ -27,6 +28,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from robomatch_bt.experiments import paper
 from robomatch_bt.experiments.methods import (
+    DEFAULT_CAMERAS,
     DEFAULT_IMAGE_SIZE,
     DEFAULT_PRESET,
     FIRST_EVAL_SEED,
@@ -38,6 +40,7 @@ from robomatch_bt.experiments.methods import (
 
 Table = Literal["table3", "table5"]
 Status = Literal["done", "resume", "pending"]
+StepKind = Literal["collect", "train", "eval", "eval_skill"]
 
 
 class ExperimentError(Exception):
@@ -106,7 +109,8 @@ def configure(
     progress: bool = True,
 ) -> ExperimentConfig:
     """An ``ExperimentConfig`` with the defaults filled in: the paper's number of demonstrations,
-    the PVE-DP preset's steps and cameras, 50 seeds from 1000, ``runs/experiments/<table>_<task>``.
+    the PVE-DP preset's steps, the paper's three cameras (``DEFAULT_CAMERAS``), 50 seeds from
+    1000, ``runs/experiments/<table>_<task>``.
     ``seeds`` is a count (``"50"``: 1000-1049) or a list (``"1000-1049"``, ``"1000,1003"``)."""
     if task not in TASKS[table]:
         raise ExperimentError(f"{table} runs on {' or '.join(TASKS[table])} (the paper's tasks), not {task!r}")
@@ -117,6 +121,7 @@ def configure(
     unknown = [m for m in methods if m not in keys]
     if unknown:
         raise ExperimentError(f"unknown method(s) {unknown} for {table}; its methods: {', '.join(keys)}")
+    cameras = tuple(cameras) if cameras else DEFAULT_CAMERAS
     pvedp = family_config("pvedp", preset, cameras)
     for policy in sorted({m.policy for m in METHODS[table]}):
         family_config(policy, preset, cameras)  # an unknown preset or camera fails here, not hours later
@@ -223,6 +228,18 @@ def eval_report(cfg: ExperimentConfig, method: Method) -> Path:
     return cfg.out / "eval" / f"{method.key}{limit}.json"
 
 
+def skill_eval_report(cfg: ExperimentConfig, method: Method, subtask: str) -> Path:
+    """``eval/<method>.<subtask>.json``: one skill alone, from the scripted expert's prefix."""
+    return cfg.out / "eval" / f"{method.key}.{subtask}.json"
+
+
+def evaluates_skills_alone(cfg: ExperimentConfig, method: Method) -> bool:
+    """Table V also measures each per-subtask skill alone: where whole-task success is zero for
+    every method (a first subtask none of them learned at the budget), the later subtasks, started
+    from the expert's prefix, still tell the variants apart."""
+    return cfg.table == "table5" and not method.whole_task
+
+
 def result_path(cfg: ExperimentConfig) -> Path:
     """``<results>/<table>_<task>.json`` (with ``.md`` and ``.png`` beside it)."""
     return cfg.results / f"{cfg.table}_{cfg.task}.json"
@@ -244,7 +261,7 @@ def count_episodes(directory: Path) -> int:
 class Step:
     """One ``robomatch`` command of the plan, with what its output folder already holds."""
 
-    kind: Literal["collect", "train", "eval"]
+    kind: StepKind
     name: str
     argv: list[str]
     output: Path
@@ -270,6 +287,8 @@ def plan(cfg: ExperimentConfig, methods: tuple[Method, ...] | None = None) -> li
     for method in cfg.selected() if methods is None else methods:
         steps += [train_step(cfg, method, d) for d in skill_dirs(cfg, method)]
         steps.append(eval_step(cfg, method))
+        if evaluates_skills_alone(cfg, method):
+            steps += [skill_eval_step(cfg, method, d) for d in skill_dirs(cfg, method)]
     return steps
 
 
@@ -328,9 +347,31 @@ def eval_step(cfg: ExperimentConfig, method: Method) -> Step:
     if cfg.eval_seconds:
         argv += ["--timeout", f"{cfg.eval_seconds:g}"]
     step = Step("eval", f"eval {report.stem}", argv, report, method.key)
+    return _eval_status(cfg, step, [d / "skill.json" for d in skill_dirs(cfg, method)])
+
+
+def skill_eval_step(cfg: ExperimentConfig, method: Method, skill: Path) -> Step:
+    """One per-subtask skill alone on its subtask, from the scripted expert's prefix, ended by the
+    simulator's predicate (``robomatch eval --skill``)."""
+    report = skill_eval_report(cfg, method, skill.name)
+    argv = ["eval", "--skill", str(skill), "--task", cfg.task, "--seeds", seed_spec(cfg.seeds), "--stop-on", "truth"]
+    argv += ["--report", str(report), "--image-size", "x".join(str(v) for v in cfg.image_size)]
+    if cfg.workers:
+        argv += ["--workers", str(cfg.workers)]
+    if cfg.threads:
+        argv += ["--threads", str(cfg.threads)]
+    if cfg.backend:
+        argv += ["--backend", cfg.backend]
+    step = Step("eval_skill", f"eval {method.key}.{skill.name}", argv, report, method.key)
+    return _eval_status(cfg, step, [skill / "skill.json"])
+
+
+def _eval_status(cfg: ExperimentConfig, step: Step, skills: list[Path]) -> Step:
+    """``step`` marked done (its report holds exactly the seeds asked for and is newer than
+    ``skills``), to resume (some of them) or pending."""
+    report = step.output
     if not report.is_file():
         return step
-    skills = [d / "skill.json" for d in skill_dirs(cfg, method)]
     if not all(s.is_file() for s in skills) or report.stat().st_mtime < max(s.stat().st_mtime for s in skills):
         step.detail = "its report is older than its skills: evaluated again"
         return step
@@ -353,7 +394,11 @@ def refresh(cfg: ExperimentConfig, step: Step) -> Step:
     if step.kind == "collect":
         return collect_step(cfg)
     method = next(m for m in METHODS[cfg.table] if m.key == step.method)
-    return train_step(cfg, method, step.output) if step.kind == "train" else eval_step(cfg, method)
+    if step.kind == "train":
+        return train_step(cfg, method, step.output)
+    if step.kind == "eval_skill":
+        return skill_eval_step(cfg, method, skills_dir(cfg, method) / step.output.stem.split(".", 1)[1])
+    return eval_step(cfg, method)
 
 
 def reported(cfg: ExperimentConfig) -> tuple[Method, ...]:

@@ -19,12 +19,14 @@ from robomatch_bt.experiments.plan import (
     ExperimentError,
     Step,
     eval_report,
+    evaluates_skills_alone,
     family_config,
     plan,
     reported,
     result_path,
     seed_spec,
     skill_dirs,
+    skill_eval_report,
     skills_dir,
     subtasks,
     train_steps,
@@ -64,9 +66,10 @@ def wall_times(state: dict[str, Any], steps: list[Step]) -> dict[str, Any]:
     per_method: dict[str, dict[str, float]] = {s.method: {"train": 0.0, "eval": 0.0} for s in steps if s.method}
     for s in steps:
         seconds = float(recorded.get(s.name, {}).get("seconds", 0.0))
-        kinds[s.kind] += seconds
+        kind = "eval" if s.kind == "eval_skill" else s.kind
+        kinds[kind] += seconds
         if s.method in per_method:
-            per_method[s.method][s.kind] += seconds
+            per_method[s.method][kind] += seconds
     rounded = {k: round(v, 1) for k, v in kinds.items()}
     return {
         **rounded,
@@ -101,6 +104,7 @@ def _row(cfg: ExperimentConfig, method: Method, times: dict[str, Any]) -> dict[s
         theirs: Any = paper.TABLE5[cfg.task].get(method.key)
     else:
         theirs = paper.TABLE3[cfg.task].get(method.key)
+    alone = [_alone(cfg, method, name) for name in subtasks(cfg.task)] if evaluates_skills_alone(cfg, method) else []
     return {
         "method": method.key,
         "label": method.label,
@@ -115,8 +119,27 @@ def _row(cfg: ExperimentConfig, method: Method, times: dict[str, Any]) -> dict[s
         "ci95": r["success_ci95"],
         "stages": [{k: s[k] for k in ("stage", "subtask", "successes", "n", "rate", "ci95")} for s in r["stages"]],
         "ran": r.get("ran", []),
+        "alone": [a for a in alone if a is not None],
         "paper": theirs,
         "seconds": times["per_method"].get(method.key, {}),
+        "report": str(path),
+    }
+
+
+def _alone(cfg: ExperimentConfig, method: Method, subtask: str) -> dict[str, Any] | None:
+    """One skill alone from the expert's prefix (``robomatch eval --skill``), or None before it ran."""
+    path = skill_eval_report(cfg, method, subtask)
+    try:
+        r = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return {
+        "subtask": subtask,
+        "successes": r["successes"],
+        "n": r["evaluated"],
+        "rate": r["success_rate"],
+        "ci95": r["success_ci95"],
+        "prefix_failures": len(r.get("prefix_failures", [])),
         "report": str(path),
     }
 
@@ -216,6 +239,28 @@ def markdown(summary: dict[str, Any]) -> str:
                 + " |"
             )
         lines += ["", "Stage columns: seeds that reached the stage (in order). Paper: whole-task success."]
+        subs = [a["subtask"] for r in rows for a in r.get("alone", [])]
+        names = list(dict.fromkeys(subs))
+        if names:
+            lines += [
+                "",
+                (
+                    "Each skill alone, started from the scripted expert's prefix, ended by the simulator's "
+                    "predicate (Wilson 95%):"
+                ),
+                "",
+                "| method | " + " | ".join(names) + " |",
+                "| --- |" + " --- |" * len(names),
+            ]
+            for r in rows:
+                by = {a["subtask"]: a for a in r.get("alone", [])}
+                cells = [
+                    f"{by[n]['successes']}/{by[n]['n']} = {_pct(by[n]['rate'])} ({_ci(by[n]['ci95'])})"
+                    if n in by
+                    else "not run"
+                    for n in names
+                ]
+                lines.append(f"| {r['label']} | " + " | ".join(cells) + " |")
     else:
         lines += [
             "| method | " + " | ".join(stages) + " | whole task |",
