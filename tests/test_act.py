@@ -134,6 +134,27 @@ class _ScriptedChunks(ACTPolicy):
         return np.repeat(0.1 * self._step + 0.01 * k, 16, axis=1)
 
 
+def test_hidden_state_entries_never_reach_the_network() -> None:
+    """``--hide-state grippers`` (the copycat fix the grasps' recipe uses) hides the same entries
+    from ACT as from PVE-DP: changing them changes no output, changing a seen joint does."""
+    torch.manual_seed(0)
+    cfg = configure("tiny", {"hidden_state": (6, 13)})
+    model = ACTModel(cfg).eval()
+    state = torch.rand(1, cfg.state_dim)
+    images = torch.rand(1, len(cfg.cameras), 3, *cfg.image_size) * 255
+    actions = torch.rand(1, cfg.chunk_size, cfg.action_dim)
+    moved = state.clone()
+    moved[0, [6, 13]] += 0.7
+    with torch.no_grad():
+        assert torch.equal(model(state, images)[0], model(moved, images)[0])
+        assert torch.equal(model(state, images, actions)[1], model(moved, images, actions)[1])  # the CVAE's too
+        seen = state.clone()
+        seen[0, 0] += 0.7
+        assert not torch.equal(model(state, images)[0], model(seen, images)[0])
+    with pytest.raises(ValueError, match="outside the proprioception"):
+        configure("tiny", {"hidden_state": (99,)})
+
+
 def test_chunk_execution_runs_n_action_steps_of_each_chunk_open_loop() -> None:
     policy = _ScriptedChunks(temporal_ensemble=False, n_action_steps=3)
     obs: Observation = None  # type: ignore[assignment]  # the scripted chunks never look at it

@@ -81,6 +81,13 @@ def test_table5_writes_json_markdown_and_plot(table5: Path) -> None:
         ("--shift", "4", "--aux-objects", "cube,cube@right,cube@left", "--noise-scale", "0")
     }
     assert summary["rows"][4]["recipe_flags"] == ["--shift", "4"]
+    for r in summary["rows"]:  # the grasp hides the grippers' readings from every method; the hand-over sees them
+        assert r["skill_flags"]["grasp_cube"][2:4] == ["--hide-state", "grippers"]
+        assert "--hide-state" not in r["skill_flags"]["handover_cube"]
+    act, dp = (
+        json.loads((table5 / "skills" / m / "grasp_cube" / "checkpoint.json").read_text()) for m in ("act", "dp")
+    )
+    assert act["config"]["hidden_state"] == dp["config"]["hidden_state"] == [6, 13]
     assert summary["budget"]["demos"] == 1 and summary["budget"]["eval_seeds"] == "1000-1001"
     assert all(t["total_steps"] == 4 for t in summary["training"].values())
     assert summary["wall_time_s"]["total"] > 0 and summary["wall_time_s"]["train"] > 0

@@ -53,11 +53,25 @@ run time. The recipe that made trained/handover_cube work; without it the ablati
 measure mostly its absence (the same plain BC hand-over scored 0/20)."""
 
 
-def recipe_flags(task: str, policy: str) -> tuple[str, ...]:
-    """The ``robomatch train`` flags of the shared recipe for one method's family on ``task``."""
+RECIPE_SUBTASK: dict[str, tuple[str, ...]] = {
+    "grasp_cube": ("--hide-state", "grippers"),
+    "grasp_peg_and_socket": ("--hide-state", "grippers"),
+    "grasp_trash": ("--hide-state", "grippers"),
+}
+"""Per subtask, what every method's skill for it also gets: the grasps never see the grippers'
+measured openings. Behaviour cloning otherwise copies them as its phase signal: a 2,000-step DP
+grasp_cube with them visible closed its gripper halfway 10 cm above the cube and stayed there
+(0/50 whole transfer_cube); trained/grasp_cube and trained/grasp_peg_and_socket hide them too.
+End-to-end policies see them (they have no subtask to hide them in)."""
+
+
+def recipe_flags(task: str, policy: str, subtask: str | None = None) -> tuple[str, ...]:
+    """The ``robomatch train`` flags of the shared recipe for one method's family on ``task``
+    (and for its skill of ``subtask``; None: an end-to-end policy)."""
+    flags = RECIPE_ALL + RECIPE_SUBTASK.get(subtask or "", ())
     if policy != "pvedp":
-        return RECIPE_ALL
-    return (*RECIPE_ALL, *RECIPE_PVEDP.get(task, ()), "--noise-scale", "0")
+        return flags
+    return (*flags, *RECIPE_PVEDP.get(task, ()), "--noise-scale", "0")
 
 
 DEFAULT_PRESET = "cpu-crop"

@@ -316,7 +316,7 @@ def train_step(cfg: ExperimentConfig, method: Method, out: Path) -> Step:
     argv += ["--whole-task"] if method.whole_task else ["--subtask", out.name]
     argv += ["--policy", method.policy, "--config", cfg.preset, "--cameras", ",".join(cfg.cameras)]
     argv += ["--steps", str(steps), "--seed", str(cfg.seed), "--out", str(out), *method.flags]
-    argv += recipe_flags(cfg.task, method.policy)
+    argv += recipe_flags(cfg.task, method.policy, None if method.whole_task else out.name)
     if cfg.threads:
         argv += ["--threads", str(cfg.threads)]
     if not cfg.progress:

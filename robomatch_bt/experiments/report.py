@@ -111,6 +111,10 @@ def _row(cfg: ExperimentConfig, method: Method, times: dict[str, Any]) -> dict[s
         "policy": method.policy,
         "train_flags": list(method.flags),
         "recipe_flags": list(recipe_flags(cfg.task, method.policy)),
+        "skill_flags": {
+            d.name: list(recipe_flags(cfg.task, method.policy, None if method.whole_task else d.name))
+            for d in skill_dirs(cfg, method)
+        },
         "whole_task_policy": method.whole_task,
         "skills": str(skills_dir(cfg, method)),
         "successes": r["successes"],

@@ -94,6 +94,9 @@ class ACTConfig(BaseModel):
     crops: dict[str, tuple[float, float, float, float]] = Field(default_factory=dict)
     quat: bool = False
     """Append the end-effector quaternions to qpos (ACT itself reads qpos only)."""
+    hidden_state: tuple[int, ...] = ()
+    """Proprioception entries the network never sees (zeroed; PVE-DP's ``hidden_state``), e.g. the
+    grippers' measured openings, which behaviour cloning otherwise copies as its phase signal."""
     chunk_size: int = Field(default=100, ge=1)
     """Actions predicted per query (the decoder's learned queries); the dataset's ``horizon``."""
     temporal_ensemble: bool = True
@@ -119,6 +122,9 @@ class ACTConfig(BaseModel):
             )
         if self.transformer.d_model % 4:
             raise ValueError("d_model must be a multiple of 4 (2-D sinusoidal position embeddings)")
+        bad = [i for i in self.hidden_state if not 0 <= i < self.state_dim]
+        if bad:
+            raise ValueError(f"hidden_state indices {bad} are outside the proprioception (0..{self.state_dim - 1})")
         for cam, (top, left, bottom, right) in self.crops.items():
             if cam not in self.cameras:
                 raise ValueError(f"crop for camera {cam!r}, which is not one of the policy's cameras {self.cameras}")

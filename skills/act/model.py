@@ -24,6 +24,8 @@ class ACTModel(nn.Module):
 
     image_pos: Tensor
     vae_pos: Tensor
+    state_seen: Tensor
+    """(S,) 1 for the proprioception entries the network sees, 0 for the config's ``hidden_state``."""
 
     def __init__(self, cfg: ACTConfig) -> None:
         super().__init__()
@@ -36,6 +38,9 @@ class ACTModel(nn.Module):
         fh, fw = self.feature_hw
         # Derived from the config, so not stored with the weights.
         self.register_buffer("image_pos", sinusoid_2d(fh, fw * len(cfg.cameras), d)[None], persistent=False)
+        seen = torch.ones(cfg.state_dim)
+        seen[list(cfg.hidden_state)] = 0.0
+        self.register_buffer("state_seen", seen, persistent=False)  # from the config: not with the weights
         self.state_proj = nn.Linear(cfg.state_dim, d)
         self.latent_proj = nn.Linear(t.latent_dim, d)
         self.extra_pos = nn.Embedding(2, d)
@@ -71,7 +76,11 @@ class ACTModel(nn.Module):
         """The CVAE posterior's (mu, logvar), each (B, latent_dim), from state (B, S) and actions (B, chunk, A)."""
         b = state.shape[0]
         tokens = torch.cat(
-            [self.vae_cls.weight.expand(b, 1, -1), self.vae_state_proj(state)[:, None], self.vae_action_proj(actions)],
+            [
+                self.vae_cls.weight.expand(b, 1, -1),
+                self.vae_state_proj(state * self.state_seen)[:, None],
+                self.vae_action_proj(actions),
+            ],
             dim=1,
         )
         out = self.latent_out(self.vae_encoder(tokens, self.vae_pos)[:, 0])
@@ -82,7 +91,8 @@ class ACTModel(nn.Module):
         """The normalised action chunk (B, chunk, A) for state (B, S), images, latent z (B, latent_dim)."""
         b = state.shape[0]
         img = self.image_tokens(images)
-        tokens = torch.cat([self.latent_proj(z)[:, None], self.state_proj(state)[:, None], img], dim=1)
+        seen = state * self.state_seen  # the config's hidden_state entries zeroed: training and inference alike
+        tokens = torch.cat([self.latent_proj(z)[:, None], self.state_proj(seen)[:, None], img], dim=1)
         pos = torch.cat([self.extra_pos.weight[None], self.image_pos], dim=1)
         memory = self.encoder(tokens, pos)
         query_pos = self.queries.weight[None].expand(b, -1, -1)
