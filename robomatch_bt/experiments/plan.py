@@ -332,18 +332,24 @@ def train_step(cfg: ExperimentConfig, method: Method, out: Path) -> Step:
     return step
 
 
-def eval_step(cfg: ExperimentConfig, method: Method) -> Step:
-    report = eval_report(cfg, method)
-    argv = ["eval", "--skills", str(skills_dir(cfg, method)), "--task", cfg.task, "--seeds", seed_spec(cfg.seeds)]
-    argv += ["--report", str(report), "--image-size", "x".join(str(v) for v in cfg.image_size)]
-    if method.whole_task:
-        argv += ["--whole-task-skill", f"{cfg.task}_e2e"]
+def _eval_flags(cfg: ExperimentConfig, report: Path) -> list[str]:
+    """What every evaluation of the experiment is given: its report, frame size, workers, threads, engine."""
+    argv = ["--report", str(report), "--image-size", "x".join(str(v) for v in cfg.image_size)]
     if cfg.workers:
         argv += ["--workers", str(cfg.workers)]
     if cfg.threads:
         argv += ["--threads", str(cfg.threads)]
     if cfg.backend:
         argv += ["--backend", cfg.backend]
+    return argv
+
+
+def eval_step(cfg: ExperimentConfig, method: Method) -> Step:
+    report = eval_report(cfg, method)
+    argv = ["eval", "--skills", str(skills_dir(cfg, method)), "--task", cfg.task, "--seeds", seed_spec(cfg.seeds)]
+    argv += _eval_flags(cfg, report)
+    if method.whole_task:
+        argv += ["--whole-task-skill", f"{cfg.task}_e2e"]
     if cfg.eval_seconds:
         argv += ["--timeout", f"{cfg.eval_seconds:g}"]
     step = Step("eval", f"eval {report.stem}", argv, report, method.key)
@@ -355,13 +361,7 @@ def skill_eval_step(cfg: ExperimentConfig, method: Method, skill: Path) -> Step:
     simulator's predicate (``robomatch eval --skill``)."""
     report = skill_eval_report(cfg, method, skill.name)
     argv = ["eval", "--skill", str(skill), "--task", cfg.task, "--seeds", seed_spec(cfg.seeds), "--stop-on", "truth"]
-    argv += ["--report", str(report), "--image-size", "x".join(str(v) for v in cfg.image_size)]
-    if cfg.workers:
-        argv += ["--workers", str(cfg.workers)]
-    if cfg.threads:
-        argv += ["--threads", str(cfg.threads)]
-    if cfg.backend:
-        argv += ["--backend", cfg.backend]
+    argv += _eval_flags(cfg, report)
     step = Step("eval_skill", f"eval {method.key}.{skill.name}", argv, report, method.key)
     return _eval_status(cfg, step, [skill / "skill.json"])
 
