@@ -236,6 +236,30 @@ def test_a_running_step_keeps_its_wall_time_on_disk(tmp_path: Path) -> None:
     assert record["runs"] == 1 and record["seconds"] >= 0.5 and record["machines"]
 
 
+def _record_many(out: str, name: str, n: int) -> None:
+    from robomatch_bt.experiments.run import load_state, save_step
+
+    cfg = configure("table5", "transfer_cube", demos=1, steps=2, seeds="2", preset="tiny", image_size=(48, 64), out=out)
+    state = load_state(cfg)
+    for i in range(n):
+        save_step(cfg, state, name, {"kind": "train", "seconds": float(i + 1), "runs": 1})
+
+
+def test_two_processes_on_one_folder_keep_each_others_records(tmp_path: Path) -> None:
+    """Table V's methods split over two processes (one per core) write one experiment.json."""
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("spawn")
+    procs = [ctx.Process(target=_record_many, args=(str(tmp_path), f"train {m}/grasp_cube", 60)) for m in ("dp", "act")]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(120)
+        assert p.exitcode == 0
+    steps = _state(tmp_path)["steps"]
+    assert steps["train dp/grasp_cube"]["seconds"] == 60.0 and steps["train act/grasp_cube"]["seconds"] == 60.0
+
+
 def test_settings_that_cannot_make_the_table_are_refused() -> None:
     with pytest.raises(ExperimentError, match="transfer_cube or insertion"):
         configure("table5", "clean_trash", out="x")

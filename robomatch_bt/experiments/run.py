@@ -6,17 +6,23 @@ process through the CLI) and returns its exit status. Wall time per step is adde
 what it cost. A rerun with another budget (``plan.BUDGET_FIELDS``) is refused: its data and
 weights would not be the ones the folder holds. After the table, the results folder's page
 (``index``: ``docs/results.md``) is written again.
+
+Two processes may run other ``--methods`` of one folder at the same time (one per core): each
+step's record is written into ``experiment.json`` as it is on disk, under the folder's lock.
+Start the second once the demonstrations are collected (both would collect otherwise).
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
 import logging
 import os
 import shutil
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -74,9 +80,34 @@ def load_state(cfg: ExperimentConfig) -> dict[str, Any]:
 def save_state(cfg: ExperimentConfig, state: dict[str, Any]) -> None:
     path = cfg.out / STATE_FILE
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     tmp.write_text(json.dumps(state, indent=1))
     os.replace(tmp, path)
+
+
+@contextlib.contextmanager
+def _locked(cfg: ExperimentConfig) -> Iterator[None]:
+    """``OUT/.experiment.lock`` held: one process at a time reads and writes ``experiment.json``."""
+    cfg.out.mkdir(parents=True, exist_ok=True)
+    with open(cfg.out / ".experiment.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def save_step(cfg: ExperimentConfig, state: dict[str, Any], name: str, record: dict[str, Any]) -> None:
+    """Write one step's record into ``experiment.json`` as it is on disk now, under the folder's
+    lock: two processes running other ``--methods`` of one table each keep their own steps."""
+    with _locked(cfg):
+        path = cfg.out / STATE_FILE
+        try:
+            current = json.loads(path.read_text()) if path.is_file() else state
+        except (OSError, ValueError):
+            current = state
+        current.setdefault("steps", {})[name] = record
+        save_state(cfg, current)
 
 
 def log_file(cfg: ExperimentConfig, step: Step) -> Path:
@@ -90,6 +121,7 @@ class StepClock:
 
     def __init__(self, cfg: ExperimentConfig, state: dict[str, Any], step: Step, every: float = 60.0) -> None:
         self.cfg, self.state, self.every = cfg, state, every
+        self.name = step.name
         self.record = state["steps"].setdefault(step.name, {"kind": step.kind, "seconds": 0.0, "runs": 0})
         self._base = float(self.record["seconds"])
         self._t0 = 0.0
@@ -119,7 +151,7 @@ class StepClock:
     def _write(self) -> None:
         with self._lock:
             self.record["seconds"] = round(self._base + time.perf_counter() - self._t0, 2)
-            save_state(self.cfg, self.state)
+            save_step(self.cfg, self.state, self.name, dict(self.record))
 
 
 def run(
@@ -133,8 +165,10 @@ def run(
     ``on_step(step, index, total)`` is called before each step (done ones included), with the
     status it has at that moment. A failed step raises ``StepFailed``; what finished stays.
     ``clock_every``: how often a running step's wall time is saved (``StepClock``)."""
-    state = load_state(cfg)
-    save_state(cfg, state)
+    with _locked(cfg):
+        state = load_state(cfg)
+        if not (cfg.out / STATE_FILE).is_file():
+            save_state(cfg, state)
     steps = plan(cfg)
     for i, planned in enumerate(steps):
         step = refresh(cfg, planned)
@@ -154,6 +188,8 @@ def run(
             raise StepFailed(step, code, target)
         if step.kind == "collect":
             partial_data_dir(cfg).rename(data_dir(cfg))
+    with _locked(cfg):
+        state = load_state(cfg)  # with what other processes on this folder recorded meanwhile
     summary = report.build(cfg, state)
     report.write(cfg, summary)
     index.write_index(cfg.results)
