@@ -4,8 +4,10 @@ exit status tells them apart (130 and 143, the shell's 128 + signal number).
 
 A signal handler runs between two bytecodes of the main thread, which may be inside a weakref
 callback or a ``__del__`` that the garbage collector started: an exception raised there is
-"ignored" (printed as a traceback and dropped), so the interrupt would be lost. The handler
-sees that and delivers the signal again a few milliseconds later instead."""
+"ignored" (printed as a traceback and dropped), so the interrupt would be lost. It may also be
+inside a ctypes argument conversion (PyOpenGL's ``from_param``, during offscreen rendering),
+where ctypes turns it into ``ctypes.ArgumentError`` and the run would fail instead of being
+interrupted. The handler sees both and delivers the signal again a few milliseconds later."""
 
 from __future__ import annotations
 
@@ -26,12 +28,15 @@ REDELIVER_S = 0.005
 
 def _in_ignored_callback(frame: FrameType | None) -> bool:
     """True when ``frame`` (or one of its two callers) is a weakref callback or a ``__del__``,
-    where Python drops any exception raised."""
+    where Python drops any exception raised, or a ctypes argument conversion (``from_param``,
+    PyOpenGL's wrappers), where ctypes replaces it with ``ArgumentError``."""
     for _ in range(3):
         if frame is None:
             return False
         code = frame.f_code
-        if code.co_name == "__del__" or code.co_filename.endswith(("weakref.py", "_weakrefset.py")):
+        if code.co_name in ("__del__", "from_param") or code.co_filename.endswith(("weakref.py", "_weakrefset.py")):
+            return True
+        if f"{os.sep}OpenGL{os.sep}" in code.co_filename:
             return True
         frame = frame.f_back
     return False

@@ -235,3 +235,25 @@ def test_a_malformed_tree_is_refused_in_one_line_before_any_robot(
     assert words in err and len(err.splitlines()) == 1, err
     assert not built, "a robot was built for a tree that cannot run"
     assert not logs.exists() or not any(logs.iterdir())
+
+
+def test_an_interrupt_inside_a_ctypes_argument_conversion_is_delivered_again() -> None:
+    """SIGINT while PyOpenGL converts an EGL call's arguments (offscreen rendering) would become a
+    ``ctypes.ArgumentError`` and fail the run (seen once in CI): the handler defers it instead,
+    as it does for weakref callbacks; ordinary code gets the interrupt at once."""
+    import ctypes
+    import inspect
+
+    from robomatch_bt.cli._signals import _in_ignored_callback
+
+    class Param:
+        @classmethod
+        def from_param(cls, value: object) -> object:
+            assert _in_ignored_callback(inspect.currentframe())
+            raise KeyboardInterrupt  # what the handler would raise here, without the deferral
+
+    fn = ctypes.CFUNCTYPE(None, ctypes.c_int)(lambda x: None)
+    fn.argtypes = [Param]
+    with pytest.raises(ctypes.ArgumentError, match="KeyboardInterrupt"):
+        fn(1)  # ctypes wraps whatever from_param raised: the interrupt would be lost as a failure
+    assert not _in_ignored_callback(inspect.currentframe())
