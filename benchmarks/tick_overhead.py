@@ -175,7 +175,9 @@ def main() -> int:
         help="short paired runs (BehaviourTree.tick, executive; the order alternating) whose median ratio is the "
         "noise-robust figure: on a shared VM the speed drifts by tens of percent over seconds",
     )
-    ap.add_argument("--pair-ticks", type=int, default=1000, help="ticks of each run of a pair")
+    ap.add_argument(
+        "--pair-ticks", type=int, default=3000, help="ticks of each run of a pair (3000: one minute of a 50 Hz run)"
+    )
     ap.add_argument("--json", action="store_true")
     ap.add_argument(
         "--fsync", default="background", choices=["background", "sync", "off"], help="transition log fsync mode"

@@ -79,9 +79,14 @@ class SafetyFilter:
 
     def filter_vector(self, cmd: FloatArray) -> Action:
         """Filter one command in the robot's layout (joint targets, then the base) into a new safe ``Action``."""
+        return self.filter_values(cmd.tolist())
+
+    def filter_values(self, values: list[float]) -> Action:
+        """``filter_vector`` for a command as plain floats (what the executive's arbiter merges)."""
         # Plain floats, not numpy: for 16 numbers a scalar loop costs two thirds of the ten small
         # ufunc calls it replaces (8.7 us vs 13 us a tick, measured), with the same IEEE results.
-        values = cmd.tolist()
+        if len(values) != self.size:
+            raise ActionError(f"the safety filter takes {self.size} entries, got {len(values)}")
         if not math.isfinite(sum(values)):  # a NaN or an inf anywhere makes the sum non-finite
             raise ActionError("refusing a non-finite command (NaN or inf) at the safety filter")
         out = values[:]

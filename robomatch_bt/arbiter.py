@@ -26,13 +26,12 @@ class Arbiter:
     """Merges posted commands by declared arms around the last target (see the module docstring).
 
     The entries each ``arms`` value covers come from the robot's ``spec`` (default RoboMatch),
-    worked out once here, so a tick's merge is only slicing into one reused array."""
+    worked out once here, so a tick's merge is only list slicing on plain floats."""
 
     def __init__(self, spec: RobotSpec | None = None) -> None:
         self.layout = arms_layout(spec) if spec is not None else arms_layout()
         self.n_joints = self.layout.n_joints
-        self._cmd: FloatArray = np.empty(self.layout.size)
-        self._target: FloatArray | None = None
+        self._target: list[float] | None = None
         self._roster: list[str] = []
         self.warned: set[tuple[str, str]] = set()
         """Pairs of node paths already warned about (each pair once per arbiter)."""
@@ -44,23 +43,23 @@ class Arbiter:
             raise ValueError(
                 f"the robot reports {target.shape} joint positions but its spec declares {self.n_joints} joints"
             )
-        self._target = target
+        self._target = target.tolist()
         self._roster = []
 
     def sent(self, qpos: FloatArray) -> None:
         """The joint targets actually sent (after the safety filter): what idle joints hold next."""
-        self._target = qpos
+        self._target = qpos.tolist()
 
     @property
     def target(self) -> FloatArray | None:
         """What joints no skill commands hold: the last targets sent (None before ``reset``)."""
-        return self._target
+        return None if self._target is None else np.array(self._target)
 
-    def merge(self, commands: Sequence[Command]) -> FloatArray:
-        """One command (joint targets, then the base command) from this tick's posted commands.
+    def merge(self, commands: Sequence[Command]) -> list[float]:
+        """One command (joint targets, then the base command) from this tick's posted commands, as
+        a new list of plain floats (what ``SafetyFilter.filter_values`` takes).
 
-        A skill declaring arms this robot lacks is a ``ValueError``. The returned array is reused
-        by the next call: filter or copy it before then."""
+        A skill declaring arms this robot lacks is a ``ValueError``."""
         if self._target is None:
             raise RuntimeError("Arbiter.merge before reset(qpos): there is no last target to hold")
         roster = [c.node_path for c in commands]
@@ -69,7 +68,7 @@ class Arbiter:
                 self.layout.require(cmd.arms, f"the skill at {cmd.node_path}")
             self._roster = roster
             self._warn_overlaps(commands)
-        return merge_by_arms(self._cmd, self._target, commands, self.layout)
+        return merge_by_arms(self._target, commands, self.layout)
 
     def _warn_overlaps(self, commands: Sequence[Command]) -> None:
         seen: dict[int, str] = {}

@@ -14,7 +14,7 @@ from contextlib import contextmanager
 
 import numpy as np
 
-from hardware.interface import Action, FloatArray, Observation, Robot
+from hardware.interface import Action, Observation, Robot
 from hardware.safety import SafetyFilter
 from robomatch_bt.nodes import SkillNode
 from robomatch_bt.stall_guard import StallGuard
@@ -115,20 +115,22 @@ class Supervisor:
         wd = self.watchdog_s
         if wd is None:
             return
+        stale_before = now - wd
+        realtime = not self.lockstep
         for node in running:
-            if now - node.last_output_at > wd:
+            if node.last_output_at < stale_before:
                 raise WatchdogTrip(
                     f"policy of {node.skill.name!r} gave no action for {now - node.last_output_at:.2f} s"
                 )
-            if not self.lockstep and node.last_act_s > wd:
+            if realtime and node.last_act_s > wd:
                 raise WatchdogTrip(
                     f"policy of {node.skill.name!r} took {node.last_act_s:.3f} s for one action (watchdog {wd} s)"
                 )
 
-    def filter(self, cmd: FloatArray) -> Action:
-        """The safe action for ``cmd``; ``WatchdogTrip`` instead when the stall guard has stopped the
-        robot meanwhile (it is never commanded again in this run)."""
-        action = self.safety.filter_vector(cmd)
+    def filter(self, cmd: list[float]) -> Action:
+        """The safe action for ``cmd`` (the arbiter's merge: plain floats); ``WatchdogTrip`` instead
+        when the stall guard has stopped the robot meanwhile (it is never commanded again in this run)."""
+        action = self.safety.filter_values(cmd)
         guard = self._guard
         if guard is not None and guard.tripped is not None:
             raise WatchdogTrip(guard.tripped)

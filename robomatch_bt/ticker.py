@@ -33,8 +33,9 @@ _RUNNING = Status.RUNNING
 
 
 def state_record(obs: Observation) -> StateRecord:
-    """s_t as logged at a subtask boundary."""
-    return StateRecord(
+    """s_t as logged at a subtask boundary (built unvalidated: ``tolist`` gives exactly the plain
+    floats the record holds, and this runs at every subtask boundary, inside the tick)."""
+    return StateRecord.model_construct(
         t=float(obs.t),
         qpos=np.asarray(obs.qpos, dtype=np.float64).tolist(),
         ee_quat=np.asarray(obs.ee_quat, dtype=np.float64).reshape(-1, 4).tolist(),
@@ -43,8 +44,11 @@ def state_record(obs: Observation) -> StateRecord:
 
 
 def action_record(action: Action) -> ActionRecord:
-    """a_t as logged at a subtask boundary."""
-    return ActionRecord(qpos=action.qpos.tolist(), base_vel=action.base_vel.tolist())
+    """a_t as logged at a subtask boundary (unvalidated, as ``state_record``)."""
+    return ActionRecord.model_construct(
+        qpos=np.asarray(action.qpos, dtype=np.float64).tolist(),
+        base_vel=np.asarray(action.base_vel, dtype=np.float64).tolist(),
+    )
 
 
 class _Seen(dict[Behaviour, Status]):

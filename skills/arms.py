@@ -14,9 +14,8 @@ from functools import lru_cache
 from typing import Literal, Protocol
 
 import numpy as np
-from numpy.typing import NDArray
 
-from hardware.interface import ROBOMATCH, Action, FloatArray, RobotSpec
+from hardware.interface import ROBOMATCH, Action, RobotSpec
 
 Arms = Literal["left", "right", "both", "base", "all"]
 """What a skill moves, and so the only part of the robot the executive lets it command:
@@ -33,7 +32,7 @@ ARMS_VALUES: tuple[str, ...] = ("left", "right", "both", "base", "all")
 ARMS_WITH_BASE: frozenset[str] = frozenset({"base", "all"})
 """``arms`` values that command the base velocity."""
 
-Entries = slice | NDArray[np.intp]
+Entries = slice | tuple[int, ...]
 """Entries of ``Action.qpos``: a slice where they are contiguous (the fast case), else indices."""
 
 
@@ -66,7 +65,8 @@ class ArmsLayout:
     def indices(self, arms: str) -> list[int]:
         """The entries of a merged command (joints, then the base entries) that ``arms`` covers."""
         self.require(arms)
-        idx = [int(i) for i in np.arange(self.n_joints)[self.joints[arms]]]
+        entries = self.joints[arms]
+        idx = list(range(self.n_joints)[entries]) if isinstance(entries, slice) else list(entries)
         if arms in ARMS_WITH_BASE:
             idx += list(range(self.n_joints, self.size))
         return idx
@@ -78,7 +78,7 @@ def _entries(idx: list[int]) -> Entries:
         return slice(0, 0)
     if idx == list(range(idx[0], idx[-1] + 1)):
         return slice(idx[0], idx[-1] + 1)
-    return np.asarray(idx, dtype=np.intp)
+    return tuple(idx)
 
 
 @lru_cache(maxsize=32)
@@ -116,27 +116,32 @@ class Posted:
     action: Action
 
 
-def merge_by_arms(
-    out: FloatArray, hold_qpos: FloatArray, commands: Iterable[ArmsCommand], layout: ArmsLayout
-) -> FloatArray:
-    """Write one command into ``out`` (joint targets, then the base command) and return it.
+def merge_by_arms(hold_qpos: list[float], commands: Iterable[ArmsCommand], layout: ArmsLayout) -> list[float]:
+    """One command as a new list of plain floats: joint targets, then the base command.
 
     Joints start at ``hold_qpos`` (the last command) and the base at zero; each command, in
     order, then overwrites only the entries its ``arms`` declares (``layout.joints``, plus the
     base for ``ARMS_WITH_BASE``). Whatever it offers for anything else is ignored; where two
-    declare the same joints the later one wins.
+    declare the same joints the later one wins. Plain floats, not numpy: for ~16 numbers list
+    slicing costs a fraction of the array operations it replaces, and the safety filter reads
+    floats (the executive merges and filters every tick).
     """
-    n = layout.n_joints
     joints = layout.joints
-    out[:n] = hold_qpos
-    out[n:] = 0.0
+    out = [*hold_qpos] + [0.0] * layout.base_dim
+    n = layout.n_joints
     for c in commands:
         arms = c.arms
-        sl = joints[arms]
+        entries = joints[arms]
         action = c.action
-        out[sl] = action.qpos[sl]
+        if entries.__class__ is slice:
+            if entries.stop:
+                out[entries] = action.qpos[entries].tolist()
+        else:
+            q = action.qpos
+            for i in entries:
+                out[i] = float(q[i])
         if arms in ARMS_WITH_BASE:
-            out[n:] = action.base_vel
+            out[n:] = action.base_vel.tolist()
     return out
 
 
@@ -146,7 +151,6 @@ def restrict_to_arms(action: Action, arms: str, hold: Action, spec: RobotSpec = 
     The executive's rule (``merge_by_arms``) for code that runs one skill on a robot by itself."""
     layout = arms_layout(spec)
     layout.require(arms)
-    hold_qpos = np.asarray(hold.qpos, dtype=np.float64)
     n = layout.n_joints
-    out = merge_by_arms(np.empty(layout.size), hold_qpos, (Posted(arms, action),), layout)
-    return Action(qpos=out[:n].copy(), base_vel=out[n:].copy(), spec=spec)
+    out = np.array(merge_by_arms(np.asarray(hold.qpos, dtype=np.float64).tolist(), (Posted(arms, action),), layout))
+    return Action(qpos=out[:n], base_vel=out[n:], spec=spec)

@@ -8,7 +8,7 @@ import logging
 import numpy as np
 import pytest
 
-from hardware.interface import Action
+from hardware.interface import Action, ArmGroup, RobotSpec
 from robomatch_bt.arbiter import Arbiter
 from robomatch_bt.context import Command
 from skills.arms import ARMS_VALUES, restrict_to_arms
@@ -20,8 +20,17 @@ def offer(value: float, base: tuple[float, float] = (0.3, -0.2)) -> Action:
     return Action(qpos=np.full(14, value), base_vel=np.array(base))
 
 
+class Started(Arbiter):
+    """An arbiter reset at HOLD whose merges read as arrays (``merge`` itself gives plain floats)."""
+
+    def merge(self, commands):  # type: ignore[no-untyped-def, override]
+        out = super().merge(commands)
+        assert type(out) is list and all(type(x) is float for x in out)
+        return np.asarray(out)
+
+
 def started() -> Arbiter:
-    arbiter = Arbiter()
+    arbiter = Started()
     arbiter.reset(HOLD)
     return arbiter
 
@@ -102,3 +111,23 @@ def test_restrict_to_arms_is_the_arbiters_rule(arms: str) -> None:
     merged = started().merge([Command(arms, action, "root")])
     np.testing.assert_array_equal(alone.qpos, merged[:14])
     np.testing.assert_array_equal(alone.base_vel, merged[14:])
+
+
+def test_interleaved_arm_groups_merge_entry_by_entry() -> None:
+    """An arm whose joints are not contiguous in the robot's layout (an index tuple, not a slice)."""
+    spec = RobotSpec(
+        joint_names=tuple(f"j{i}" for i in range(6)),
+        arms=(ArmGroup("left", (0, 2, 4), gripper=4), ArmGroup("right", (1, 3, 5), gripper=5)),
+        camera_names=(),
+        lockstep=True,
+    )
+    arbiter = Arbiter(spec)
+    arbiter.reset(np.zeros(6))
+    offer6 = Action(qpos=np.arange(1.0, 7.0), base_vel=np.array([0.5, 0.5]), spec=spec)
+    out = arbiter.merge([Command("left", offer6, "root/0")])
+    assert out == [1.0, 0.0, 3.0, 0.0, 5.0, 0.0, 0.0, 0.0]
+    arbiter.sent(np.asarray(out[:6]))
+    out = arbiter.merge([Command("right", offer6, "root/1")])
+    assert out == [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 0.0, 0.0]
+    alone = restrict_to_arms(offer6, "right", Action(qpos=np.zeros(6), base_vel=np.zeros(2), spec=spec), spec)
+    np.testing.assert_array_equal(alone.qpos, [0.0, 2.0, 0.0, 4.0, 0.0, 6.0])

@@ -117,7 +117,7 @@ def test_the_arbiter_merges_by_arms_on_a_one_arm_robot() -> None:
     arbiter = Arbiter(ONE_ARM)
     arbiter.reset(START_ARM_QPOS)
     for arms in ("right", "both", "all"):
-        out = arbiter.merge([Command(arms, one_arm_action(REACH), "root/0")])
+        out = np.asarray(arbiter.merge([Command(arms, one_arm_action(REACH), "root/0")]))
         assert out.shape == (7,)
         np.testing.assert_array_equal(out, REACH)
     np.testing.assert_array_equal(arbiter.merge([]), START_ARM_QPOS)  # nothing posted: hold
