@@ -46,15 +46,12 @@ def run(
 ) -> tuple[float, float, int]:
     rng = np.random.default_rng(0)
     pool = {cam: frames(16, h, w, rng) for cam in CAMERA_NAMES}
-    q = np.tile([1.0, 0, 0, 0], (2, 1))
     writer = EpisodeWriter(directory, task="bench", compress=compress, cameras=CAMERA_NAMES, encode_threads=threads)  # type: ignore[arg-type]
     t0 = time.perf_counter()
     for i in range(steps):
-        obs = Observation(
-            t=i * 0.02, qpos=rng.normal(size=14), qvel=np.zeros(14), effort=np.zeros(14), ee_quat=q,
-            ee_gyro=np.zeros((2, 3)), base_vel=np.zeros(2), base_pose=np.zeros(3),
-            images={cam: pool[cam][i % 16] for cam in CAMERA_NAMES},
-        )  # fmt: skip
+        obs = Observation.at_rest(
+            rng.normal(size=14), t=i * 0.02, images={cam: pool[cam][i % 16] for cam in CAMERA_NAMES}
+        )
         writer.add(obs, Action(qpos=obs.qpos))
     t_add = time.perf_counter() - t0
     t1 = time.perf_counter()

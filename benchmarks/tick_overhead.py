@@ -52,16 +52,7 @@ class NullRobot:
     def __init__(self, spec: RobotSpec = FAKE_SPEC) -> None:
         self._spec = spec
         self.step_count = 0
-        self.obs = Observation(
-            t=0.0,
-            qpos=np.tile([0.0, -0.96, 1.16, 0.0, -0.3, 0.0, 1.0], 2),
-            qvel=np.zeros(14),
-            effort=np.zeros(14),
-            ee_quat=np.tile([1.0, 0.0, 0.0, 0.0], (2, 1)),
-            ee_gyro=np.zeros((2, 3)),
-            base_vel=np.zeros(2),
-            base_pose=np.zeros(3),
-        )
+        self.obs = Observation.at_rest(np.tile([0.0, -0.96, 1.16, 0.0, -0.3, 0.0, 1.0], 2), spec)
 
     @property
     def spec(self) -> RobotSpec:

@@ -12,7 +12,7 @@ from types import TracebackType
 from typing import TYPE_CHECKING, Any, Protocol, Self, runtime_checkable
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 if TYPE_CHECKING:
     from hardware.kinematics import EEPose
@@ -330,6 +330,36 @@ class Observation:
     """(3,) odometry x (m), y (m), theta (rad); zeros for a robot without a base."""
     images: dict[str, NDArray[np.uint8]] = field(default_factory=dict)
     sim: SimState | None = None
+
+    @classmethod
+    def at_rest(
+        cls,
+        qpos: ArrayLike,
+        spec: RobotSpec | None = None,
+        t: float = 0.0,
+        images: dict[str, NDArray[np.uint8]] | None = None,
+        sim: SimState | None = None,
+    ) -> Observation:
+        """A robot of ``spec`` (default RoboMatch) standing still at joints ``qpos``: zero
+        velocities, efforts, gyros and base motion, identity wrist orientations, the base at the
+        origin. For tests, benchmarks and synthetic data that need a well-formed observation."""
+        spec = spec if spec is not None else ROBOMATCH
+        n, arms = spec.n_joints, len(spec.arms)
+        q = np.array(qpos, dtype=np.float64)
+        if q.shape != (n,):
+            raise ValueError(f"qpos has shape {q.shape}; this robot has {n} joints")
+        return cls(
+            t=float(t),
+            qpos=q,
+            qvel=np.zeros(n),
+            effort=np.zeros(n),
+            ee_quat=np.tile([1.0, 0.0, 0.0, 0.0], (arms, 1)),
+            ee_gyro=np.zeros((arms, 3)),
+            base_vel=np.zeros(spec.base_dim),
+            base_pose=np.zeros(3),
+            images=dict(images or {}),
+            sim=sim,
+        )
 
     @cached_property
     def ee_pose(self) -> dict[str, EEPose]:

@@ -259,14 +259,5 @@ def random_observation(
     """A RoboMatch observation with random joint positions and random uint8 images of ``cameras``
     at ``image_size`` (H, W), everything else at rest: input for a policy's numerics or timing."""
     h, w = image_size
-    return Observation(
-        t=t,
-        qpos=rng.uniform(-1, 1, 14),
-        qvel=np.zeros(14),
-        effort=np.zeros(14),
-        ee_quat=np.tile([1.0, 0.0, 0.0, 0.0], (2, 1)),
-        ee_gyro=np.zeros((2, 3)),
-        base_vel=np.zeros(2),
-        base_pose=np.zeros(3),
-        images={c: rng.integers(0, 255, (h, w, 3), dtype=np.uint8) for c in cameras},
-    )
+    images = {c: rng.integers(0, 255, (h, w, 3), dtype=np.uint8) for c in cameras}
+    return Observation.at_rest(rng.uniform(-1, 1, 14), t=t, images=images)

@@ -32,18 +32,8 @@ def posed(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def _obs(t: int, poses: dict[str, np.ndarray]) -> Observation:
-    z14 = np.zeros(14)
-    return Observation(
-        t=t * 0.02,
-        qpos=z14,
-        qvel=z14,
-        effort=z14,
-        ee_quat=np.tile([1.0, 0, 0, 0], (2, 1)),
-        ee_gyro=np.zeros((2, 3)),
-        base_vel=np.zeros(2),
-        base_pose=np.zeros(3),
-        images={"cam_high": np.zeros((8, 8, 3), np.uint8)},
-        sim=SimState(object_poses=poses),
+    return Observation.at_rest(
+        np.zeros(14), t=t * 0.02, images={"cam_high": np.zeros((8, 8, 3), np.uint8)}, sim=SimState(object_poses=poses)
     )
 
 

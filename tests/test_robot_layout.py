@@ -260,3 +260,13 @@ def test_policy_configs_are_sized_by_the_spec() -> None:
     old = pvedp.model_dump(mode="json")
     del old["robot"]  # a config written before layouts: the RoboMatch robot
     assert PVEDPConfig.model_validate(old).robot == RobotDims()
+
+
+def test_an_observation_at_rest_takes_its_shapes_from_the_spec() -> None:
+    obs = Observation.at_rest(START_ARM_QPOS, ONE_ARM, t=0.5)
+    assert obs.qpos.shape == obs.qvel.shape == obs.effort.shape == (7,)
+    assert obs.ee_quat.tolist() == [[1.0, 0.0, 0.0, 0.0]] and obs.ee_gyro.shape == (1, 3)
+    assert obs.base_vel.shape == (0,) and obs.t == 0.5 and obs.images == {}
+    assert Observation.at_rest(np.zeros(14)).ee_quat.shape == (2, 4)  # default: RoboMatch
+    with pytest.raises(ValueError, match="this robot has 7 joints"):
+        Observation.at_rest(np.zeros(14), ONE_ARM)

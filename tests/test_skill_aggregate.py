@@ -83,17 +83,7 @@ def test_policy_steps_are_never_trained_on(tmp_path: Path) -> None:
 
     w = EpisodeWriter(tmp_path, task="synthetic", durable=False)
     for t in range(10):
-        obs = Observation(
-            t=t * 0.02,
-            qpos=np.full(14, t / 10),
-            qvel=np.zeros(14),
-            effort=np.zeros(14),
-            ee_quat=np.tile([1.0, 0, 0, 0], (2, 1)),
-            ee_gyro=np.zeros((2, 3)),
-            base_vel=np.zeros(2),
-            base_pose=np.zeros(3),
-            images={},
-        )
+        obs = Observation.at_rest(np.full(14, t / 10), t=t * 0.02)
         w.add(obs, Action(qpos=np.full(14, t / 10)), source="demo" if t < 3 else "policy" if t < 6 else "correction")
         if t in (2, 9):
             w.mark_subtask_end("a" if t == 2 else "b")

@@ -19,17 +19,12 @@ from robomatch_bt.viz_tree import STATUS_COLOURS, STATUSES, TreeView
 
 
 def _obs(t: int) -> Observation:
-    return Observation(
-        t=t * 0.02,
-        qpos=np.full(14, 0.01 * t),
-        qvel=np.zeros(14),
-        effort=np.zeros(14),
-        ee_quat=np.tile([1.0, 0.0, 0.0, 0.0], (2, 1)),
-        ee_gyro=np.zeros((2, 3)),
-        base_vel=np.array([0.1, 0.0]),
-        base_pose=np.array([0.02 * t, 0.0, 0.0]),
-        images={"cam_high": np.full((48, 64, 3), t % 255, np.uint8)},
+    obs = Observation.at_rest(
+        np.full(14, 0.01 * t), t=t * 0.02, images={"cam_high": np.full((48, 64, 3), t % 255, np.uint8)}
     )
+    obs.base_vel[:] = [0.1, 0.0]
+    obs.base_pose[:] = [0.02 * t, 0.0, 0.0]
+    return obs
 
 
 class _Robot:
