@@ -6,6 +6,7 @@ Arrays are numpy, units SI, angles radians, quaternions w-first. Gripper entries
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
 from types import TracebackType
@@ -328,7 +329,8 @@ class Observation:
     """(base_dim,) the measured base command, (v, omega) on RoboMatch."""
     base_pose: FloatArray
     """(3,) odometry x (m), y (m), theta (rad); zeros for a robot without a base."""
-    images: dict[str, NDArray[np.uint8]] = field(default_factory=dict)
+    images: Mapping[str, NDArray[np.uint8]] = field(default_factory=dict)
+    """Camera name -> H x W x 3 uint8 frame (a ``LazyFrames`` mapping from a lazily rendering simulator)."""
     sim: SimState | None = None
 
     @classmethod
@@ -337,7 +339,7 @@ class Observation:
         qpos: ArrayLike,
         spec: RobotSpec | None = None,
         t: float = 0.0,
-        images: dict[str, NDArray[np.uint8]] | None = None,
+        images: Mapping[str, NDArray[np.uint8]] | None = None,
         sim: SimState | None = None,
     ) -> Observation:
         """A robot of ``spec`` (default RoboMatch) standing still at joints ``qpos``: zero

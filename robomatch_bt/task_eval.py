@@ -87,7 +87,10 @@ class TaskEvalJob(SeedJob):
         from hardware.sim.robot import SimRobot
 
         self._library = self.library if isinstance(self.library, SkillLibrary) else self.library()
-        self._robot = SimRobot(self.task, seed=0, cameras=self.cameras, image_size=self.image_size, render=self.render)
+        # lazy: each camera renders only when a skill reads it (a chunked policy: once per chunk)
+        self._robot = SimRobot(
+            self.task, seed=0, cameras=self.cameras, image_size=self.image_size, render=self.render, lazy_images=True
+        )
         self._robot.connect()
         self._tree = self.tree if self.tree is not None else task_tree(self.task)
         robot = self._robot

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import json
 import logging
+from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -400,7 +401,7 @@ class RerunSink:
         if images and obs.images and self._tick % self.camera_every == 0:
             self.log_images(obs.images)
 
-    def log_images(self, images: dict[str, Any]) -> None:
+    def log_images(self, images: Mapping[str, Any]) -> None:
         """Camera frames (RGB uint8, H x W x 3) as JPEG at ``cameras/<name>``."""
         import cv2
 

@@ -133,7 +133,7 @@ def merge_by_arms(hold_qpos: list[float], commands: Iterable[ArmsCommand], layou
         arms = c.arms
         entries = joints[arms]
         action = c.action
-        if entries.__class__ is slice:
+        if isinstance(entries, slice):
             if entries.stop:
                 out[entries] = action.qpos[entries].tolist()
         else:

@@ -310,8 +310,12 @@ class SkillEvalJob(SeedJob):
 
         self._skill = self.skill if isinstance(self.skill, Skill) else self.skill()
         self._prefix = [s if isinstance(s, Skill) else s() for s in self.prefix]
-        robot = SimRobot(
-            self.task, seed=0, cameras=with_prefix_cameras(self.cameras, self._prefix), image_size=self.image_size
+        robot = SimRobot(  # lazy: the expert's prefix renders nothing, a chunked policy once per chunk
+            self.task,
+            seed=0,
+            cameras=with_prefix_cameras(self.cameras, self._prefix),
+            image_size=self.image_size,
+            lazy_images=True,
         )
         self._robot = robot
         subtasks = robot.task.subtasks()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 
 import numpy as np
@@ -9,6 +10,7 @@ import pytest
 import torch
 
 from hardware.interface import Observation
+from hardware.sim.frames import LazyFrames
 from robomatch_bt.testing import random_observation
 from skills.pvedp.config import preset
 from skills.pvedp.model import PVEDPModel
@@ -134,3 +136,52 @@ def test_in_lockstep_a_policy_waits_so_a_seed_repeats_itself() -> None:
     a = _run(PVEDPPolicy(model, _normalizer(model), seed=1, background=True), observations)
     b = _run(PVEDPPolicy(model, _normalizer(model), seed=1, background=True), observations)
     np.testing.assert_array_equal(a, b)
+
+
+class _ExpiringImages:
+    """Observations whose images, like a lazily rendering simulator's, can be read only until the
+    next observation arrives; records which steps were read."""
+
+    def __init__(self, observations: list[Observation]) -> None:
+        self.observations = observations
+        self.step = -1
+        self.read: set[int] = set()
+
+    def __iter__(self):  # type: ignore[no-untyped-def]
+        for k, obs in enumerate(self.observations):
+            self.step = k
+            frames = dict(obs.images)
+
+            def render(cam: str, k: int = k, frames: dict = frames) -> np.ndarray:  # type: ignore[type-arg]
+                self.read.add(k)
+                return frames[cam]
+
+            yield dataclasses.replace(obs, images=LazyFrames(tuple(frames), render, lambda k=k: self.step == k))
+
+
+@pytest.mark.parametrize("background", [False, True])
+def test_only_the_steps_a_chunk_reads_have_their_images_read_and_no_action_changes(background: bool) -> None:
+    model = _model()
+    cfg = model.cfg
+    observations = _observations(cfg, 26)
+    reference = _run(PVEDPPolicy(model, _normalizer(model), seed=1, background=background), observations)
+    expiring = _ExpiringImages(observations)
+    policy = PVEDPPolicy(model, _normalizer(model), seed=1, background=background)
+    got = _run_each(policy, expiring)  # a stale read would raise StaleFrameError
+    np.testing.assert_array_equal(got, reference)
+    chunks = len(policy.chunk_ms)
+    assert len(expiring.read) <= chunks * cfg.n_obs_steps < len(observations)
+
+
+def test_in_real_time_every_steps_images_are_read() -> None:
+    model = _model()
+    expiring = _ExpiringImages(_observations(model.cfg, 12))
+    _run_each(PVEDPPolicy(model, _normalizer(model), seed=1, never_wait=True), expiring)
+    assert expiring.read == set(range(12))  # a late chunk may need any of them
+
+
+def _run_each(policy: PVEDPPolicy, observations: _ExpiringImages) -> np.ndarray:
+    try:
+        return np.stack([policy.act(o).vector() for o in observations])
+    finally:
+        policy.close()

@@ -12,6 +12,7 @@ mujoco = pytest.importorskip("mujoco")
 
 from hardware.interface import START_ARM_QPOS, Action, ActionError, Robot  # noqa: E402
 from hardware.sim import model as rm  # noqa: E402
+from hardware.sim.frames import StaleFrameError  # noqa: E402
 from hardware.sim.ik import ArmKinematics, min_jerk, top_down_quat  # noqa: E402
 from hardware.sim.robot import SimRobot, unicycle_step  # noqa: E402
 from hardware.sim.tasks import UnknownTaskError  # noqa: E402
@@ -196,6 +197,35 @@ def test_images_only_for_requested_cameras() -> None:
         assert r._renderer.renders - before == 2  # one render per requested camera per observation
     no_images = SimRobot(CubeTask(), render=False)
     assert no_images.observe().images == {}
+
+
+def test_lazy_images_render_on_first_read_and_refuse_a_state_gone_by() -> None:
+    cams = ("cam_high", "cam_right_wrist")
+    with (
+        SimRobot(CubeTask(), seed=3, cameras=cams, image_size=(48, 64)) as eager,
+        SimRobot(CubeTask(), seed=3, cameras=cams, image_size=(48, 64), lazy_images=True) as lazy,
+    ):
+        assert lazy._renderer is not None
+        for r in (eager, lazy):
+            obs = r.observe()
+            r.act(hold(obs))
+        before = lazy._renderer.renders
+        obs = lazy.observe()
+        assert "cam_high" in obs.images and len(obs.images) == 2 and set(obs.images) == set(cams)
+        assert lazy._renderer.renders == before  # asking what there is renders nothing
+        frame = obs.images["cam_right_wrist"]
+        assert obs.images["cam_right_wrist"] is frame and lazy._renderer.renders == before + 1  # once, then kept
+        np.testing.assert_array_equal(frame, eager.observe().images["cam_right_wrist"])  # the same pixels
+        with pytest.raises(KeyError):
+            obs.images["cam_left_wrist"]
+        lazy.act(hold(obs))
+        with pytest.raises(StaleFrameError, match="read an observation's images before the next act"):
+            obs.images["cam_high"]  # that state is gone: never a frame of a later one
+        assert obs.images["cam_right_wrist"] is frame  # what was read stays readable
+        unread = lazy.observe()
+        lazy.reset(4)
+        with pytest.raises(StaleFrameError):
+            unread.images["cam_high"]
 
 
 def test_fingers_grasp_and_lift_a_4cm_cube(robot: SimRobot) -> None:

@@ -12,6 +12,8 @@ from typing import Any
 _EXPORTS = {
     "SimRobot": "hardware.sim.robot",
     "SimulationDiverged": "hardware.sim.robot",
+    "LazyFrames": "hardware.sim.frames",
+    "StaleFrameError": "hardware.sim.frames",
     "rollout_expert": "hardware.sim.rollout",
     "ExpertResult": "hardware.sim.rollout",
     "StageResult": "hardware.sim.rollout",

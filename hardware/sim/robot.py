@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from hardware.interface import (
     CAMERA_NAMES,
@@ -29,6 +30,7 @@ from hardware.interface import (
     SimState,
 )
 from hardware.sim import model as rm
+from hardware.sim.frames import LazyFrames
 from hardware.sim.model import Vec
 from hardware.sim.tasks import get_task
 from hardware.sim.tasks.base import Task
@@ -86,6 +88,9 @@ class SimRobot(RobotBase):
 
     ``cameras`` are the cameras rendered into ``Observation.images`` (any of ``cam_high``,
     ``cam_left_wrist``, ``cam_right_wrist``); ``render=False`` renders none (fast rollouts).
+    ``lazy_images=True`` renders each camera only when an observation's image is first read
+    (``hardware.sim.frames.LazyFrames``; read it before the next ``act``): a rollout whose
+    policy looks once per chunk renders once per chunk.
     The constructor compiles the model and resets to ``seed``.
     """
 
@@ -96,6 +101,7 @@ class SimRobot(RobotBase):
         cameras: Sequence[str] = ("cam_high",),
         image_size: tuple[int, int] = (240, 320),
         render: bool = True,
+        lazy_images: bool = False,
     ) -> None:
         import mujoco
 
@@ -113,6 +119,10 @@ class SimRobot(RobotBase):
         self.cameras: tuple[str, ...] = tuple(cameras)
         self.image_size = (int(image_size[0]), int(image_size[1]))
         self.render_images = bool(render)
+        self.lazy_images = bool(lazy_images)
+        self._state_epoch = 0
+        """Bumped whenever the simulation state changes (physics, reset, restore): a lazy frame
+        renders only while its observation's epoch is current."""
         self.model: mujoco.MjModel = rm.build_model(self.task.add_to_scene)
         self.data: mujoco.MjData = mujoco.MjData(self.model)
         self._index_model()
@@ -274,6 +284,7 @@ class SimRobot(RobotBase):
             for j, q in zip((*rm.ARM_JOINT_NAMES, "left_finger", "right_finger"), start):
                 d.qpos[m.joint(f"{side}_{j}").qposadr[0]] = q
                 d.ctrl[m.actuator(f"{side}_{j}").id] = q
+        self._state_epoch += 1
         rng = np.random.default_rng(self.seed)
         self.task.reset(m, d, rng)
         # (flag name, predicate) of every stage then subtask, read once per episode: sim_state
@@ -348,6 +359,7 @@ class SimRobot(RobotBase):
         counts = self._warning_counts
         a, b, c = self._divergence_warnings
         before = (int(counts[a]), int(counts[b]), int(counts[c]))
+        self._state_epoch += 1
         self._mj.mj_step(m, d, n)
         self._limit_spin()
         # mj_step checks qpos/qvel before each step only: check the state it ends in too, so that
@@ -414,9 +426,9 @@ class SimRobot(RobotBase):
         ee_quat[ee_quat[:, 0] < 0] *= -1.0
         ee_gyro = sensors[self._gyro_idx]
         base_pose = np.array([self._base_pose[0], self._base_pose[1], wrap_angle(self._base_pose[2])])
-        images: dict[str, Any] = {}
+        images: Mapping[str, Any] = {}
         if self.render_images and self.cameras:
-            images = self._ensure_renderer().render(d, self.cameras)
+            images = self._lazy_frames() if self.lazy_images else self._ensure_renderer().render(d, self.cameras)
         return Observation(
             t=self.step_count * DT,
             qpos=qpos,
@@ -429,6 +441,14 @@ class SimRobot(RobotBase):
             images=images,
             sim=self.sim_state(),
         )
+
+    def _lazy_frames(self) -> LazyFrames:
+        epoch, renderer, data = self._state_epoch, self._ensure_renderer(), self.data
+
+        def render(camera: str) -> NDArray[np.uint8]:
+            return renderer.render(data, (camera,))[camera]
+
+        return LazyFrames(self.cameras, render, lambda: self._state_epoch == epoch)
 
     def sim_state(self) -> SimState:
         """Privileged state: free-object poses, touching body pairs, extras, then every stage/subtask flag."""
@@ -479,6 +499,7 @@ class SimRobot(RobotBase):
     def restore(self, snap: SimSnapshot) -> Observation:
         """Return to a state taken by ``snapshot`` (of a robot running the same task); returns the observation."""
         spec = self._mj.mjtState.mjSTATE_INTEGRATION
+        self._state_epoch += 1
         if snap.physics.shape[0] != self._mj.mj_stateSize(self.model, spec):
             raise ValueError("snapshot was taken on a different model (another task?)")
         self._mj.mj_setState(self.model, self.data, snap.physics, spec)

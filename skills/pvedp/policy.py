@@ -15,6 +15,11 @@ older than the newest observation.
 Encoding is pipelined: a frame that the next chunk will read as an *older* observation step is
 encoded in the worker thread as soon as it arrives, while the robot steps on, so a chunk encodes
 only its newest frame (with ``n_obs_steps`` 2, half the encoding work leaves the chunk's path).
+
+Images are read only from the observations a chunk will use (the last ``n_obs_steps`` before
+it; in lockstep the schedule is exact): the other steps cost no crop or resize, and a simulator
+rendering lazily (``SimRobot(lazy_images=True)``) renders nothing for them. In real time
+(``never_wait``), where a late chunk moves the schedule, every step's images are read.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ import collections
 import logging
 import threading
 import time
+from collections.abc import Iterable, Mapping
 from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
@@ -43,11 +49,14 @@ log = logging.getLogger(__name__)
 class _Frame:
     """One observation step as the network sees it; its features are computed at most once."""
 
-    __slots__ = ("encoding", "features", "images", "state")
+    __slots__ = ("encoding", "features", "images", "source", "state")
 
-    def __init__(self, state: NDArray[np.float32], images: NDArray[np.uint8]) -> None:
+    def __init__(self, state: NDArray[np.float32], source: Mapping[str, NDArray[np.uint8]]) -> None:
         self.state = state
-        self.images = images
+        self.source: Mapping[str, NDArray[np.uint8]] | None = source
+        """The observation's images, until they are read into ``images``."""
+        self.images: NDArray[np.uint8] | None = None
+        """(n_cams, H, W, 3) the policy's cameras, cropped and resized (read when a chunk needs them)."""
         self.features: torch.Tensor | None = None
         self.encoding: Future[None] | None = None
         """Set while the worker thread encodes this frame ahead of its chunk."""
@@ -169,6 +178,8 @@ class PVEDPPolicy(Policy):
 
     def act(self, obs: Observation) -> Action:
         frame = self._frame(obs)
+        if self.never_wait:  # a late chunk moves the schedule: any step may be read, read it while current
+            self._read_images((frame,))
         self._history.append(frame)
         while len(self._history) < self.cfg.n_obs_steps:
             self._history.appendleft(self._history[0])  # the first step is repeated, as in training
@@ -180,6 +191,7 @@ class PVEDPPolicy(Policy):
                 actions = self._pending.result()
                 self._pending = None
             else:
+                self._read_images(self._history)
                 actions = self._compute(list(self._history), offset=0)
             self.wait_ms.append((time.perf_counter() - t0) * 1e3)
             skip, self._late = min(self._late, len(actions) - 1), 0  # their time has passed
@@ -187,9 +199,12 @@ class PVEDPPolicy(Policy):
         vec = self._last = self._queue.popleft()
         if self.background and self._pending is None and len(self._queue) <= self.prefetch_lead:
             # its first action is the one due when the queue runs out
+            self._read_images(self._history)
             self._pending = self._worker().submit(self._compute, list(self._history), len(self._queue) + 1)
-        elif 1 <= self._steps_to_next_chunk() <= self.cfg.n_obs_steps - 1 and frame.features is None:
-            frame.encoding = self._worker().submit(self._encode_ahead, frame)
+        elif 1 <= self._steps_to_next_chunk() <= self.cfg.n_obs_steps - 1:  # an older step of the next chunk
+            self._read_images((frame,))
+            if frame.features is None:
+                frame.encoding = self._worker().submit(self._encode_ahead, frame)
         return Action.from_vector(vec, self.cfg.robot)
 
     def close(self) -> None:
@@ -209,6 +224,7 @@ class PVEDPPolicy(Policy):
         """No chunk ready: hold the last command (at first, where the arms are) with the base stopped,
         and have a chunk computed from now on if none is on its way."""
         if self._pending is None:
+            self._read_images(self._history)
             self._pending = self._worker().submit(self._compute, list(self._history), 0)
         self._late += 1
         self.held_steps += 1
@@ -236,23 +252,37 @@ class PVEDPPolicy(Policy):
         self._gen.manual_seed(int(seed))
 
     def _frame(self, obs: Observation) -> _Frame:
-        from skills.data import prepare_frame
-
+        """The step's proprioception now; its images only when a chunk will need them (``_read_images``)."""
         state = self.normalizer.normalize("state", obs.proprio(quat=self.cfg.quat)).astype(np.float32)
-        imgs = []
         for cam in self.cfg.cameras:
             if cam not in obs.images:
                 raise KeyError(
                     f"PVE-DP policy needs camera {cam!r}; the observation has {sorted(obs.images)} "
                     f"(trained cameras: {list(self.cfg.cameras)})"
                 )
-            imgs.append(
-                prepare_frame(np.asarray(obs.images[cam], dtype=np.uint8), self.cfg.image_size, self.cfg.crops.get(cam))
-            )
-        return _Frame(state, np.stack(imgs))
+        return _Frame(state, obs.images)
+
+    def _read_images(self, frames: Iterable[_Frame]) -> None:
+        """Crop and resize the cameras of the frames that lack them (on the control thread, while
+        their observations are current: a lazily rendering simulator renders them now)."""
+        from skills.data import prepare_frame
+
+        cfg = self.cfg
+        for f in frames:
+            if f.images is None:
+                assert f.source is not None
+                src = f.source
+                f.images = np.stack(
+                    [
+                        prepare_frame(np.asarray(src[cam], dtype=np.uint8), cfg.image_size, cfg.crops.get(cam))
+                        for cam in cfg.cameras
+                    ]
+                )
+                f.source = None
 
     def _encode(self, frames: list[_Frame]) -> None:
-        imgs = torch.from_numpy(np.stack([f.images for f in frames])).to(self.device)
+        self._read_images(frames)
+        imgs = torch.from_numpy(np.stack([f.images for f in frames])).to(self.device)  # type: ignore[misc]
         feats = self.engine.encode(imgs.movedim(-1, -3).float())
         for f, x in zip(frames, feats):
             f.features = x
@@ -275,6 +305,7 @@ class PVEDPPolicy(Policy):
     @torch.inference_mode()
     def predict_chunk(self, frames: list[_Frame]) -> NDArray[np.float64]:
         """The whole un-normalised chunk (horizon, action_dim) for a history of frames."""
+        self._read_images(frames)  # already read on the control thread when scheduled by ``act``
         with self._lock:
             t0 = time.perf_counter()
             state = torch.from_numpy(np.stack([f.state for f in frames])).unsqueeze(0).to(self.device)
