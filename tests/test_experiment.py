@@ -279,3 +279,21 @@ def test_seeds_are_a_count_or_a_list() -> None:
     cfg = configure("table3", "clean_trash", out="x")
     assert (cfg.demos, cfg.steps, cfg.preset) == (50, 8000, "cpu-crop")
     assert cfg.cameras == ("cam_high", "cam_left_wrist", "cam_right_wrist")  # the paper's three, whatever the preset
+
+
+def test_a_run_loads_all_its_code_at_the_start_and_records_which(table5: Path) -> None:
+    """Steps run in the experiment's process and import lazily: a run of hours must not mix the
+    code it started with and an edit made meanwhile, so everything is loaded up front."""
+    import pkgutil
+    import sys
+
+    from robomatch_bt.experiments.run import CODE_PACKAGES, freeze_code
+
+    version = freeze_code()
+    for name in CODE_PACKAGES:
+        package = sys.modules[name]
+        for info in pkgutil.walk_packages(package.__path__, f"{name}."):
+            assert info.name.endswith("__main__") or info.name in sys.modules, info.name
+    assert version
+    records = _state(table5)["steps"].values()
+    assert records and all(r["code"] for r in records)  # each step says which code ran it

@@ -234,6 +234,8 @@ def _run(args: argparse.Namespace, cfg: Any, total: int) -> int:
         if step.status != "done":
             bar.write(f"{cfg.table} {cfg.task}: step {index + 1}/{n} {step.name} ({step.status})", file=sys.stderr)
 
+    version = runner.freeze_code()  # the whole run is one version of the code, whatever is edited meanwhile
+    bar.write(f"{cfg.table} {cfg.task}: code {version}", file=sys.stderr)
     try:
         summary = runner.run(cfg, _execute, on_step)
     except runner.StepFailed as exc:

@@ -92,6 +92,31 @@ def machine() -> str:
     return f"{model}{platform.machine()}, {os.cpu_count()} cores, {platform.system()}"
 
 
+def code_version() -> str:
+    """The code this process runs: the repository's short commit (``+edits`` when tracked files
+    differ from it), else the package version (an installed copy)."""
+    import subprocess
+
+    from robomatch_bt._version import __version__
+
+    root = Path(__file__).resolve().parents[2]
+    try:
+        head = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=10
+        )
+        dirty = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return __version__
+    if head.returncode != 0:
+        return __version__
+    return head.stdout.strip() + ("+edits" if dirty.stdout.strip() else "")
+
+
 def _row(cfg: ExperimentConfig, method: Method, times: dict[str, Any]) -> dict[str, Any]:
     path = eval_report(cfg, method)
     try:

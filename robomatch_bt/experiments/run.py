@@ -1,7 +1,9 @@
 """Running an experiment: every pending step of its plan through an executor, then the report.
 
 The executor runs one ``robomatch`` command (``robomatch experiment`` runs them in its own
-process through the CLI) and returns its exit status. Wall time per step is added up in
+process through the CLI, after ``freeze_code`` has loaded every module: one version of the code
+for the whole run) and returns its exit status; each step records the machines and code versions
+it ran on. Wall time per step is added up in
 ``OUT/experiment.json`` across interruptions, so a table run over several sessions still states
 what it cost. A rerun with another budget (``plan.BUDGET_FIELDS``) is refused: its data and
 weights would not be the ones the folder holds. After the table, the results folder's page
@@ -134,6 +136,9 @@ class StepClock:
         machines = self.record.setdefault("machines", [])
         if report.machine() not in machines:
             machines.append(report.machine())  # a table run over sessions may change machine
+        codes = self.record.setdefault("code", [])
+        if CODE_VERSION not in codes:
+            codes.append(CODE_VERSION)  # ... and the code (each process runs the code it started with)
         self._write()
         self._thread.start()
         return self
@@ -152,6 +157,36 @@ class StepClock:
         with self._lock:
             self.record["seconds"] = round(self._base + time.perf_counter() - self._t0, 2)
             save_step(self.cfg, self.state, self.name, dict(self.record))
+
+
+CODE_PACKAGES = ("hardware", "planners", "skills", "robomatch_bt")
+CODE_VERSION = ""
+"""The code version ``freeze_code`` loaded (``report.code_version``), recorded per step."""
+
+
+def freeze_code() -> str:
+    """Import every module of the project's packages now, and return the code version loaded.
+
+    The steps run in this process and their commands import what they use lazily: a run that
+    lasts hours would otherwise load some modules as they were when it started and others as an
+    edit of the repository left them (seen: a new arbiter calling the old arms merge, every seed
+    of an evaluation failing on a TypeError). With everything loaded at the start, the whole run
+    is one version of the code; edits take effect at the next start (every step resumes)."""
+    import importlib
+    import pkgutil
+
+    global CODE_VERSION
+    CODE_VERSION = report.code_version()
+    for name in CODE_PACKAGES:
+        package = importlib.import_module(name)
+        for info in pkgutil.walk_packages(package.__path__, f"{name}."):
+            if info.name.endswith(".__main__"):
+                continue
+            try:
+                importlib.import_module(info.name)
+            except Exception as exc:  # an optional dependency missing: that module is not used
+                log.debug("not preloaded: %s (%s)", info.name, exc)
+    return CODE_VERSION
 
 
 def run(
