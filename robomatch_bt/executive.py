@@ -121,6 +121,7 @@ class Executive:
                         if isinstance(exc, TreeSpecError) and ticker.root is None:
                             raise
                         status, reason = "FAILURE", f"{type(exc).__name__}: {exc}"
+                        result.error_type = type(exc).__name__
                         log.exception("run %s failed with an exception; robot stopped", run_id)
             finally:
                 try:  # every node still running gets its final event

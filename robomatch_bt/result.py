@@ -47,6 +47,9 @@ class RunResult(BaseModel):
     safety_clamped_steps: int = 0
     interrupted_by: str | None = None
     """For an INTERRUPTED run: the signal, "SIGINT" (Ctrl-C) or "SIGTERM"."""
+    error_type: str | None = None
+    """For a run that ended on an exception outside the tree's nodes (a robot's, the executive's):
+    its class name (``reason`` has its message). None when the tree itself ended the run."""
     transitions: list[TransitionEvent] = Field(default_factory=list, exclude=True)
 
     def summary(self) -> dict[str, Any]:

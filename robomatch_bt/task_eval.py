@@ -116,10 +116,12 @@ class TaskEvalJob(SeedJob):
             ok = ok and watch.reached[s.name]
             ordered[s.name] = ok
         success = result.status == "SUCCESS" and bool(robot.task.success(final.sim))
+        # an exception that is not the physics giving way is the evaluation's failure, not the skills'
+        crashed = result.error_type not in (None, "SimulationDiverged")
         return TaskOutcome(
             int(seed),
             success,
-            result.status,
+            "ERROR" if crashed else result.status,
             ordered,
             [
                 {

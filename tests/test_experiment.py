@@ -297,3 +297,40 @@ def test_a_run_loads_all_its_code_at_the_start_and_records_which(table5: Path) -
     assert version
     records = _state(table5)["steps"].values()
     assert records and all(r["code"] for r in records)  # each step says which code ran it
+
+
+def test_an_evaluation_whose_seeds_crashed_is_set_aside_not_counted(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A bug (here: the robot's act raising a TypeError) is not the skills' failure: the seed is an
+    ERROR in the report, and the experiment stops with the report set aside instead of tabling 0%."""
+    from hardware.sim.robot import SimRobot
+    from robomatch_bt.experiments.plan import Step
+    from robomatch_bt.experiments.run import _refuse_crashed, crashed_seeds
+
+    def broken_act(self: SimRobot, action: Any) -> None:
+        raise TypeError("merge_by_arms() missing 1 required positional argument: 'layout'")
+
+    monkeypatch.setattr(SimRobot, "act", broken_act)
+    report = tmp_path / "eval" / "dp.json"
+    argv = [
+        "eval",
+        "--skills",
+        "sim-experts",
+        "--task",
+        "transfer_cube",
+        "--seeds",
+        "0-1",
+        "--report",
+        str(report),
+        "--workers",
+        "1",
+    ]
+    assert main(argv) == 0
+    assert "2 seeds could not run" in capsys.readouterr().err
+    assert [s for s, _ in crashed_seeds(report)] == [0, 1]
+    step = Step(kind="eval", name="eval dp", argv=argv, output=report)
+    with pytest.raises(ExperimentError, match=r"eval dp: 2 seeds could not run \(seed 0: TypeError: merge_by_arms"):
+        _refuse_crashed(step)
+    assert not report.exists() and (tmp_path / "eval" / "dp.crashed.json").is_file()
+    assert (tmp_path / "eval" / "dp.crashed.md").is_file()  # a rerun evaluates again; the evidence stays

@@ -189,6 +189,14 @@ def run_task(args: argparse.Namespace, seeds: list[int], workers: int) -> int:
         for r in summary["ran"]:
             print(f"  {r['skill']}: policy {r['policy']}, checker {r['checker']}")
         print(where)
+    errors = [o for o in summary["outcomes"] if o["tree_status"] == "ERROR"]
+    if errors:
+        print(
+            f"{len(errors)} seeds could not run (counted as failures): "
+            + ", ".join(f"{o['seed']} ({o['reason']})" for o in errors[:5])
+            + (" ..." if len(errors) > 5 else ""),
+            file=sys.stderr,
+        )
     return 0
 
 

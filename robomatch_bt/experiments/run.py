@@ -189,6 +189,36 @@ def freeze_code() -> str:
     return CODE_VERSION
 
 
+def crashed_seeds(report_path: Path) -> list[tuple[int, str]]:
+    """The seeds of an evaluation report that could not run (an exception, a dead worker), with why:
+    a skill report's ``error``, a whole-task report's ``ERROR`` tree status."""
+    try:
+        outcomes = json.loads(report_path.read_text()).get("outcomes", [])
+    except (OSError, ValueError):
+        return []
+    return [
+        (int(o["seed"]), str(o.get("error") or o.get("reason") or ""))
+        for o in outcomes
+        if o.get("error") or o.get("tree_status") == "ERROR"
+    ]
+
+
+def _refuse_crashed(step: Step) -> None:
+    """A table counts what the skills did: an evaluation in which seeds crashed is set aside
+    (``<report>.crashed.json``), not counted as their failures, and the run stops."""
+    bad = crashed_seeds(step.output)
+    if not bad:
+        return
+    for path in [step.output, step.output.with_suffix(".md"), step.output.with_suffix(".png")]:
+        if path.exists():
+            path.rename(path.with_name(f"{path.stem}.crashed{path.suffix}"))
+    seed, why = bad[0]
+    raise ExperimentError(
+        f"{step.name}: {len(bad)} seeds could not run (seed {seed}: {why}); the report is set aside as "
+        f"{step.output.with_name(step.output.stem + '.crashed.json')}. Fix the cause and rerun to evaluate again."
+    )
+
+
 def run(
     cfg: ExperimentConfig,
     execute: Executor,
@@ -221,6 +251,8 @@ def run(
             code = execute(step, target)
         if code != 0:
             raise StepFailed(step, code, target)
+        if step.kind in ("eval", "eval_skill"):
+            _refuse_crashed(step)
         if step.kind == "collect":
             partial_data_dir(cfg).rename(data_dir(cfg))
     with _locked(cfg):
