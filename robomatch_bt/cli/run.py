@@ -242,7 +242,7 @@ def _make_robot(args: argparse.Namespace, task: str | None, cameras: tuple[str, 
         return RealRobot.from_config(args.robot)
     from hardware.sim.robot import SimRobot
 
-    return SimRobot(task, seed=args.seed, cameras=cameras, render=True)
+    return SimRobot(task, seed=args.seed, cameras=cameras, render=True, lazy_images=True)  # rendered when read
 
 
 def _cameras(args: argparse.Namespace, library: Any) -> tuple[str, ...]:

@@ -96,7 +96,8 @@ def _run(args: argparse.Namespace) -> int:
     video = Path(args.video) if args.video else None
     cameras = cameras_needed(library, ("cam_high",))
     learned = args.skills != "sim-experts"
-    robot = SimRobot(args.task, seed=args.seed, render=video is not None or learned, cameras=cameras)
+    # lazy: a camera renders when a skill, the video or the viewer reads it, not on every step
+    robot = SimRobot(args.task, seed=args.seed, render=video is not None or learned, cameras=cameras, lazy_images=True)
     max_seconds = args.max_seconds
     if max_seconds is None:
         max_seconds = 1.5 * robot.task.max_steps * robot.spec.dt
