@@ -223,6 +223,10 @@ def test_lazy_images_render_on_first_read_and_refuse_a_state_gone_by() -> None:
             obs.images["cam_high"]  # that state is gone: never a frame of a later one
         assert obs.images["cam_right_wrist"] is frame  # what was read stays readable
         unread = lazy.observe()
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(1) as pool, pytest.raises(RuntimeError, match="another thread"):
+            pool.submit(unread.images.__getitem__, "cam_high").result()  # the GL context is this thread's
         lazy.reset(4)
         with pytest.raises(StaleFrameError):
             unread.images["cam_high"]
