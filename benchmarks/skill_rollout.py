@@ -28,6 +28,7 @@ import numpy as np
 import torch
 
 from hardware.interface import DT, Action
+from hardware.interface import START_ARM_QPOS
 from hardware.sim.robot import SimRobot
 from skills.pvedp.config import preset
 from skills.pvedp.model import PVEDPModel
@@ -41,7 +42,7 @@ def make_policy(preset_name: str, cameras: tuple[str, ...] | None, backend: str,
         cfg = cfg.model_copy(update={"cameras": cameras})
     torch.manual_seed(0)
     model = PVEDPModel(cfg).eval()
-    robot_start = SimRobot("transfer_cube", seed=0, render=False).observe().qpos
+    robot_start = np.tile(START_ARM_QPOS, 2)  # both arms at the start pose
     # actions within a few centimetres of the start pose: a random network then makes small moves
     lo = np.concatenate([robot_start - 0.05, [-0.05, -0.05]])
     hi = np.concatenate([robot_start + 0.05, [0.05, 0.05]])

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -334,3 +335,47 @@ def test_an_evaluation_whose_seeds_crashed_is_set_aside_not_counted(
         _refuse_crashed(step)
     assert not report.exists() and (tmp_path / "eval" / "dp.crashed.json").is_file()
     assert (tmp_path / "eval" / "dp.crashed.md").is_file()  # a rerun evaluates again; the evidence stays
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(LIMIT_S)
+def test_aggregation_rounds_add_a_row_per_method_and_a_rerun_keeps_them(table5: Path, tmp_path: Path) -> None:
+    """--rounds R: each method's behaviour-cloned skills go through R rounds of expert-corrected
+    rollouts (robomatch aggregate) into a row of their own; the BC rows stay as they were."""
+    work = tmp_path / "t5"
+    shutil.copytree(table5, work)  # the BC skills and their evaluations, with their times
+    agg = ["--methods", "pvedp", "--rounds", "1", "--round-episodes", "1", "--round-steps", "1"]
+    assert main(_argv("table5", "transfer_cube", work, *agg)) == 0
+    summary = json.loads((work / "results" / "table5_transfer_cube.json").read_text())
+    rows = {r["method"]: r for r in summary["rows"]}
+    row = rows["pvedp+agg1"]
+    assert row["base"] == "pvedp" and row["n"] == 2 and len(row["alone"]) == 2
+    assert row["paper"] == rows["pvedp"]["paper"]  # the paper's figure of the same architecture
+    assert rows["dp"]["base"] is None  # the other BC rows are still in the table, not aggregated
+    budget = summary["training"]["pvedp+agg1"]
+    assert budget["steps_each"] == 2 + 1 and budget["aggregation"]["seeds"] == "5000-5000"
+    runs = {k: v["runs"] for k, v in _state(work)["steps"].items()}
+    assert {k for k in runs if "+agg1" in k} == {
+        "aggregate pvedp+agg1/grasp_cube",
+        "aggregate pvedp+agg1/handover_cube",
+        "eval pvedp+agg1_1s",
+        "eval pvedp+agg1.grasp_cube",
+        "eval pvedp+agg1.handover_cube",
+    }
+    for sub in ("grasp_cube", "handover_cube"):
+        final = work / "skills" / "pvedp+agg1" / sub
+        last = work / "aggregate" / "pvedp+agg1" / sub / "round_1" / "skill"
+        assert (final / "model.safetensors").read_bytes() == (last / "model.safetensors").read_bytes()
+    assert "PVE-DP + 1 agg. rounds" in (work / "results" / "table5_transfer_cube.md").read_text()
+    assert "after aggregation" in (work / "results.md").read_text()
+
+    assert main(_argv("table5", "transfer_cube", work, *agg)) == 0
+    assert {k: v["runs"] for k, v in _state(work)["steps"].items()} == runs  # nothing ran again
+    other = ["--methods", "pvedp", "--rounds", "1", "--round-episodes", "2", "--round-steps", "1"]
+    assert main(_argv("table5", "transfer_cube", work, *other)) == 2  # other rounds in the same folder: refused
+
+
+def test_aggregation_seeds_never_overlap_the_evaluation() -> None:
+    with pytest.raises(ExperimentError, match="aggregation rollouts use seeds 5000-5059"):
+        configure("table5", "transfer_cube", seeds="5050-5059", rounds=2, out="x")
+    assert configure("table5", "transfer_cube", rounds=2, out="x").aggregate_seeds() == range(5000, 5060)

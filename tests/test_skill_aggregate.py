@@ -77,6 +77,30 @@ def test_an_aggregation_round_records_corrections_and_fine_tunes(tiny_grasp: tup
     assert json.loads((out / "round_1" / "skill" / "skill.json").read_text())["name"] == "grasp_cube"
 
 
+def test_a_resumed_aggregation_keeps_finished_rounds_and_copies_the_final_skill(
+    tiny_grasp: tuple[Path, Path], tmp_path: Path
+) -> None:
+    """An experiment's aggregation step runs with --resume: what finished is not done again."""
+    demos, skill = tiny_grasp
+    out, final = tmp_path / "agg", tmp_path / "library" / "grasp_cube"
+    base = ["aggregate", "--skill", str(skill), "--data", str(demos), "--task", "transfer_cube", "--out", str(out)]
+    base += ["--episodes", "1", "--steps", "2", "--timeout", "0.3", "--no-progress", "--no-final-eval", "--resume"]
+    assert main([*base, "--rounds", "1"]) == 0
+    first_rollouts = (out / "round_1" / "rollouts.json").stat().st_mtime_ns
+    first_weights = (out / "round_1" / "skill" / "model.safetensors").stat().st_mtime_ns
+    assert main([*base, "--rounds", "2", "--final", str(final)]) == 0
+    assert (out / "round_1" / "rollouts.json").stat().st_mtime_ns == first_rollouts  # not rolled out again
+    assert (out / "round_1" / "skill" / "model.safetensors").stat().st_mtime_ns == first_weights  # not retrained
+    report = json.loads((out / "aggregate.json").read_text())
+    assert [r["round"] for r in report["rounds"]] == [0, 1]  # both rounds' rows, the first from its record
+    assert report["settings"] == {"rounds": 2, "episodes": 1, "steps": 2, "seeds_from": 5000}
+    assert report["rounds"][1]["seeds"] == [5001, 5001]  # round 2 rolled out the next seed
+    assert (final / "skill.json").is_file() and not list(final.glob("train_state.*"))
+    assert load_skill_dir(final).name == "grasp_cube"
+    round2 = (out / "round_2" / "skill" / "model.safetensors").read_bytes()
+    assert (final / "model.safetensors").read_bytes() == round2
+
+
 def test_policy_steps_are_never_trained_on(tmp_path: Path) -> None:
     from hardware.episodes import EpisodeWriter
     from hardware.interface import Action, Observation

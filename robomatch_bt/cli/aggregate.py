@@ -7,12 +7,17 @@ subtask. Those corrected rollouts (steps marked policy / correction) join the de
 and the policy is fine-tuned from its current weights on all of it. After the last round the
 final policy is rolled out once more, so every round's policy has a success rate. Writes
 ``OUT/round_K/{episodes,skill}``, ``OUT/aggregate.json`` and the plot ``OUT/aggregate.png``.
+
+``--resume`` goes on where an interrupted run stopped: a round whose rollouts finished
+(``OUT/round_K/rollouts.json``) is not rolled out again, a fine-tuning that reached its steps is
+kept and one that did not resumes exactly (``train --resume``).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -27,6 +32,8 @@ EPILOG = """examples:
       --task transfer_cube --rounds 1 --episodes 30 --seeds-from 6000 --out runs/grasp_agg2
   robomatch aggregate --skill trained/handover_cube --data data/cube --task transfer_cube --prefix-skills trained \
       --rounds 1 --episodes 30 --out runs/handover_agg
+  robomatch aggregate --skill runs/dp/grasp_cube --data data/cube --task transfer_cube --rounds 2 --out runs/agg \
+      --final runs/dp_agg/grasp_cube --no-final-eval --resume
 """
 
 
@@ -50,6 +57,17 @@ def register(subparsers: Any) -> None:
     add_prefix_argument(p)
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--no-final-eval", action="store_true", help="skip rolling out the last round's policy")
+    p.add_argument(
+        "--final",
+        default=None,
+        metavar="DIR",
+        help="also copy the last round's skill to DIR (e.g. a library folder's <subtask>), once every round is done",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="go on from an interrupted run in --out: finished rollouts and trainings are kept, a training resumes",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=run)
@@ -105,12 +123,95 @@ def _carried_settings(cfg: Any) -> list[str]:
     return flags
 
 
+def _finished_rollouts(record: Path, seeds: list[int]) -> dict[str, Any] | None:
+    """The round's rollout row from an earlier run, if that run finished the same seeds' rollouts."""
+    try:
+        row: dict[str, Any] = json.loads(record.read_text())
+    except (OSError, ValueError):
+        return None
+    return row if row.get("seeds") == [seeds[0], seeds[-1]] else None
+
+
+def _trained_steps(skill_dir: Path) -> int:
+    """The step a training in ``skill_dir`` reached (0: none began)."""
+    try:
+        return int(json.loads((skill_dir / "train_state.json").read_text()).get("step", 0))
+    except (OSError, ValueError):
+        return 0
+
+
+def _copy_skill(src: Path, dst: Path) -> None:
+    """``src``'s loadable files (no resumable training state) into ``dst``, replacing it whole."""
+    tmp = dst.with_name(f".{dst.name}.tmp")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    shutil.copytree(src, tmp, ignore=shutil.ignore_patterns("train_state.*"))
+    if dst.exists():
+        shutil.rmtree(dst)
+    tmp.parent.mkdir(parents=True, exist_ok=True)
+    tmp.rename(dst)
+
+
+def _rollouts(
+    args: argparse.Namespace,
+    k: int,
+    skill: Any,
+    prefix: list[Any],
+    current: Path,
+    seeds: list[int],
+    episodes: Path,
+    policy_cfg: Any,
+    size: tuple[Any, ...],
+) -> dict[str, Any] | None:
+    """Round ``k``'s rollouts of ``skill`` (after ``prefix``), corrected by the expert where they
+    fail, into ``episodes``; its row of the report (None: they could not run, the error printed).
+    The skills' policies are closed afterwards."""
+    from tqdm import tqdm
+
+    from skills.aggregate import collect_corrections
+
+    bar = tqdm(total=len(seeds), desc=f"round {k} rollouts", unit="ep", disable=args.no_progress, file=sys.stderr)
+    t0 = time.perf_counter()
+
+    def tick(r: Any) -> None:
+        bar.update(1)
+        bar.set_postfix(policy_ok=r.policy_success, corrected=r.corrected)
+
+    try:
+        res = collect_corrections(
+            skill,
+            args.task,
+            seeds,
+            episodes,
+            cameras=list(policy_cfg.cameras),
+            image_size=(int(size[0]), int(size[1])),
+            rng_seed=k,
+            timeout_s=args.timeout,
+            on_rollout=tick,
+            prefix=prefix,
+        )
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return None
+    finally:
+        bar.close()
+    n = len(res.counted)
+    row = _row(k - 1, current, seeds, res.successes, n)
+    row["corrections_kept"] = len(res.episodes)
+    row["rollout_seconds"] = round(time.perf_counter() - t0, 1)
+    print(
+        f"round {k}: policy {res.successes}/{n} on seeds {seeds[0]}-{seeds[-1]}; {len(res.episodes)} corrected rollouts kept",
+        file=sys.stderr,
+    )
+    return row
+
+
 def run(args: argparse.Namespace) -> int:
     import torch
     from tqdm import tqdm
 
     from robomatch_bt.cli import main as cli_main
-    from skills.aggregate import collect_corrections
+    from robomatch_bt.cli._sweep import write_json_atomic
     from skills.evaluate import evaluate_skill
     from skills.library import load_skill_dir
 
@@ -125,6 +226,7 @@ def run(args: argparse.Namespace) -> int:
     data = list(args.data)
     rows: list[dict[str, Any]] = []
     seed = args.seeds_from
+    settings = {"rounds": args.rounds, "episodes": args.episodes, "steps": args.steps, "seeds_from": args.seeds_from}
     for k in range(1, args.rounds + 1):
         try:
             skill = load_skill_dir(current)
@@ -136,47 +238,35 @@ def run(args: argparse.Namespace) -> int:
         size = tuple(skill.meta.get("source_image_size") or (240, 320))
         seeds = list(range(seed, seed + args.episodes))
         seed += args.episodes
-        episodes = out / f"round_{k}" / "episodes"
-        bar = tqdm(total=len(seeds), desc=f"round {k} rollouts", unit="ep", disable=args.no_progress, file=sys.stderr)
-        t0 = time.perf_counter()
-
-        def tick(r: Any, bar: Any = bar) -> None:
-            bar.update(1)
-            bar.set_postfix(policy_ok=r.policy_success, corrected=r.corrected)
-
-        try:
-            res = collect_corrections(
-                skill,
-                args.task,
-                seeds,
-                episodes,
-                cameras=list(policy_cfg.cameras),
-                image_size=(int(size[0]), int(size[1])),
-                rng_seed=k,
-                timeout_s=args.timeout,
-                on_rollout=tick,
-                prefix=prefix,
-            )
-        except ValueError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
-        finally:
-            bar.close()
-        n = len(res.counted)
-        row = _row(k - 1, current, seeds, res.successes, n)
-        row["corrections_kept"] = len(res.episodes)
-        row["rollout_seconds"] = round(time.perf_counter() - t0, 1)
-        print(
-            f"round {k}: policy {res.successes}/{n} on seeds {seeds[0]}-{seeds[-1]}; "
-            f"{len(res.episodes)} corrected rollouts kept",
-            file=sys.stderr,
-        )
-        if res.episodes:
+        round_dir = out / f"round_{k}"
+        episodes = round_dir / "episodes"
+        record = round_dir / "rollouts.json"
+        row = _finished_rollouts(record, seeds) if args.resume else None
+        if row is None:
+            if episodes.exists():  # an interrupted round's partial rollouts: the round starts again
+                shutil.rmtree(episodes)
+            row = _rollouts(args, k, skill, prefix, current, seeds, episodes, policy_cfg, size)
+            if row is None:
+                return 2
+            round_dir.mkdir(parents=True, exist_ok=True)
+            write_json_atomic(record, row)
+        else:
+            for s in (skill, *prefix):
+                s.policy.close()
+            print(f"round {k}: rollouts already done ({record})", file=sys.stderr)
+        if row["corrections_kept"]:
             data.append(str(episodes))
-        next_skill = out / f"round_{k}" / "skill"
-        train_args = ["train", "--subtask", str(skill.spec.subtask), "--out", str(next_skill)]
-        train_args += ["--init", str(current), "--steps", str(args.steps), "--name", skill.name]
-        train_args += ["--config", str(policy_cfg.name), "--cameras", ",".join(policy_cfg.cameras)]
+        next_skill = round_dir / "skill"
+        train_args = ["train", "--policy", str(skill.meta.get("kind", "pvedp")), "--subtask", str(skill.spec.subtask)]
+        train_args += ["--out", str(next_skill), "--init", str(current), "--steps", str(args.steps)]
+        train_args += [
+            "--name",
+            skill.name,
+            "--config",
+            str(policy_cfg.name),
+            "--cameras",
+            ",".join(policy_cfg.cameras),
+        ]
         train_args += _carried_settings(policy_cfg)
         if skill.meta.get("noise_scale") is not None:  # the round's skill runs as this one did
             train_args += ["--noise-scale", str(skill.meta["noise_scale"])]
@@ -184,16 +274,28 @@ def run(args: argparse.Namespace) -> int:
             train_args += ["--data", d]
         if args.no_progress:
             train_args.append("--no-progress")
+        if args.threads:
+            train_args += ["--threads", str(args.threads)]
+        reached = _trained_steps(next_skill)
         t1 = time.perf_counter()
-        code = cli_main(train_args)
-        row["train_seconds"] = round(time.perf_counter() - t1, 1)
+        if args.resume and (next_skill / "skill.json").is_file() and reached >= args.steps:
+            code = 0
+            print(f"round {k}: fine-tuning already done ({next_skill})", file=sys.stderr)
+        else:
+            if args.resume and reached:
+                train_args.append("--resume")
+            code = cli_main(train_args)
+            row["train_seconds"] = round(float(row.get("train_seconds", 0.0)) + time.perf_counter() - t1, 1)
+            write_json_atomic(record, row)
         row["train_steps"] = args.steps
         rows.append(row)
         if code != 0:
             print(f"error: fine-tuning in round {k} failed (exit {code})", file=sys.stderr)
             return code
         current = next_skill
-        (out / "aggregate.json").write_text(json.dumps({"task": args.task, "rounds": rows}, indent=1))
+        (out / "aggregate.json").write_text(
+            json.dumps({"task": args.task, "settings": settings, "rounds": rows}, indent=1)
+        )
     if not args.no_final_eval:
         skill = load_skill_dir(current)
         policy_cfg = skill.policy.cfg  # type: ignore[attr-defined]
@@ -220,9 +322,18 @@ def run(args: argparse.Namespace) -> int:
         n = len(result.counted)
         k_ok = sum(o.success for o in result.counted)
         rows.append(_row(args.rounds, current, seeds, k_ok, n))
-    report = {"task": args.task, "final_skill": str(current), "data": data, "rounds": rows}
+    report = {
+        "task": args.task,
+        "final_skill": str(current),
+        "data": data,
+        "settings": settings,
+        "rounds": rows,
+    }
     (out / "aggregate.json").write_text(json.dumps(report, indent=1))
     _plot(out, rows)
+    if args.final:
+        _copy_skill(current, Path(args.final))
+        report["final_copy"] = str(args.final)
     if args.json:
         print(json.dumps(report))
     else:

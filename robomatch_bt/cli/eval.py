@@ -95,6 +95,7 @@ def register(subparsers: Any) -> None:
     )
     add_sweep_arguments(p)
     p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (a log file keeps one line a seed)")
     add_backend_argument(p)
     add_plugin_argument(p)
     p.set_defaults(func=run)
@@ -134,7 +135,14 @@ def run_task(args: argparse.Namespace, seeds: list[int], workers: int) -> int:
     pending = [s for s in seeds if s not in done]
     learned = args.skills != "sim-experts"
     parallel = workers > 1 or args.ray is not None
-    bar = tqdm(total=len(seeds), initial=len(done), desc=f"eval {args.task}", unit="seed", file=sys.stderr)
+    bar = tqdm(
+        total=len(seeds),
+        initial=len(done),
+        desc=f"eval {args.task}",
+        unit="seed",
+        file=sys.stderr,
+        disable=args.no_progress,
+    )
     tally = {"ok": sum(o.success for o in done.values())}
 
     def ordered() -> list[TaskOutcome]:

@@ -11,7 +11,9 @@
 Each step is an ordinary robomatch command (collect, train, eval), run in this process; a step
 whose output already exists is skipped, an interrupted training continues from its last
 checkpoint (train --resume, exact) and an interrupted evaluation from its last seed (eval
---resume). So after Ctrl-C, a crash or a budget running out, run the same command again. The
+--resume). table5 --rounds R adds, per method, its skills after R rounds of data aggregation
+(robomatch aggregate --resume) as a row of its own. So after Ctrl-C, a crash or a budget running
+out, run the same command again. The
 work (demonstrations, skills, evaluation reports, each command's log, experiment.json with the
 budget and the wall time) goes to --out; the table to RESULTS/<table>_<task>.json, .md and .png,
 with the paper's figures beside ours. --dry-run prints the plan and what already exists.
@@ -30,6 +32,7 @@ EPILOG = """examples:
   robomatch experiment table5 --task transfer_cube --dry-run
   robomatch experiment table5 --task transfer_cube --workers 2 --threads 1
   robomatch experiment table5 --task insertion --demos 50 --steps 4000 --seeds 20 --methods pvedp,dp
+  robomatch experiment table5 --task transfer_cube --demos 200 --steps 5000 --rounds 2 --methods pvedp
   robomatch experiment table3 --task clean_trash --workers 2 --threads 1
   robomatch experiment table3 --task clean_trash --config tiny --demos 2 --steps 5 --seeds 2 --out /tmp/t3
 """
@@ -112,6 +115,17 @@ def _add_table_arguments(p: argparse.ArgumentParser, table: str) -> None:
         metavar="S",
         help="robot seconds per evaluated run (default: eval's, 1.5 x the task's step limit)",
     )
+    if table == "table5":
+        p.add_argument(
+            "--rounds",
+            type=int,
+            default=0,
+            help="data-aggregation rounds after behaviour cloning (default 0: none). Each method then also gets a "
+            "row METHOD+aggR: its skills rolled out, the scripted expert finishing each failed rollout, fine-tuned "
+            "on demonstrations + corrections (robomatch aggregate); the behaviour-cloned rows stay",
+        )
+        p.add_argument("--round-episodes", type=int, default=30, help="rollouts per skill and round (default 30)")
+        p.add_argument("--round-steps", type=int, default=1500, help="fine-tuning steps per round (default 1500)")
     keys = ",".join(m.key for m in METHODS[table])
     p.add_argument("--methods", default=None, help=f"only these methods, comma-separated (default all: {keys})")
     p.add_argument(
@@ -165,6 +179,9 @@ def _config(args: argparse.Namespace) -> Any:
         threads=args.threads,
         backend=args.backend,
         eval_seconds=args.eval_seconds,
+        rounds=getattr(args, "rounds", 0),
+        round_episodes=getattr(args, "round_episodes", 30),
+        round_steps=getattr(args, "round_steps", 1500),
         progress=not args.no_progress,
     )
 
@@ -189,6 +206,11 @@ def _print_plan(cfg: Any, steps: list[Any]) -> None:
     print(
         f"budget: {cfg.demos} demos, {cfg.steps} steps per skill, preset {cfg.preset} ({','.join(cfg.cameras)}, "
         f"{h}x{w}); {len(cfg.seeds)} eval seeds {seed_spec(cfg.seeds)}"
+        + (
+            f"; {cfg.rounds} aggregation rounds of {cfg.round_episodes} rollouts and {cfg.round_steps} steps"
+            if cfg.rounds
+            else ""
+        )
     )
     for s in steps:
         detail = f" ({s.detail})" if s.detail else ""

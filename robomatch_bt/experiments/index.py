@@ -57,8 +57,30 @@ def ordering(rates: dict[str, float]) -> str:
     return text
 
 
+def _aggregated_keys(tables: dict[str, dict[str, Any]]) -> list[str]:
+    """The aggregated rows (``<method>+agg<R>``) any Table V report holds, in the table's method order."""
+    keys = {r["method"]: r.get("base") for s in tables.values() if s["table"] == "table5" for r in s["rows"]}
+    order = [m.key for m in METHODS["table5"]]
+    return sorted((k for k, b in keys.items() if b), key=lambda k: (order.index(keys[k]), k))
+
+
+def _orderings(rows: dict[str, dict[str, Any]], task: str) -> list[str]:
+    """The task's ordering of the behaviour-cloned methods beside the paper's, and (where measured)
+    that of the same methods after aggregation."""
+    lines: list[str] = []
+    bc = {k: r["rate"] for k, r in rows.items() if not r.get("base")}
+    if bc:
+        theirs = {k: v / 100 for k, v in paper.TABLE5[task].items() if k in bc}
+        lines.append(f"- {task}, ordering ours: {ordering(bc)}; the paper's (same methods): {ordering(theirs)}.")
+    agg = {r["base"]: r["rate"] for r in rows.values() if r.get("base")}
+    if agg:
+        lines.append(f"- {task}, after aggregation: {ordering(agg)}.")
+    return lines
+
+
 def table5_side_by_side(tables: dict[str, dict[str, Any]]) -> list[str]:
-    """Table V as the paper prints it: one row per method, both tasks, ours beside the paper's."""
+    """Table V as the paper prints it: one row per method, both tasks, ours beside the paper's
+    (aggregated rows below, the paper's column showing the architecture's behaviour-cloned figure)."""
     tasks = list(paper.TABLE5)
     rows = {t: {r["method"]: r for r in tables[f"table5_{t}"]["rows"]} for t in tasks if f"table5_{t}" in tables}
     if not rows:
@@ -68,13 +90,15 @@ def table5_side_by_side(tables: dict[str, dict[str, Any]]) -> list[str]:
     for m in METHODS["table5"]:
         cells = [f"{_cell(rows.get(t, {}).get(m.key))} | {paper.TABLE5[t][m.key]:g}%" for t in tasks]
         lines.append(f"| {m.label} | " + " | ".join(cells) + " |")
+    for key in _aggregated_keys(tables):
+        found = [rows.get(t, {}).get(key) for t in tasks]
+        label = next(r["label"] for r in found if r is not None)
+        base = next(r["base"] for r in found if r is not None)
+        cells = [f"{_cell(r)} | ({paper.TABLE5[t][base]:g}%)" for t, r in zip(tasks, found, strict=True)]
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
     lines.append("")
     for t in tasks:
-        ours = {k: r["rate"] for k, r in rows.get(t, {}).items()}
-        if not ours:
-            continue
-        theirs = {k: v / 100 for k, v in paper.TABLE5[t].items() if k in ours}
-        lines.append(f"- {t}, ordering ours: {ordering(ours)}; the paper's (same methods): {ordering(theirs)}.")
+        lines += _orderings(rows.get(t, {}), t)
     lines.append("")
     return lines
 
@@ -86,19 +110,27 @@ def table5_combined(tables: dict[str, dict[str, Any]]) -> dict[str, Any] | None:
     if not measured:
         return None
     rows = []
-    for m in METHODS["table5"]:
+    keys = [(m.key, m.label) for m in METHODS["table5"]]
+    for key in _aggregated_keys(measured_tables := {f"table5_{t}": s for t, s in measured.items()}):
+        found = next(r for s in measured_tables.values() for r in s["rows"] if r["method"] == key)
+        keys.append((key, found["label"]))
+    for key, label in keys:
         per_task: dict[str, Any] = {}
         for t, summary in measured.items():
-            r = next((r for r in summary["rows"] if r["method"] == m.key), None)
+            r = next((r for r in summary["rows"] if r["method"] == key), None)
             if r is not None:
                 keep = ("successes", "n", "rate", "ci95")
-                per_task[t] = {**{k: r[k] for k in keep}, "paper": paper.TABLE5[t][m.key] / 100}
-        rows.append({"method": m.key, "label": m.label, "tasks": per_task})
-    order = {}
+                base = r.get("base") or key  # an aggregated row: the architecture's figure in the paper
+                per_task[t] = {**{k: r[k] for k in keep}, "paper": paper.TABLE5[t][base] / 100}
+        rows.append({"method": key, "label": label, "tasks": per_task})
+    order: dict[str, dict[str, str]] = {}
     for t, summary in measured.items():
-        ours = {r["method"]: r["rate"] for r in summary["rows"]}
+        ours = {r["method"]: r["rate"] for r in summary["rows"] if not r.get("base")}
         theirs = {k: v / 100 for k, v in paper.TABLE5[t].items() if k in ours}
         order[t] = {"ours": ordering(ours), "paper": ordering(theirs)}
+        agg = {r["base"]: r["rate"] for r in summary["rows"] if r.get("base")}
+        if agg:
+            order[t]["ours_aggregated"] = ordering(agg)
     return {
         "format_version": 1,
         "table": "table5",
@@ -131,7 +163,7 @@ def plot_table5(combined: dict[str, Any], path: Path) -> Path:
         ax.bar([x - 0.2 for x in xs], rate, 0.4, yerr=err, capsize=4, color="#4c72b0", label="ours (Wilson 95%)")
         ax.bar(
             [x + 0.2 for x in xs],
-            [paper.TABLE5[t][r["method"]] / 100 for r in rows],
+            [paper.TABLE5[t][r["method"].split("+agg")[0]] / 100 for r in rows],
             0.4,
             color="#bbbbbb",
             hatch="//",

@@ -17,6 +17,22 @@ class Method:
     policy: str
     flags: tuple[str, ...] = ()
     whole_task: bool = False
+    base: str | None = None
+    """For an aggregated row (``aggregated``): the key of the behaviour-cloned method it fine-tunes."""
+
+
+def aggregated(method: Method, rounds: int) -> Method:
+    """``method``'s skills after ``rounds`` rounds of data aggregation (``robomatch aggregate``):
+    a row of its own beside the behaviour-cloned one, ``<key>+agg<rounds>``."""
+    if method.whole_task:
+        raise ValueError(f"{method.key}: aggregation corrects per-subtask skills, not an end-to-end policy")
+    return Method(
+        f"{method.key}+agg{rounds}",
+        f"{method.label} + {rounds} agg. rounds",
+        method.policy,
+        method.flags,
+        base=method.key,
+    )
 
 
 METHODS: dict[str, tuple[Method, ...]] = {
@@ -73,6 +89,10 @@ def recipe_flags(task: str, policy: str, subtask: str | None = None) -> tuple[st
         return flags
     return (*flags, *RECIPE_PVEDP.get(task, ()), "--noise-scale", "0")
 
+
+AGGREGATE_FIRST_SEED = 5000
+"""First rollout seed of the aggregation rounds; every method's skills are rolled out on the same
+seeds (round k of R x E: E seeds from 5000 + (k - 1) E), never the demonstrations' nor the evaluation's."""
 
 DEFAULT_PRESET = "cpu-crop"
 DEFAULT_CAMERAS = ("cam_high", "cam_left_wrist", "cam_right_wrist")

@@ -8,12 +8,15 @@ Work folder layout (``ExperimentConfig.out``)::
     skills/<method>/<skill>/   one trained skill per subtask, or <task>_e2e for an end-to-end method
     eval/<method>[_<S>s].json  ``robomatch eval`` whole-task reports (+ .md, .png); _<S>s: --eval-seconds S
     eval/<method>.<subtask>.json  table5: each skill alone from the scripted expert's prefix
+    aggregate/<method>+agg<R>/<skill>/  with --rounds R: ``robomatch aggregate``'s rounds of one skill;
+                               the last round's skill is copied to skills/<method>+agg<R>/<skill>
     logs/<step>.log            each command's standard output
 
 A training is done when its ``skill.json`` exists and its trainer's ``train_state.json`` reached
 the steps asked for; a ``train_state.json`` short of them is resumed exactly (``train --resume``).
 An evaluation is done when its report holds exactly the seeds asked for and is newer than its
-skills; a report with some of them is continued (``eval --resume``).
+skills; a report with some of them is continued (``eval --resume``). An aggregation is done when
+its final skill was copied; before, it goes on (``aggregate --resume``).
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from robomatch_bt.experiments import paper
 from robomatch_bt.experiments.methods import (
+    AGGREGATE_FIRST_SEED,
     DEFAULT_CAMERAS,
     DEFAULT_IMAGE_SIZE,
     DEFAULT_PRESET,
@@ -35,12 +39,13 @@ from robomatch_bt.experiments.methods import (
     METHODS,
     TASKS,
     Method,
+    aggregated,
     recipe_flags,
 )
 
 Table = Literal["table3", "table5"]
 Status = Literal["done", "resume", "pending"]
-StepKind = Literal["collect", "train", "eval", "eval_skill"]
+StepKind = Literal["collect", "train", "aggregate", "eval", "eval_skill"]
 
 
 class ExperimentError(Exception):
@@ -76,6 +81,13 @@ class ExperimentConfig(BaseModel):
     """``robomatch eval --backend`` of every evaluation (None: eval's default); outside the budget."""
     eval_seconds: float | None = None
     """Robot seconds per evaluated run (None: ``robomatch eval``'s default, 1.5 x the task's step limit)."""
+    rounds: int = Field(default=0, ge=0)
+    """Data-aggregation rounds after behaviour cloning (0: none). Each per-subtask method then also
+    gets a row ``<key>+agg<R>``: its skills rolled out ``round_episodes`` times a round, the scripted
+    expert finishing every failed rollout, fine-tuned ``round_steps`` steps on all the data. Outside
+    the budget: the behaviour-cloned skills are the same, the aggregated ones are extra rows."""
+    round_episodes: int = Field(default=30, gt=0)
+    round_steps: int = Field(default=1500, gt=0)
     progress: bool = True
 
     def budget(self) -> dict[str, Any]:
@@ -84,9 +96,27 @@ class ExperimentConfig(BaseModel):
         return {k: dumped[k] for k in BUDGET_FIELDS}
 
     def selected(self) -> tuple[Method, ...]:
-        """The methods this run covers, in table order."""
+        """The behaviour-cloned methods this run covers, in table order."""
         every = METHODS[self.table]
         return tuple(m for m in every if not self.methods or m.key in self.methods)
+
+    def aggregated(self, method: Method) -> Method | None:
+        """``method``'s aggregated row with this run's ``rounds`` (None: no rounds, or an end-to-end policy)."""
+        return aggregated(method, self.rounds) if self.rounds and not method.whole_task else None
+
+    def method(self, key: str) -> Method:
+        """A row by key: a table method or its aggregated row with this run's rounds."""
+        for m in METHODS[self.table]:
+            if m.key == key:
+                return m
+            agg = self.aggregated(m)
+            if agg is not None and agg.key == key:
+                return agg
+        raise ExperimentError(f"{self.table} has no method {key!r}")
+
+    def aggregate_seeds(self) -> range:
+        """Every aggregation rollout seed (the same for every method's skills)."""
+        return range(AGGREGATE_FIRST_SEED, AGGREGATE_FIRST_SEED + self.rounds * self.round_episodes)
 
 
 def configure(
@@ -106,6 +136,9 @@ def configure(
     threads: int | None = None,
     backend: str | None = None,
     eval_seconds: float | None = None,
+    rounds: int = 0,
+    round_episodes: int = 30,
+    round_steps: int = 1500,
     progress: bool = True,
 ) -> ExperimentConfig:
     """An ``ExperimentConfig`` with the defaults filled in: the paper's number of demonstrations,
@@ -114,9 +147,17 @@ def configure(
     ``seeds`` is a count (``"50"``: 1000-1049) or a list (``"1000-1049"``, ``"1000,1003"``)."""
     if task not in TASKS[table]:
         raise ExperimentError(f"{table} runs on {' or '.join(TASKS[table])} (the paper's tasks), not {task!r}")
-    for flag, value in (("--demos", demos), ("--steps", steps), ("--eval-seconds", eval_seconds)):
+    positive: list[tuple[str, float | None]] = [
+        ("--demos", demos),
+        ("--steps", steps),
+        ("--eval-seconds", eval_seconds),
+    ]
+    positive += [("--round-episodes", round_episodes), ("--round-steps", round_steps)]
+    for flag, value in positive:
         if value is not None and value <= 0:
             raise ExperimentError(f"{flag} must be positive, got {value}")
+    if rounds < 0:
+        raise ExperimentError(f"--rounds must be 0 or more, got {rounds}")
     keys = [m.key for m in METHODS[table]]
     unknown = [m for m in methods if m not in keys]
     if unknown:
@@ -141,6 +182,9 @@ def configure(
         threads=threads,
         backend=backend,
         eval_seconds=eval_seconds,
+        rounds=rounds,
+        round_episodes=round_episodes,
+        round_steps=round_steps,
         progress=progress,
     )
     demo_seeds = range(cfg.seed, cfg.seed + 2 * cfg.demos + 5)  # what collect may try (its default limit)
@@ -148,6 +192,12 @@ def configure(
         raise ExperimentError(
             f"evaluation seeds must be unseen: collection may use seeds {demo_seeds.start}-{demo_seeds.stop - 1}; "
             f"choose seeds from {demo_seeds.stop} on (default {FIRST_EVAL_SEED}-{FIRST_EVAL_SEED + paper.TRIALS - 1})"
+        )
+    agg = cfg.aggregate_seeds()
+    if any(s in agg for s in cfg.seeds) or (agg and (agg.start < demo_seeds.stop and demo_seeds.start < agg.stop)):
+        raise ExperimentError(
+            f"the aggregation rollouts use seeds {agg.start}-{agg.stop - 1}, which the demonstrations or the "
+            "evaluation use too; fewer --rounds or --round-episodes, or other --seeds"
         )
     return cfg
 
@@ -240,13 +290,21 @@ def evaluates_skills_alone(cfg: ExperimentConfig, method: Method) -> bool:
     return cfg.table == "table5" and not method.whole_task
 
 
+def aggregate_dir(cfg: ExperimentConfig, method: Method, subtask: str) -> Path:
+    """``robomatch aggregate``'s work for one skill of an aggregated row (its rounds' data and skills)."""
+    return cfg.out / "aggregate" / method.key / subtask
+
+
 def result_path(cfg: ExperimentConfig) -> Path:
     """``<results>/<table>_<task>.json`` (with ``.md`` and ``.png`` beside it)."""
     return cfg.results / f"{cfg.table}_{cfg.task}.json"
 
 
 def train_steps(cfg: ExperimentConfig, method: Method) -> int:
-    """Steps of one training of ``method``: an end-to-end policy gets what the whole tree gets."""
+    """Gradient steps of each of ``method``'s skills: an end-to-end policy gets what the whole tree
+    gets; an aggregated row its behaviour cloning plus every round's fine-tuning."""
+    if method.base is not None:
+        return cfg.steps + cfg.rounds * cfg.round_steps
     return cfg.steps * len(subtasks(cfg.task)) if method.whole_task else cfg.steps
 
 
@@ -284,11 +342,21 @@ def plan(cfg: ExperimentConfig, methods: tuple[Method, ...] | None = None) -> li
     """Every step of the experiment in order (collect; per method its trainings, then its
     evaluation), each with its current status; ``methods`` defaults to the selected ones."""
     steps = [collect_step(cfg)]
-    for method in cfg.selected() if methods is None else methods:
+    chosen = cfg.selected() if methods is None else tuple(m for m in methods if m.base is None)
+    for method in chosen:
         steps += [train_step(cfg, method, d) for d in skill_dirs(cfg, method)]
-        steps.append(eval_step(cfg, method))
-        if evaluates_skills_alone(cfg, method):
-            steps += [skill_eval_step(cfg, method, d) for d in skill_dirs(cfg, method)]
+        steps += _eval_steps(cfg, method)
+        agg = cfg.aggregated(method)
+        if agg is not None and (methods is None or agg in methods):
+            steps += [aggregate_step(cfg, agg, d.name) for d in skill_dirs(cfg, method)]
+            steps += _eval_steps(cfg, agg)
+    return steps
+
+
+def _eval_steps(cfg: ExperimentConfig, method: Method) -> list[Step]:
+    steps = [eval_step(cfg, method)]
+    if evaluates_skills_alone(cfg, method):
+        steps += [skill_eval_step(cfg, method, d) for d in skill_dirs(cfg, method)]
     return steps
 
 
@@ -332,6 +400,39 @@ def train_step(cfg: ExperimentConfig, method: Method, out: Path) -> Step:
     return step
 
 
+def aggregate_step(cfg: ExperimentConfig, method: Method, subtask: str) -> Step:
+    """Rounds of data aggregation of ``method.base``'s skill for ``subtask``; its last round's
+    skill becomes ``skills/<method>/<subtask>``."""
+    assert method.base is not None
+    work, final = aggregate_dir(cfg, method, subtask), skills_dir(cfg, method) / subtask
+    source = cfg.out / "skills" / method.base / subtask
+    argv = ["aggregate", "--skill", str(source), "--data", str(data_dir(cfg)), "--task", cfg.task]
+    argv += ["--rounds", str(cfg.rounds), "--episodes", str(cfg.round_episodes), "--steps", str(cfg.round_steps)]
+    argv += ["--seeds-from", str(AGGREGATE_FIRST_SEED), "--out", str(work), "--final", str(final)]
+    argv += ["--no-final-eval", "--resume"]
+    if cfg.threads:
+        argv += ["--threads", str(cfg.threads)]
+    if not cfg.progress:
+        argv.append("--no-progress")
+    step = Step("aggregate", f"aggregate {method.key}/{subtask}", argv, final, method.key)
+    report = work / "aggregate.json"
+    asked = {"rounds": cfg.rounds, "episodes": cfg.round_episodes, "steps": cfg.round_steps}
+    try:
+        settings = json.loads(report.read_text()).get("settings") if report.is_file() else None
+    except (OSError, ValueError):
+        settings = None
+    if settings is not None and {k: settings.get(k) for k in asked} != asked:
+        raise ExperimentError(
+            f"{work} holds aggregation rounds with other settings ({settings}); use another --out or the same "
+            f"--rounds/--round-episodes/--round-steps"
+        )
+    if (final / "skill.json").is_file() and settings is not None:
+        step.status, step.detail = "done", f"{cfg.rounds} rounds"
+    elif work.exists():
+        step.status, step.detail = "resume", "rounds under way"
+    return step
+
+
 def _eval_flags(cfg: ExperimentConfig, report: Path) -> list[str]:
     """What every evaluation of the experiment is given: its report, frame size, workers, threads, engine."""
     argv = ["--report", str(report), "--image-size", "x".join(str(v) for v in cfg.image_size)]
@@ -341,6 +442,8 @@ def _eval_flags(cfg: ExperimentConfig, report: Path) -> list[str]:
         argv += ["--threads", str(cfg.threads)]
     if cfg.backend:
         argv += ["--backend", cfg.backend]
+    if not cfg.progress:
+        argv.append("--no-progress")
     return argv
 
 
@@ -393,16 +496,26 @@ def refresh(cfg: ExperimentConfig, step: Step) -> Step:
     """The step again, with the status its output folder gives now (an earlier step may have run)."""
     if step.kind == "collect":
         return collect_step(cfg)
-    method = next(m for m in METHODS[cfg.table] if m.key == step.method)
+    method = cfg.method(str(step.method))
     if step.kind == "train":
         return train_step(cfg, method, step.output)
+    if step.kind == "aggregate":
+        return aggregate_step(cfg, method, step.output.name)
     if step.kind == "eval_skill":
         return skill_eval_step(cfg, method, skills_dir(cfg, method) / step.output.stem.split(".", 1)[1])
     return eval_step(cfg, method)
 
 
 def reported(cfg: ExperimentConfig) -> tuple[Method, ...]:
-    """The methods the table shows: the selected ones, and any other of the table that the work
-    folder holds an up-to-date evaluation of (a run with other ``--methods`` made it)."""
+    """The rows the table shows: the selected methods (and with rounds their aggregated rows), and
+    any other of the table that the work folder holds an up-to-date evaluation of (a run with other
+    ``--methods`` made it)."""
     chosen = cfg.selected()
-    return tuple(m for m in METHODS[cfg.table] if m in chosen or eval_step(cfg, m).status == "done")
+    rows: list[Method] = []
+    for m in METHODS[cfg.table]:
+        if m in chosen or eval_step(cfg, m).status == "done":
+            rows.append(m)
+        agg = cfg.aggregated(m)
+        if agg is not None and (m in chosen or eval_step(cfg, agg).status == "done"):
+            rows.append(agg)
+    return tuple(rows)

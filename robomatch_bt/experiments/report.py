@@ -56,14 +56,25 @@ def training_budget(cfg: ExperimentConfig, methods: tuple[Method, ...]) -> dict[
             "batch_size": batch,
             "samples": steps * len(names) * batch,
         }
+        if m.base is not None:
+            seeds = cfg.aggregate_seeds()
+            out[m.key]["aggregation"] = {
+                "from": m.base,
+                "rounds": cfg.rounds,
+                "rollouts_per_round": cfg.round_episodes,
+                "steps_per_round": cfg.round_steps,
+                "seeds": f"{seeds.start}-{seeds.stop - 1}",
+            }
     return out
 
 
 def wall_times(state: dict[str, Any], steps: list[Step]) -> dict[str, Any]:
     """Seconds spent per kind of step and per method, added up over every session."""
     recorded = state.get("steps", {})
-    kinds = {"collect": 0.0, "train": 0.0, "eval": 0.0}
-    per_method: dict[str, dict[str, float]] = {s.method: {"train": 0.0, "eval": 0.0} for s in steps if s.method}
+    kinds = {"collect": 0.0, "train": 0.0, "aggregate": 0.0, "eval": 0.0}
+    per_method: dict[str, dict[str, float]] = {
+        s.method: {"train": 0.0, "aggregate": 0.0, "eval": 0.0} for s in steps if s.method
+    }
     for s in steps:
         seconds = float(recorded.get(s.name, {}).get("seconds", 0.0))
         kind = "eval" if s.kind == "eval_skill" else s.kind
@@ -125,14 +136,16 @@ def _row(cfg: ExperimentConfig, method: Method, times: dict[str, Any]) -> dict[s
         raise ExperimentError(
             f"{method.key}: no readable evaluation report {path} ({exc}); rerun the experiment"
         ) from exc
+    key = method.base or method.key  # the paper's figure of the architecture (it aggregated nothing)
     if cfg.table == "table5":
-        theirs: Any = paper.TABLE5[cfg.task].get(method.key)
+        theirs: Any = paper.TABLE5[cfg.task].get(key)
     else:
-        theirs = paper.TABLE3[cfg.task].get(method.key)
+        theirs = paper.TABLE3[cfg.task].get(key)
     alone = [_alone(cfg, method, name) for name in subtasks(cfg.task)] if evaluates_skills_alone(cfg, method) else []
     return {
         "method": method.key,
         "label": method.label,
+        "base": method.base,
         "policy": method.policy,
         "train_flags": list(method.flags),
         "recipe_flags": list(recipe_flags(cfg.task, method.policy)),
@@ -194,6 +207,16 @@ def build(cfg: ExperimentConfig, state: dict[str, Any]) -> dict[str, Any]:
             f"{cfg.image_size[1]} frames, not the paper's 3 cameras at 480x640 on a GPU."
         ),
     ]
+    if cfg.rounds:
+        seeds = cfg.aggregate_seeds()
+        notes.append(
+            f"Rows '+ {cfg.rounds} agg. rounds': the behaviour-cloned skills after {cfg.rounds} rounds of data "
+            f"aggregation (robomatch aggregate): {cfg.round_episodes} rollouts a round on seeds {seeds.start}-"
+            f"{seeds.stop - 1} (the same for every method), the scripted expert finishing each failed rollout "
+            f"from a random step of it, then {cfg.round_steps} fine-tuning steps on demonstrations + corrections. "
+            "Each method learns from its own corrections, so their data differ; the paper aggregated nothing "
+            "(its column repeats the behaviour-cloned figure)."
+        )
     if cfg.table == "table5":
         notes.append(
             "Whole-task success through the task's tree of per-subtask skills "
@@ -222,6 +245,7 @@ def build(cfg: ExperimentConfig, state: dict[str, Any]) -> dict[str, Any]:
             "n_seeds": len(cfg.seeds),
             "paper_trials": paper.TRIALS,
             "eval_seconds": cfg.eval_seconds,
+            "aggregation_rounds": cfg.rounds,
         },
         "training": training_budget(cfg, methods),
         "wall_time_s": times,
@@ -324,7 +348,8 @@ def markdown(summary: dict[str, Any]) -> str:
         "",
         (
             f"Wall time ({t['machine']}): collect {_hms(t['collect'])}, train {_hms(t['train'])}, "
-            f"evaluate {_hms(t['eval'])}, total {_hms(t['total'])}."
+            + (f"aggregate {_hms(t['aggregate'])}, " if t.get("aggregate") else "")
+            + f"evaluate {_hms(t['eval'])}, total {_hms(t['total'])}."
         ),
         "",
         f"Paper: {summary['paper_source']}.",

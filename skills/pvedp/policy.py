@@ -191,8 +191,7 @@ class PVEDPPolicy(Policy):
                 actions = self._pending.result()
                 self._pending = None
             else:
-                self._read_images(self._history)
-                actions = self._compute(list(self._history), offset=0)
+                actions = self._compute(list(self._history), offset=0)  # reads the images itself
             self.wait_ms.append((time.perf_counter() - t0) * 1e3)
             skip, self._late = min(self._late, len(actions) - 1), 0  # their time has passed
             self._queue.extend(actions[skip:])
@@ -281,7 +280,7 @@ class PVEDPPolicy(Policy):
                 f.source = None
 
     def _encode(self, frames: list[_Frame]) -> None:
-        self._read_images(frames)
+        """Encode frames whose images were read (``_read_images``) on the control thread."""
         imgs = torch.from_numpy(np.stack([f.images for f in frames])).to(self.device)  # type: ignore[misc]
         feats = self.engine.encode(imgs.movedim(-1, -3).float())
         for f, x in zip(frames, feats):
