@@ -27,8 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np
 import torch
 
-from hardware.interface import DT, Action
-from hardware.interface import START_ARM_QPOS
+from hardware.interface import DT, START_ARM_QPOS, Action
 from hardware.sim.robot import SimRobot
 from skills.pvedp.config import preset
 from skills.pvedp.model import PVEDPModel

@@ -124,11 +124,16 @@ def load_segments(
     quat: bool = True,
     crops: dict[str, Crop] | None = None,
     aux_objects: Sequence[str] = (),
+    cache_dir: Path | None = None,
 ) -> list[Segment]:
     """Read episodes into segments: the ``subtask`` segment of each (skipping episodes without
     it), or, with ``subtask=None``, each whole episode. Frames are cut to ``crops[camera]``
     (when given) and resized to ``image_size``. ``aux_objects`` adds each named object's
-    recorded position as training targets (an episode without them is an error)."""
+    recorded position as training targets (an episode without them is an error). With
+    ``cache_dir`` the prepared frames are kept there and read back on the next load
+    (``skills.frame_cache``)."""
+    from skills.frame_cache import cached_frames, entry_key
+
     crops = crops or {}
     segments: list[Segment] = []
     for p in paths:
@@ -151,10 +156,20 @@ def load_segments(
             action = np.concatenate([r.action, r.base_action], axis=1)
             aux = object_positions(r, aux_objects) if aux_objects else None
             for name, s, e in spans:
-                frames = np.zeros((e - s, len(cameras), *image_size, 3), dtype=np.uint8)
-                for i in range(s, e):
-                    for c, cam in enumerate(cameras):
-                        frames[i - s, c] = prepare_frame(r.image(cam, i), image_size, crops.get(cam))
+                shape = (e - s, len(cameras), *image_size, 3)
+
+                def prepare(r: EpisodeReader = r, s: int = s, e: int = e, shape: tuple[int, ...] = shape) -> Any:
+                    frames = np.zeros(shape, dtype=np.uint8)
+                    for i in range(s, e):
+                        for c, cam in enumerate(cameras):
+                            frames[i - s, c] = prepare_frame(r.image(cam, i), image_size, crops.get(cam))
+                    return frames
+
+                if cache_dir is None or not cameras:
+                    frames = prepare()
+                else:
+                    key = entry_key(p, (s, e), cameras, image_size, dict(crops))
+                    frames = cached_frames(cache_dir, key, shape, prepare)
                 segments.append(
                     Segment(
                         episode=p.name,

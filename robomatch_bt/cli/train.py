@@ -10,6 +10,7 @@ import argparse
 import json
 import os
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -108,6 +109,14 @@ def register(subparsers: Any) -> None:
     p.add_argument("--checker-only", action="store_true", help="only (re)train the learned checker in --out")
     p.add_argument("--checker-steps", type=int, default=None, help="learned checker training steps")
     p.add_argument("--max-episodes", type=int, default=None, help="use only the first N episodes")
+    p.add_argument(
+        "--frame-cache",
+        default=None,
+        metavar="DIR|off",
+        help="keep the decoded, cropped, resized frames here and read them back next time (a resume, another "
+        "variant, a fine-tuning on the same episodes); default $ROBOMATCH_CACHE/frames or ~/.cache/robomatch/frames; "
+        "off: decode every time",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -211,6 +220,10 @@ def run(args: argparse.Namespace) -> int:
         source_size = list(r.image(r.cameras[0], 0).shape[:2]) if r.cameras else None
     out = Path(args.out)
     name = args.name or subtask or f"{task}_e2e"
+    from skills.frame_cache import default_cache_dir
+
+    cache = None if args.frame_cache == "off" else Path(args.frame_cache) if args.frame_cache else default_cache_dir()
+    t_load = time.perf_counter()
     try:
         aux_objects = tuple(getattr(cfg, "aux_objects", ()))
         segments = load_segments(
@@ -221,13 +234,16 @@ def run(args: argparse.Namespace) -> int:
             quat=cfg.quat,
             crops=dict(cfg.crops),
             aux_objects=aux_objects,
+            cache_dir=cache,
         )
     except (KeyError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     steps_total = sum(len(s) for s in segments)
     print(
-        f"{len(segments)} segments ({steps_total} steps) from {len(paths)} episodes; preset {cfg.name}", file=sys.stderr
+        f"{len(segments)} segments ({steps_total} steps) from {len(paths)} episodes in "
+        f"{time.perf_counter() - t_load:.0f} s; preset {cfg.name}",
+        file=sys.stderr,
     )
     summary: dict[str, Any] = {
         "name": name,
