@@ -26,17 +26,23 @@ REDELIVER_S = 0.005
 """How long an interrupt that landed in a callback waits before it is delivered again."""
 
 
+STACK_DEPTH = 64
+"""Frames looked through for a callback that would drop the interrupt (the whole stack, in practice)."""
+
+
 def _in_ignored_callback(frame: FrameType | None) -> bool:
-    """True when ``frame`` (or one of its two callers) is a weakref callback or a ``__del__``,
-    where Python drops any exception raised, or a ctypes argument conversion (``from_param``,
-    PyOpenGL's wrappers), where ctypes replaces it with ``ArgumentError``."""
-    for _ in range(3):
+    """True when ``frame`` or any of its callers is a weakref callback or a ``__del__``, where Python
+    drops any exception raised (however deep below it), a ctypes argument conversion
+    (``from_param``, PyOpenGL's wrappers), where ctypes replaces it with ``ArgumentError``, or this
+    handler itself: a redelivered signal can land while the first one is still starting its timer
+    thread, inside that callback."""
+    for _ in range(STACK_DEPTH):
         if frame is None:
             return False
         code = frame.f_code
-        if code.co_name in ("__del__", "from_param") or code.co_filename.endswith(("weakref.py", "_weakrefset.py")):
+        if code is _on_signal.__code__ or code.co_name in ("__del__", "from_param"):
             return True
-        if f"{os.sep}OpenGL{os.sep}" in code.co_filename:
+        if code.co_filename.endswith(("weakref.py", "_weakrefset.py")) or f"{os.sep}OpenGL{os.sep}" in code.co_filename:
             return True
         frame = frame.f_back
     return False

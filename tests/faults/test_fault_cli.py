@@ -190,6 +190,43 @@ def test_an_interrupt_landing_in_a_callback_is_delivered_again_not_lost(sig: sig
         signal.signal(signal.SIGINT, inherited)
 
 
+def test_a_signal_landing_while_the_handler_starts_its_redelivery_is_redelivered_again(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """On a loaded machine the redelivered signal can arrive while the first handler is still
+    inside ``Timer.start`` (in the callback): raised there it would be dropped like the first."""
+    import sys
+    import threading
+    from types import FrameType
+
+    from robomatch_bt.cli import _signals
+
+    seen: list[bool] = []
+
+    class Probe:
+        def __init__(self, *args: object) -> None: ...
+
+        def start(self) -> None:  # Thread.start waits on an Event, which waits on a Condition
+            self._event_wait()
+
+        def _event_wait(self) -> None:
+            self._condition_wait()
+
+        def _condition_wait(self) -> None:  # where the second signal lands, 3 frames below the handler
+            frame: FrameType | None = sys._getframe()
+            seen.append(_signals._in_ignored_callback(frame))
+
+    class Collected:
+        def __del__(self) -> None:
+            _signals._on_signal(signal.SIGTERM, sys._getframe())
+
+    monkeypatch.setattr(threading, "Timer", Probe)
+    Collected()
+    assert seen == [True]
+    outside: FrameType | None = sys._getframe()
+    assert not _signals._in_ignored_callback(outside)  # ordinary code is interrupted at once
+
+
 # -- tree files refused before any robot exists --------------------------------------------------------
 
 
