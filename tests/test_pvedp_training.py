@@ -297,7 +297,13 @@ def test_half_precision_copy_loads_and_acts_alike(overfit: tuple[Path, object, P
 
 def test_bf16_training_through_the_trainer_keeps_fp32_weights_and_learns(episodes: Path, tmp_path: Path) -> None:
     """precision bf16 (autocast + channels-last) runs the real training loop; the saved weights are
-    fp32 and the loss falls."""
+    fp32 and the loss falls. Only where the CPU has bf16 matrix units: elsewhere torch's bf16
+    convolutions fall back to a slow loop (about 12x slower than fp32; 2-3 min for this tiny
+    run), ``train --precision bf16`` refuses to start, and test_pvedp_cli.py runs a bf16 step anyway."""
+    from skills.pvedp.engine import cpu_has_bf16
+
+    if not cpu_has_bf16():
+        pytest.skip("this CPU has no bf16 matrix units: bf16 training is refused here")
     cfg = preset("tiny")
     cfg = cfg.model_copy(update={"train": cfg.train.model_copy(update={"precision": "bf16", "batch_size": 8})})
     paths = episode_paths(episodes)
