@@ -378,6 +378,11 @@ def collect_step(cfg: ExperimentConfig) -> Step:
     return step
 
 
+def _process_flags(cfg: ExperimentConfig) -> list[str]:
+    """A training command's torch threads and progress bar, as the experiment was asked."""
+    return (["--threads", str(cfg.threads)] if cfg.threads else []) + ([] if cfg.progress else ["--no-progress"])
+
+
 def train_step(cfg: ExperimentConfig, method: Method, out: Path) -> Step:
     steps = train_steps(cfg, method)
     argv = ["train", "--data", str(data_dir(cfg))]
@@ -385,10 +390,7 @@ def train_step(cfg: ExperimentConfig, method: Method, out: Path) -> Step:
     argv += ["--policy", method.policy, "--config", cfg.preset, "--cameras", ",".join(cfg.cameras)]
     argv += ["--steps", str(steps), "--seed", str(cfg.seed), "--out", str(out), *method.flags]
     argv += recipe_flags(cfg.task, method.policy, None if method.whole_task else out.name)
-    if cfg.threads:
-        argv += ["--threads", str(cfg.threads)]
-    if not cfg.progress:
-        argv.append("--no-progress")
+    argv += _process_flags(cfg)
     step = Step("train", f"train {method.key}/{out.name}", argv, out, method.key)
     state = out / "train_state.json"
     reached = int(json.loads(state.read_text()).get("step", 0)) if state.is_file() else 0
@@ -409,11 +411,7 @@ def aggregate_step(cfg: ExperimentConfig, method: Method, subtask: str) -> Step:
     argv = ["aggregate", "--skill", str(source), "--data", str(data_dir(cfg)), "--task", cfg.task]
     argv += ["--rounds", str(cfg.rounds), "--episodes", str(cfg.round_episodes), "--steps", str(cfg.round_steps)]
     argv += ["--seeds-from", str(AGGREGATE_FIRST_SEED), "--out", str(work), "--final", str(final)]
-    argv += ["--no-final-eval", "--resume"]
-    if cfg.threads:
-        argv += ["--threads", str(cfg.threads)]
-    if not cfg.progress:
-        argv.append("--no-progress")
+    argv += ["--no-final-eval", "--resume", *_process_flags(cfg)]
     step = Step("aggregate", f"aggregate {method.key}/{subtask}", argv, final, method.key)
     report = work / "aggregate.json"
     asked = {"rounds": cfg.rounds, "episodes": cfg.round_episodes, "steps": cfg.round_steps}
