@@ -8,11 +8,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from pvedp_support import write_demo
 
 from skills import data
 from skills.data import load_segments
 from skills.frame_cache import cached_frames, entry_key
-from tests.pvedp_support import write_demo
 
 CROP = {"cam_high": (0.1, 0.2, 0.9, 0.8)}
 
