@@ -165,6 +165,7 @@ def test_dry_run_lists_what_exists_and_what_would_run(table5: Path, capsys: pyte
     assert main([*_argv("table5", "insertion", fresh), "--dry-run"]) == 0
     out = capsys.readouterr().out
     assert "0 done, 0 to resume, 26 to run" in out
+    assert "left: 20 training steps and 15 evaluations (no pace measured in this folder yet)" in out
     assert "robomatch collect --task insertion --episodes 1" in out
     assert "train act/insert_peg" in out and "--policy act" in out
     assert not fresh.exists()  # a dry run writes nothing
@@ -339,12 +340,19 @@ def test_an_evaluation_whose_seeds_crashed_is_set_aside_not_counted(
 
 @pytest.mark.slow
 @pytest.mark.timeout(LIMIT_S)
-def test_aggregation_rounds_add_a_row_per_method_and_a_rerun_keeps_them(table5: Path, tmp_path: Path) -> None:
+def test_aggregation_rounds_add_a_row_per_method_and_a_rerun_keeps_them(
+    table5: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     """--rounds R: each method's behaviour-cloned skills go through R rounds of expert-corrected
     rollouts (robomatch aggregate) into a row of their own; the BC rows stay as they were."""
     work = tmp_path / "t5"
     shutil.copytree(table5, work)  # the BC skills and their evaluations, with their times
     agg = ["--methods", "pvedp", "--rounds", "1", "--round-episodes", "1", "--round-steps", "1"]
+    capsys.readouterr()
+    assert main([*_argv("table5", "transfer_cube", work, *agg), "--dry-run"]) == 0
+    plan = capsys.readouterr().out
+    assert "6 done, 0 to resume, 5 to run" in plan  # collect, 2 trainings, 3 evaluations of BC; 2 + 3 more
+    assert "left: 2 training steps and 3 evaluations: about" in plan  # at the pace the BC steps measured
     assert main(_argv("table5", "transfer_cube", work, *agg)) == 0
     summary = json.loads((work / "results" / "table5_transfer_cube.json").read_text())
     rows = {r["method"]: r for r in summary["rows"]}

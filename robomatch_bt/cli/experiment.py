@@ -198,8 +198,9 @@ def _execute(step: Any, log_file: Path) -> int:
     return code
 
 
-def _print_plan(cfg: Any, steps: list[Any]) -> None:
+def _print_plan(cfg: Any, steps: list[Any], state: dict[str, Any]) -> None:
     from robomatch_bt.experiments.plan import result_path, seed_spec
+    from robomatch_bt.experiments.report import remaining
 
     h, w = cfg.image_size
     print(f"{cfg.table} on {cfg.task}: work folder {cfg.out}, table {result_path(cfg)}")
@@ -217,6 +218,21 @@ def _print_plan(cfg: Any, steps: list[Any]) -> None:
         print(f"  [{s.status:6}] {s.name}{detail}\n           {s.command}")
     counts = {k: sum(s.status == k for s in steps) for k in ("done", "resume", "pending")}
     print(f"{counts['done']} done, {counts['resume']} to resume, {counts['pending']} to run")
+    left = remaining(cfg, steps, state)
+    if left["training_steps"] or left["evaluations"]:
+        pace = (
+            f": about {left['hours_one_process']:.1f} h in one process at this folder's pace "
+            f"({left['seconds_per_step']:.2f} s a training step"
+            + (
+                f", {left['seconds_per_evaluation'] / 60:.0f} min an evaluation"
+                if left["seconds_per_evaluation"]
+                else ""
+            )
+            + "; two processes side by side about halve it)"
+            if left["hours_one_process"] is not None
+            else " (no pace measured in this folder yet)"
+        )
+        print(f"left: {left['training_steps']:,} training steps and {left['evaluations']} evaluations{pace}")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -228,7 +244,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         cfg = _config(args)
-        load_state(cfg)  # a work folder holding another budget is refused before anything else
+        state = load_state(cfg)  # a work folder holding another budget is refused before anything else
         steps = plan(cfg)
     except (ExperimentError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -237,7 +253,7 @@ def run(args: argparse.Namespace) -> int:
         if args.json:
             print(json.dumps([{**vars(s), "output": str(s.output), "command": s.command} for s in steps]))
         else:
-            _print_plan(cfg, steps)
+            _print_plan(cfg, steps, state)
         return 0
     return _run(args, cfg, len(steps))
 

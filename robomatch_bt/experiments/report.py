@@ -18,6 +18,7 @@ from robomatch_bt.experiments.plan import (
     ExperimentConfig,
     ExperimentError,
     Step,
+    aggregate_dir,
     eval_report,
     evaluates_skills_alone,
     family_config,
@@ -88,6 +89,53 @@ def wall_times(state: dict[str, Any], steps: list[Step]) -> dict[str, Any]:
         "per_method": {k: {kk: round(vv, 1) for kk, vv in v.items()} for k, v in per_method.items()},
         "machine": "; ".join(sorted({m for r in recorded.values() for m in r.get("machines", [])})) or machine(),
     }
+
+
+def remaining(cfg: ExperimentConfig, steps: list[Step], state: dict[str, Any]) -> dict[str, Any]:
+    """What is left of the plan: gradient steps of unfinished trainings and aggregation rounds,
+    evaluations still to run, and the hours they take at the pace this folder measured (seconds
+    per step of its trainings, including data loading; per evaluation): None before a first
+    measurement. One process; two side by side roughly halve it."""
+    recorded = state.get("steps", {})
+    measured_steps, measured_s, left, evals_left = 0, 0.0, 0, 0
+    eval_s: list[float] = []
+    for s in steps:
+        seconds = float(recorded.get(s.name, {}).get("seconds", 0.0))
+        if s.kind == "train":
+            reached = _reached(s.output)
+            if reached and seconds:
+                measured_steps, measured_s = measured_steps + reached, measured_s + seconds
+            if s.status != "done":
+                left += max(0, train_steps(cfg, cfg.method(str(s.method))) - reached)
+        elif s.kind == "aggregate" and s.status != "done":
+            work = aggregate_dir(cfg, cfg.method(str(s.method)), s.output.name)
+            done = sum(min(_reached(work / f"round_{k}" / "skill"), cfg.round_steps) for k in range(1, cfg.rounds + 1))
+            left += cfg.rounds * cfg.round_steps - done
+        elif s.kind in ("eval", "eval_skill"):
+            if s.status == "done" and seconds:
+                eval_s.append(seconds)
+            elif s.status != "done":
+                evals_left += 1
+    per_step = measured_s / measured_steps if measured_steps else None
+    per_eval = sum(eval_s) / len(eval_s) if eval_s else None
+    hours = None
+    if per_step is not None:
+        hours = (left * per_step + evals_left * (per_eval or 0.0)) / 3600
+    return {
+        "training_steps": left,
+        "evaluations": evals_left,
+        "seconds_per_step": per_step,
+        "seconds_per_evaluation": per_eval,
+        "hours_one_process": hours,
+    }
+
+
+def _reached(skill_dir: Path) -> int:
+    """The step a training in ``skill_dir`` reached (its ``train_state.json``; 0: none)."""
+    try:
+        return int(json.loads((skill_dir / "train_state.json").read_text()).get("step", 0))
+    except (OSError, ValueError):
+        return 0
 
 
 def machine() -> str:
