@@ -145,6 +145,14 @@ def test_cli_and_aggregation_carry_the_auxiliary_settings() -> None:
     rebuilt = _config(parser.parse_args(flags + _carried_settings(cfg)))
     assert rebuilt.model_dump() == cfg.model_dump()
     assert _carried_settings(_config(parser.parse_args(flags))) == []
+    # Table V's plain DP: FE-EMA and the quaternions off (an aggregation round refused it before)
+    dp = _config(parser.parse_args([*custom, "--no-fe-ema", "--no-quat"]))
+    assert not dp.fe_ema and not dp.quat
+    assert _config(parser.parse_args(flags + _carried_settings(dp))).model_dump() == dp.model_dump()
+    # ACT (no FE-EMA; quaternions off by default): what it was trained with comes back
+    act = ["train", "--policy", "act", "--data", "d", "--subtask", "s", "--out", "o", "--config", "cpu-crop"]
+    act_cfg = _config(parser.parse_args([*act, "--hide-state", "grippers", "--shift", "4"]))
+    assert _config(parser.parse_args(act + _carried_settings(act_cfg))).model_dump() == act_cfg.model_dump()
 
 
 def test_a_target_in_a_grippers_frame_follows_the_gripper_not_the_world(tmp_path: Path) -> None:

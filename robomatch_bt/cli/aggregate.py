@@ -112,8 +112,13 @@ def _plot(out: Path, rows: list[dict[str, Any]]) -> None:
 
 def _carried_settings(cfg: Any) -> list[str]:
     """The ``robomatch train`` flags that rebuild the skill's own settings beyond its preset
-    (hidden state, auxiliary objects, image shift), so a round fine-tunes the same model."""
+    (FE-EMA and quaternions off, as the DP variants of Table V train; hidden state, auxiliary
+    objects, image shift), so a round fine-tunes the same model."""
     flags: list[str] = []
+    if getattr(cfg, "fe_ema", None) is False:
+        flags.append("--no-fe-ema")
+    if getattr(cfg, "quat", None) is False:
+        flags.append("--no-quat")
     if getattr(cfg, "hidden_state", ()):
         flags += ["--hide-state", ",".join(str(i) for i in cfg.hidden_state)]
     if getattr(cfg, "aux_objects", ()):
