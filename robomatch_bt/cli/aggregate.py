@@ -128,6 +128,24 @@ def _carried_settings(cfg: Any) -> list[str]:
     return flags
 
 
+def _fine_tune_argv(args: argparse.Namespace, skill: Any, current: Path, out: Path, data: list[str]) -> list[str]:
+    """The ``robomatch train`` command of a round: ``skill`` (loaded from ``current``) fine-tuned
+    into ``out`` on ``data``, with its family, preset, cameras and own settings."""
+    cfg: Any = skill.policy.cfg
+    argv = ["train", "--policy", str(skill.meta.get("kind", "pvedp")), "--subtask", str(skill.spec.subtask)]
+    argv += ["--out", str(out), "--init", str(current), "--steps", str(args.steps), "--name", skill.name]
+    argv += ["--config", str(cfg.name), "--cameras", ",".join(cfg.cameras), *_carried_settings(cfg)]
+    if skill.meta.get("noise_scale") is not None:  # the round's skill runs as this one did
+        argv += ["--noise-scale", str(skill.meta["noise_scale"])]
+    for d in data:
+        argv += ["--data", d]
+    if args.no_progress:
+        argv.append("--no-progress")
+    if args.threads:
+        argv += ["--threads", str(args.threads)]
+    return argv
+
+
 def _finished_rollouts(record: Path, seeds: list[int]) -> dict[str, Any] | None:
     """The round's rollout row from an earlier run, if that run finished the same seeds' rollouts."""
     try:
@@ -262,25 +280,7 @@ def run(args: argparse.Namespace) -> int:
         if row["corrections_kept"]:
             data.append(str(episodes))
         next_skill = round_dir / "skill"
-        train_args = ["train", "--policy", str(skill.meta.get("kind", "pvedp")), "--subtask", str(skill.spec.subtask)]
-        train_args += ["--out", str(next_skill), "--init", str(current), "--steps", str(args.steps)]
-        train_args += [
-            "--name",
-            skill.name,
-            "--config",
-            str(policy_cfg.name),
-            "--cameras",
-            ",".join(policy_cfg.cameras),
-        ]
-        train_args += _carried_settings(policy_cfg)
-        if skill.meta.get("noise_scale") is not None:  # the round's skill runs as this one did
-            train_args += ["--noise-scale", str(skill.meta["noise_scale"])]
-        for d in data:
-            train_args += ["--data", d]
-        if args.no_progress:
-            train_args.append("--no-progress")
-        if args.threads:
-            train_args += ["--threads", str(args.threads)]
+        train_args = _fine_tune_argv(args, skill, current, next_skill, data)
         reached = _trained_steps(next_skill)
         t1 = time.perf_counter()
         if args.resume and (next_skill / "skill.json").is_file() and reached >= args.steps:
