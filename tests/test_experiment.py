@@ -344,15 +344,17 @@ def test_aggregation_rounds_add_a_row_per_method_and_a_rerun_keeps_them(
     table5: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """--rounds R: each method's behaviour-cloned skills go through R rounds of expert-corrected
-    rollouts (robomatch aggregate) into a row of their own; the BC rows stay as they were."""
+    rollouts (robomatch aggregate) into a row of their own; the BC rows stay as they were.
+    --round-subtasks: only those skills; the others enter the row as BC left them."""
     work = tmp_path / "t5"
     shutil.copytree(table5, work)  # the BC skills and their evaluations, with their times
     agg = ["--methods", "pvedp", "--rounds", "1", "--round-episodes", "1", "--round-steps", "1"]
+    agg += ["--round-subtasks", "grasp_cube"]
     capsys.readouterr()
     assert main([*_argv("table5", "transfer_cube", work, *agg), "--dry-run"]) == 0
     plan = capsys.readouterr().out
     assert "6 done, 0 to resume, 5 to run" in plan  # collect, 2 trainings, 3 evaluations of BC; 2 + 3 more
-    assert "left: 2 training steps and 3 evaluations: about" in plan  # at the pace the BC steps measured
+    assert "left: 1 training step and 3 evaluations: about" in plan  # at the pace the BC steps measured
     assert main(_argv("table5", "transfer_cube", work, *agg)) == 0
     summary = json.loads((work / "results" / "table5_transfer_cube.json").read_text())
     rows = {r["method"]: r for r in summary["rows"]}
@@ -361,7 +363,8 @@ def test_aggregation_rounds_add_a_row_per_method_and_a_rerun_keeps_them(
     assert row["paper"] == rows["pvedp"]["paper"]  # the paper's figure of the same architecture
     assert rows["dp"]["base"] is None  # the other BC rows are still in the table, not aggregated
     budget = summary["training"]["pvedp+agg1"]
-    assert budget["steps_each"] == 2 + 1 and budget["aggregation"]["seeds"] == "5000-5000"
+    assert budget["steps_each"] == 2 + 1 and budget["total_steps"] == (2 + 1) + 2
+    assert budget["aggregation"]["seeds"] == "5000-5000" and budget["aggregation"]["subtasks"] == ["grasp_cube"]
     runs = {k: v["runs"] for k, v in _state(work)["steps"].items()}
     assert {k for k in runs if "+agg1" in k} == {
         "aggregate pvedp+agg1/grasp_cube",
@@ -370,17 +373,23 @@ def test_aggregation_rounds_add_a_row_per_method_and_a_rerun_keeps_them(
         "eval pvedp+agg1.grasp_cube",
         "eval pvedp+agg1.handover_cube",
     }
-    for sub in ("grasp_cube", "handover_cube"):
-        final = work / "skills" / "pvedp+agg1" / sub
-        last = work / "aggregate" / "pvedp+agg1" / sub / "round_1" / "skill"
-        assert (final / "model.safetensors").read_bytes() == (last / "model.safetensors").read_bytes()
+
+    def weights(skill: Path) -> bytes:
+        return (skill / "model.safetensors").read_bytes()
+
+    final = work / "skills" / "pvedp+agg1"
+    assert weights(final / "grasp_cube") == weights(
+        work / "aggregate" / "pvedp+agg1" / "grasp_cube" / "round_1" / "skill"
+    )
+    assert weights(final / "handover_cube") == weights(work / "skills" / "pvedp" / "handover_cube")  # as BC left it
+    assert not (work / "aggregate" / "pvedp+agg1" / "handover_cube" / "round_1").exists()
     assert "PVE-DP + 1 agg. rounds" in (work / "results" / "table5_transfer_cube.md").read_text()
     assert "after aggregation" in (work / "results.md").read_text()
 
     assert main(_argv("table5", "transfer_cube", work, *agg)) == 0
     assert {k: v["runs"] for k, v in _state(work)["steps"].items()} == runs  # nothing ran again
-    other = ["--methods", "pvedp", "--rounds", "1", "--round-episodes", "2", "--round-steps", "1"]
-    assert main(_argv("table5", "transfer_cube", work, *other)) == 2  # other rounds in the same folder: refused
+    other = ["--methods", "pvedp", "--rounds", "1", "--round-episodes", "1", "--round-steps", "1"]
+    assert main(_argv("table5", "transfer_cube", work, *other)) == 2  # handover_cube now in the rounds: refused
 
 
 def test_aggregation_seeds_never_overlap_the_evaluation() -> None:

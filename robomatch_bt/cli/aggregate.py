@@ -49,7 +49,12 @@ def register(subparsers: Any) -> None:
     p.add_argument("--data", required=True, action="append", help="its demonstrations (repeat for several dirs)")
     p.add_argument("--task", required=True, help="simulated task the skill belongs to")
     p.add_argument("--out", required=True, help="directory for the rounds' episodes, skills and the report")
-    p.add_argument("--rounds", type=int, default=2, help="aggregation rounds (default 2)")
+    p.add_argument(
+        "--rounds",
+        type=int,
+        default=2,
+        help="aggregation rounds (default 2; 0: none, the skill as it is goes to --final and the final evaluation)",
+    )
     p.add_argument("--episodes", type=int, default=30, help="policy rollouts per round (default 30)")
     p.add_argument("--seeds-from", type=int, default=5000, help="first rollout seed (default 5000; keep clear of eval)")
     p.add_argument("--steps", type=int, default=1500, help="fine-tuning steps per round (default 1500)")
@@ -238,8 +243,8 @@ def run(args: argparse.Namespace) -> int:
     from skills.evaluate import evaluate_skill
     from skills.library import load_skill_dir
 
-    if args.rounds < 1 or args.episodes < 1:
-        print("error: --rounds and --episodes must be at least 1", file=sys.stderr)
+    if args.rounds < 0 or args.episodes < 1:
+        print("error: --rounds must be 0 or more and --episodes at least 1", file=sys.stderr)
         return 2
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -335,7 +340,8 @@ def run(args: argparse.Namespace) -> int:
         "rounds": rows,
     }
     (out / "aggregate.json").write_text(json.dumps(report, indent=1))
-    _plot(out, rows)
+    if rows:
+        _plot(out, rows)
     if args.final:
         _copy_skill(current, Path(args.final))
         report["final_copy"] = str(args.final)

@@ -126,6 +126,13 @@ def _add_table_arguments(p: argparse.ArgumentParser, table: str) -> None:
         )
         p.add_argument("--round-episodes", type=int, default=30, help="rollouts per skill and round (default 30)")
         p.add_argument("--round-steps", type=int, default=1500, help="fine-tuning steps per round (default 1500)")
+        p.add_argument(
+            "--round-subtasks",
+            default=None,
+            metavar="NAMES",
+            help="only these subtasks' skills go through the rounds, comma-separated (default: every one); the "
+            "others enter the aggregated rows as behaviour cloning left them",
+        )
     keys = ",".join(m.key for m in METHODS[table])
     p.add_argument("--methods", default=None, help=f"only these methods, comma-separated (default all: {keys})")
     p.add_argument(
@@ -182,6 +189,7 @@ def _config(args: argparse.Namespace) -> Any:
         rounds=getattr(args, "rounds", 0),
         round_episodes=getattr(args, "round_episodes", 30),
         round_steps=getattr(args, "round_steps", 1500),
+        round_subtasks=tuple(n.strip() for n in (getattr(args, "round_subtasks", None) or "").split(",") if n.strip()),
         progress=not args.no_progress,
     )
 
@@ -209,6 +217,7 @@ def _print_plan(cfg: Any, steps: list[Any], state: dict[str, Any]) -> None:
         f"{h}x{w}); {len(cfg.seeds)} eval seeds {seed_spec(cfg.seeds)}"
         + (
             f"; {cfg.rounds} aggregation rounds of {cfg.round_episodes} rollouts and {cfg.round_steps} steps"
+            + (f" ({', '.join(cfg.round_subtasks)})" if cfg.round_subtasks else "")
             if cfg.rounds
             else ""
         )
@@ -232,7 +241,8 @@ def _print_plan(cfg: Any, steps: list[Any], state: dict[str, Any]) -> None:
             if left["hours_one_process"] is not None
             else " (no pace measured in this folder yet)"
         )
-        print(f"left: {left['training_steps']:,} training steps and {left['evaluations']} evaluations{pace}")
+        n, e = left["training_steps"], left["evaluations"]
+        print(f"left: {n:,} training step{'' if n == 1 else 's'} and {e} evaluation{'' if e == 1 else 's'}{pace}")
 
 
 def run(args: argparse.Namespace) -> int:

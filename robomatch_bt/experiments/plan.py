@@ -88,6 +88,9 @@ class ExperimentConfig(BaseModel):
     the budget: the behaviour-cloned skills are the same, the aggregated ones are extra rows."""
     round_episodes: int = Field(default=30, gt=0)
     round_steps: int = Field(default=1500, gt=0)
+    round_subtasks: tuple[str, ...] = ()
+    """The subtasks whose skills go through the rounds (empty: every one); the others' skills enter
+    the aggregated row as behaviour cloning left them (``aggregate --rounds 0``)."""
     progress: bool = True
 
     def budget(self) -> dict[str, Any]:
@@ -114,6 +117,10 @@ class ExperimentConfig(BaseModel):
                 return agg
         raise ExperimentError(f"{self.table} has no method {key!r}")
 
+    def rounds_of(self, subtask: str) -> int:
+        """Aggregation rounds of the skill for ``subtask`` in the aggregated rows."""
+        return self.rounds if not self.round_subtasks or subtask in self.round_subtasks else 0
+
     def aggregate_seeds(self) -> range:
         """Every aggregation rollout seed (the same for every method's skills)."""
         return range(AGGREGATE_FIRST_SEED, AGGREGATE_FIRST_SEED + self.rounds * self.round_episodes)
@@ -139,6 +146,7 @@ def configure(
     rounds: int = 0,
     round_episodes: int = 30,
     round_steps: int = 1500,
+    round_subtasks: tuple[str, ...] = (),
     progress: bool = True,
 ) -> ExperimentConfig:
     """An ``ExperimentConfig`` with the defaults filled in: the paper's number of demonstrations,
@@ -185,8 +193,12 @@ def configure(
         rounds=rounds,
         round_episodes=round_episodes,
         round_steps=round_steps,
+        round_subtasks=tuple(round_subtasks),
         progress=progress,
     )
+    unknown_subtasks = [n for n in cfg.round_subtasks if n not in subtasks(task)]
+    if unknown_subtasks:
+        raise ExperimentError(f"--round-subtasks {unknown_subtasks}: {task}'s subtasks are {subtasks(task)}")
     demo_seeds = range(cfg.seed, cfg.seed + 2 * cfg.demos + 5)  # what collect may try (its default limit)
     if any(s in demo_seeds for s in cfg.seeds):
         raise ExperimentError(
@@ -409,12 +421,13 @@ def aggregate_step(cfg: ExperimentConfig, method: Method, subtask: str) -> Step:
     work, final = aggregate_dir(cfg, method, subtask), skills_dir(cfg, method) / subtask
     source = cfg.out / "skills" / method.base / subtask
     argv = ["aggregate", "--skill", str(source), "--data", str(data_dir(cfg)), "--task", cfg.task]
-    argv += ["--rounds", str(cfg.rounds), "--episodes", str(cfg.round_episodes), "--steps", str(cfg.round_steps)]
+    rounds = cfg.rounds_of(subtask)
+    argv += ["--rounds", str(rounds), "--episodes", str(cfg.round_episodes), "--steps", str(cfg.round_steps)]
     argv += ["--seeds-from", str(AGGREGATE_FIRST_SEED), "--out", str(work), "--final", str(final)]
     argv += ["--no-final-eval", "--resume", *_process_flags(cfg)]
     step = Step("aggregate", f"aggregate {method.key}/{subtask}", argv, final, method.key)
     report = work / "aggregate.json"
-    asked = {"rounds": cfg.rounds, "episodes": cfg.round_episodes, "steps": cfg.round_steps}
+    asked = {"rounds": rounds, "episodes": cfg.round_episodes, "steps": cfg.round_steps}
     try:
         settings = json.loads(report.read_text()).get("settings") if report.is_file() else None
     except (OSError, ValueError):
@@ -422,10 +435,10 @@ def aggregate_step(cfg: ExperimentConfig, method: Method, subtask: str) -> Step:
     if settings is not None and {k: settings.get(k) for k in asked} != asked:
         raise ExperimentError(
             f"{work} holds aggregation rounds with other settings ({settings}); use another --out or the same "
-            f"--rounds/--round-episodes/--round-steps"
+            f"--rounds/--round-episodes/--round-steps/--round-subtasks"
         )
     if (final / "skill.json").is_file() and settings is not None:
-        step.status, step.detail = "done", f"{cfg.rounds} rounds"
+        step.status, step.detail = "done", f"{rounds} rounds"
     elif work.exists():
         step.status, step.detail = "resume", "rounds under way"
     return step

@@ -48,20 +48,24 @@ def training_budget(cfg: ExperimentConfig, methods: tuple[Method, ...]) -> dict[
         steps = train_steps(cfg, m)
         names = [d.name for d in skill_dirs(cfg, m)]
         batch = int(family_config(m.policy, cfg.preset, cfg.cameras).train.batch_size)
+        total = steps * len(names)
+        if m.base is not None:  # skills left out of the rounds keep their behaviour cloning's steps
+            total = sum(cfg.steps + cfg.rounds_of(n) * cfg.round_steps for n in names)
         out[m.key] = {
             "policy": m.policy,
             "flags": list(m.flags),
             "skills": names,
             "steps_each": steps,
-            "total_steps": steps * len(names),
+            "total_steps": total,
             "batch_size": batch,
-            "samples": steps * len(names) * batch,
+            "samples": total * batch,
         }
         if m.base is not None:
             seeds = cfg.aggregate_seeds()
             out[m.key]["aggregation"] = {
                 "from": m.base,
                 "rounds": cfg.rounds,
+                "subtasks": [n for n in names if cfg.rounds_of(n)],
                 "rollouts_per_round": cfg.round_episodes,
                 "steps_per_round": cfg.round_steps,
                 "seeds": f"{seeds.start}-{seeds.stop - 1}",
@@ -109,8 +113,9 @@ def remaining(cfg: ExperimentConfig, steps: list[Step], state: dict[str, Any]) -
                 left += max(0, train_steps(cfg, cfg.method(str(s.method))) - reached)
         elif s.kind == "aggregate" and s.status != "done":
             work = aggregate_dir(cfg, cfg.method(str(s.method)), s.output.name)
-            done = sum(min(_reached(work / f"round_{k}" / "skill"), cfg.round_steps) for k in range(1, cfg.rounds + 1))
-            left += cfg.rounds * cfg.round_steps - done
+            rounds = cfg.rounds_of(s.output.name)
+            done = sum(min(_reached(work / f"round_{k}" / "skill"), cfg.round_steps) for k in range(1, rounds + 1))
+            left += rounds * cfg.round_steps - done
         elif s.kind in ("eval", "eval_skill"):
             if s.status == "done" and seconds:
                 eval_s.append(seconds)
@@ -258,7 +263,9 @@ def build(cfg: ExperimentConfig, state: dict[str, Any]) -> dict[str, Any]:
     if cfg.rounds:
         seeds = cfg.aggregate_seeds()
         notes.append(
-            f"Rows '+ {cfg.rounds} agg. rounds': the behaviour-cloned skills after {cfg.rounds} rounds of data "
+            f"Rows '+ {cfg.rounds} agg. rounds': the behaviour-cloned skills"
+            + (f" of {', '.join(cfg.round_subtasks)} (the others as BC left them)" if cfg.round_subtasks else "")
+            + f" after {cfg.rounds} rounds of data "
             f"aggregation (robomatch aggregate): {cfg.round_episodes} rollouts a round on seeds {seeds.start}-"
             f"{seeds.stop - 1} (the same for every method), the scripted expert finishing each failed rollout "
             f"from a random step of it, then {cfg.round_steps} fine-tuning steps on demonstrations + corrections. "
