@@ -9,6 +9,7 @@ its first / last step, so a chunk near the end of a subtask learns to hold still
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import logging
 import os
@@ -156,20 +157,12 @@ def load_segments(
             action = np.concatenate([r.action, r.base_action], axis=1)
             aux = object_positions(r, aux_objects) if aux_objects else None
             for name, s, e in spans:
-                shape = (e - s, len(cameras), *image_size, 3)
-
-                def prepare(r: EpisodeReader = r, s: int = s, e: int = e, shape: tuple[int, ...] = shape) -> Any:
-                    frames = np.zeros(shape, dtype=np.uint8)
-                    for i in range(s, e):
-                        for c, cam in enumerate(cameras):
-                            frames[i - s, c] = prepare_frame(r.image(cam, i), image_size, crops.get(cam))
-                    return frames
-
+                prepare = functools.partial(_prepared_frames, r, s, e, cameras, image_size, crops)
                 if cache_dir is None or not cameras:
                     frames = prepare()
                 else:
                     key = entry_key(p, (s, e), cameras, image_size, dict(crops))
-                    frames = cached_frames(cache_dir, key, shape, prepare)
+                    frames = cached_frames(cache_dir, key, (e - s, len(cameras), *image_size, 3), prepare)
                 segments.append(
                     Segment(
                         episode=p.name,
@@ -186,6 +179,22 @@ def load_segments(
         what = f"a {subtask!r} segment" if subtask else "any steps"
         raise ValueError(f"none of the {len(paths)} episodes has {what}")
     return segments
+
+
+def _prepared_frames(
+    reader: EpisodeReader,
+    start: int,
+    end: int,
+    cameras: Sequence[str],
+    image_size: tuple[int, int],
+    crops: dict[str, Crop],
+) -> NDArray[np.uint8]:
+    """Steps ``start:end`` of the cameras, decoded, cropped and resized: (T, n_cams, H, W, 3)."""
+    frames = np.zeros((end - start, len(cameras), *image_size, 3), dtype=np.uint8)
+    for i in range(start, end):
+        for c, cam in enumerate(cameras):
+            frames[i - start, c] = prepare_frame(reader.image(cam, i), image_size, crops.get(cam))
+    return frames
 
 
 def object_positions(reader: EpisodeReader, names: Sequence[str]) -> NDArray[np.float32]:

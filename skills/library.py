@@ -46,6 +46,18 @@ def skill_files(root: str | Path) -> list[Path]:
     return sorted(found)
 
 
+TRAIN_STATE_FILE = "train_state.json"
+"""What every policy family's trainer keeps beside a skill for an exact resume (its ``step`` reached)."""
+
+
+def trained_steps(directory: str | Path) -> int:
+    """The step a training in ``directory`` reached (its ``train_state.json``; 0: none began)."""
+    try:
+        return int(json.loads((Path(directory) / TRAIN_STATE_FILE).read_text()).get("step", 0))
+    except (OSError, ValueError):
+        return 0
+
+
 def write_skill_json(
     directory: str | Path,
     name: str,

@@ -160,14 +160,6 @@ def _finished_rollouts(record: Path, seeds: list[int]) -> dict[str, Any] | None:
     return row if row.get("seeds") == [seeds[0], seeds[-1]] else None
 
 
-def _trained_steps(skill_dir: Path) -> int:
-    """The step a training in ``skill_dir`` reached (0: none began)."""
-    try:
-        return int(json.loads((skill_dir / "train_state.json").read_text()).get("step", 0))
-    except (OSError, ValueError):
-        return 0
-
-
 def _copy_skill(src: Path, dst: Path) -> None:
     """``src``'s loadable files (no resumable training state) into ``dst``, replacing it whole."""
     tmp = dst.with_name(f".{dst.name}.tmp")
@@ -176,7 +168,6 @@ def _copy_skill(src: Path, dst: Path) -> None:
     shutil.copytree(src, tmp, ignore=shutil.ignore_patterns("train_state.*"))
     if dst.exists():
         shutil.rmtree(dst)
-    tmp.parent.mkdir(parents=True, exist_ok=True)
     tmp.rename(dst)
 
 
@@ -188,8 +179,6 @@ def _rollouts(
     current: Path,
     seeds: list[int],
     episodes: Path,
-    policy_cfg: Any,
-    size: tuple[Any, ...],
 ) -> dict[str, Any] | None:
     """Round ``k``'s rollouts of ``skill`` (after ``prefix``), corrected by the expert where they
     fail, into ``episodes``; its row of the report (None: they could not run, the error printed).
@@ -198,6 +187,7 @@ def _rollouts(
 
     from skills.aggregate import collect_corrections
 
+    size = tuple(skill.meta.get("source_image_size") or (240, 320))
     bar = tqdm(total=len(seeds), desc=f"round {k} rollouts", unit="ep", disable=args.no_progress, file=sys.stderr)
     t0 = time.perf_counter()
 
@@ -211,7 +201,7 @@ def _rollouts(
             args.task,
             seeds,
             episodes,
-            cameras=list(policy_cfg.cameras),
+            cameras=list(skill.policy.cfg.cameras),
             image_size=(int(size[0]), int(size[1])),
             rng_seed=k,
             timeout_s=args.timeout,
@@ -241,7 +231,7 @@ def run(args: argparse.Namespace) -> int:
     from robomatch_bt.cli import main as cli_main
     from robomatch_bt.cli._sweep import write_json_atomic
     from skills.evaluate import evaluate_skill
-    from skills.library import load_skill_dir
+    from skills.library import load_skill_dir, trained_steps
 
     if args.rounds < 0 or args.episodes < 1:
         print("error: --rounds must be 0 or more and --episodes at least 1", file=sys.stderr)
@@ -256,37 +246,33 @@ def run(args: argparse.Namespace) -> int:
     seed = args.seeds_from
     settings = {"rounds": args.rounds, "episodes": args.episodes, "steps": args.steps, "seeds_from": args.seeds_from}
     for k in range(1, args.rounds + 1):
-        try:
-            skill = load_skill_dir(current)
-            prefix = [load() for load in prefix_loaders(args, args.task, skill.spec.subtask)]
-        except (ValueError, FileNotFoundError) as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
-        policy_cfg: Any = skill.policy.cfg  # type: ignore[attr-defined]
-        size = tuple(skill.meta.get("source_image_size") or (240, 320))
         seeds = list(range(seed, seed + args.episodes))
         seed += args.episodes
         round_dir = out / f"round_{k}"
         episodes = round_dir / "episodes"
         record = round_dir / "rollouts.json"
         row = _finished_rollouts(record, seeds) if args.resume else None
+        try:
+            skill = load_skill_dir(current)
+            prefix = [] if row else [load() for load in prefix_loaders(args, args.task, skill.spec.subtask)]
+        except (ValueError, FileNotFoundError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
         if row is None:
             if episodes.exists():  # an interrupted round's partial rollouts: the round starts again
                 shutil.rmtree(episodes)
-            row = _rollouts(args, k, skill, prefix, current, seeds, episodes, policy_cfg, size)
+            row = _rollouts(args, k, skill, prefix, current, seeds, episodes)
             if row is None:
                 return 2
-            round_dir.mkdir(parents=True, exist_ok=True)
             write_json_atomic(record, row)
         else:
-            for s in (skill, *prefix):
-                s.policy.close()
+            skill.policy.close()
             print(f"round {k}: rollouts already done ({record})", file=sys.stderr)
         if row["corrections_kept"]:
             data.append(str(episodes))
         next_skill = round_dir / "skill"
         train_args = _fine_tune_argv(args, skill, current, next_skill, data)
-        reached = _trained_steps(next_skill)
+        reached = trained_steps(next_skill)
         t1 = time.perf_counter()
         if args.resume and (next_skill / "skill.json").is_file() and reached >= args.steps:
             code = 0
@@ -339,12 +325,12 @@ def run(args: argparse.Namespace) -> int:
         "settings": settings,
         "rounds": rows,
     }
-    (out / "aggregate.json").write_text(json.dumps(report, indent=1))
-    if rows:
-        _plot(out, rows)
     if args.final:
         _copy_skill(current, Path(args.final))
         report["final_copy"] = str(args.final)
+    (out / "aggregate.json").write_text(json.dumps(report, indent=1))
+    if rows:
+        _plot(out, rows)
     if args.json:
         print(json.dumps(report))
     else:

@@ -404,11 +404,12 @@ def train_step(cfg: ExperimentConfig, method: Method, out: Path) -> Step:
     argv += recipe_flags(cfg.task, method.policy, None if method.whole_task else out.name)
     argv += _process_flags(cfg)
     step = Step("train", f"train {method.key}/{out.name}", argv, out, method.key)
-    state = out / "train_state.json"
-    reached = int(json.loads(state.read_text()).get("step", 0)) if state.is_file() else 0
+    from skills.library import TRAIN_STATE_FILE, trained_steps
+
+    reached = trained_steps(out)
     if (out / "skill.json").is_file() and reached >= steps:
         step.status, step.detail = "done", f"{reached} steps"
-    elif state.is_file():
+    elif (out / TRAIN_STATE_FILE).is_file():
         step.status, step.detail = "resume", f"at step {reached} of {steps}"
         step.argv.append("--resume")
     return step

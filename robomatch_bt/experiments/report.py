@@ -100,13 +100,15 @@ def remaining(cfg: ExperimentConfig, steps: list[Step], state: dict[str, Any]) -
     evaluations still to run, and the hours they take at the pace this folder measured (seconds
     per step of its trainings, including data loading; per evaluation): None before a first
     measurement. One process; two side by side roughly halve it."""
+    from skills.library import trained_steps
+
     recorded = state.get("steps", {})
     measured_steps, measured_s, left, evals_left = 0, 0.0, 0, 0
     eval_s: list[float] = []
     for s in steps:
         seconds = float(recorded.get(s.name, {}).get("seconds", 0.0))
         if s.kind == "train":
-            reached = _reached(s.output)
+            reached = trained_steps(s.output)
             if reached and seconds:
                 measured_steps, measured_s = measured_steps + reached, measured_s + seconds
             if s.status != "done":
@@ -114,7 +116,7 @@ def remaining(cfg: ExperimentConfig, steps: list[Step], state: dict[str, Any]) -
         elif s.kind == "aggregate" and s.status != "done":
             work = aggregate_dir(cfg, cfg.method(str(s.method)), s.output.name)
             rounds = cfg.rounds_of(s.output.name)
-            done = sum(min(_reached(work / f"round_{k}" / "skill"), cfg.round_steps) for k in range(1, rounds + 1))
+            done = sum(min(trained_steps(work / f"round_{k}" / "skill"), cfg.round_steps) for k in range(1, rounds + 1))
             left += rounds * cfg.round_steps - done
         elif s.kind in ("eval", "eval_skill"):
             if s.status == "done" and seconds:
@@ -133,14 +135,6 @@ def remaining(cfg: ExperimentConfig, steps: list[Step], state: dict[str, Any]) -
         "seconds_per_evaluation": per_eval,
         "hours_one_process": hours,
     }
-
-
-def _reached(skill_dir: Path) -> int:
-    """The step a training in ``skill_dir`` reached (its ``train_state.json``; 0: none)."""
-    try:
-        return int(json.loads((skill_dir / "train_state.json").read_text()).get("step", 0))
-    except (OSError, ValueError):
-        return 0
 
 
 def machine() -> str:
