@@ -1,18 +1,20 @@
 """The transition log: every node status change as a ``TransitionEvent``, in memory, to listeners,
 and to a JSONL file that survives a crash.
 
-Each event is written and flushed to the operating system before ``emit`` returns, so an event
-logged before a process is killed is in the file afterwards. ``fsync`` (surviving a power loss
+Each event is handed to the operating system in one ``write`` (an unbuffered file, one line per
+call) before ``emit`` returns, so an event logged before a process is killed is in the file
+afterwards, whole. ``fsync`` (surviving a power loss
 too) runs by default on a small background thread so that a slow disk never stalls the 50 Hz
-tick, as a group commit: every ``fsync_interval_s`` one fsync covers all events written since
-the last (an fsync costs ~0.1 ms of CPU and a lockstep run can log hundreds of events a second;
-``emit`` itself takes no lock and wakes no thread). An event is on disk at most
+tick, as a group commit: every ``fsync_interval_s`` (0.1 s) one fsync covers all events written
+since the last (an fsync costs 0.1-0.5 ms of CPU, so one every 20 ms tick would take 1-2 % of a
+core; ``emit`` itself takes no lock and wakes no thread). An event is on disk at most
 ``fsync_interval_s`` plus one fsync after it was logged, and every event is on disk when
 ``close`` returns.
 """
 
 from __future__ import annotations
 
+import io
 import json
 import logging
 import os
@@ -20,7 +22,7 @@ import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import IO, Any, Literal
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
@@ -122,7 +124,7 @@ class TransitionLog:
         listeners: list[Listener] | None = None,
         fsync: Literal["background", "sync", "off"] = "background",
         keep_in_memory: bool = True,
-        fsync_interval_s: float = 0.02,
+        fsync_interval_s: float = 0.1,
     ) -> None:
         if fsync not in ("background", "sync", "off"):
             raise ValueError(f"fsync must be 'background', 'sync' or 'off', got {fsync!r}")
@@ -133,7 +135,7 @@ class TransitionLog:
         self._listeners: list[Listener] = list(listeners or [])
         self._keep = keep_in_memory
         self._fsync = fsync
-        self._file: IO[str] | None = None
+        self._file: io.FileIO | None = None
         self._fsync_interval_s = float(fsync_interval_s)
         self._dirty = False
         """Written since the last fsync (a plain flag: ``emit`` takes no lock, wakes no thread)."""
@@ -143,7 +145,7 @@ class TransitionLog:
         self._thread: threading.Thread | None = None
         if self.path is not None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._file = open(self.path, "a", encoding="utf-8")  # noqa: SIM115 - closed in close()
+            self._file = io.FileIO(self.path, "a")  # unbuffered: each line is one write; closed in close()
             if fsync == "background":
                 self._thread = threading.Thread(target=self._fsync_loop, name="transition-fsync", daemon=True)
                 self._thread.start()
@@ -162,9 +164,7 @@ class TransitionLog:
             self.events.append(event)
         f = self._file
         if f is not None:
-            f.write(event.model_dump_json(exclude_none=True))
-            f.write("\n")
-            f.flush()
+            _write_all(f, event.__pydantic_serializer__.to_json(event, exclude_none=True) + b"\n")
             if self._fsync == "sync":
                 os.fsync(f.fileno())
             elif self._fsync == "background":
@@ -190,10 +190,9 @@ class TransitionLog:
                 return
 
     def flush(self) -> None:
-        """Flush and fsync the file now."""
+        """Fsync the file now (every event is already written)."""
         f = self._file
         if f is not None and not f.closed:
-            f.flush()
             os.fsync(f.fileno())
 
     def close(self) -> None:
@@ -216,6 +215,16 @@ class TransitionLog:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _write_all(f: io.FileIO, data: bytes) -> None:
+    """Write ``data`` whole (a regular file takes it in one call; a short write is continued)."""
+    view = memoryview(data)
+    while view:
+        n = f.write(view)
+        if not n:
+            raise OSError(f"could not write the transition log {f.name!r}")
+        view = view[n:]
 
 
 @contextmanager
