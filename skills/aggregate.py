@@ -8,6 +8,10 @@ episode file whose steps say who chose them (``step_source``: demo for the prefi
 correction); training then imitates only the correction part (``EpisodeReader.segments
 (trainable=True)``). A human operator taking over from a failing policy on the real robot
 through the teleop rig writes the same kind of episode, so both land in the same dataset.
+
+An end-to-end skill (no subtask) is aggregated on the whole task: it runs from the reset until
+the task's success, the stages it reaches are followed with the subtasks' predicates in order,
+and the expert takes over at the stage the rollout was in and does every subtask left.
 """
 
 from __future__ import annotations
@@ -121,20 +125,24 @@ def collect_corrections(
     imitates them."""
     from hardware.sim.robot import SimRobot, SimulationDiverged
 
-    if skill.spec.subtask is None:
-        raise ValueError(f"skill {skill.name!r} has no subtask; aggregation corrects per-subtask skills")
+    whole = skill.spec.subtask is None
+    if whole and prefix:
+        raise ValueError(f"skill {skill.name!r} is an end-to-end policy: it has no earlier subtasks to run first")
     robot = SimRobot(task, seed=int(seeds[0]), cameras=with_prefix_cameras(cameras, prefix), image_size=image_size)
     names = [s.name for s in robot.task.subtasks()]
-    if skill.spec.subtask not in names:
+    if not whole and skill.spec.subtask not in names:
         raise ValueError(f"task {task!r} has no subtask {skill.spec.subtask!r}; its subtasks are {names}")
     rng = np.random.default_rng(rng_seed)
     result = RoundResult()
     try:
         for seed in seeds:
             try:
-                record = _corrected_rollout(
-                    robot, skill, names.index(skill.spec.subtask), int(seed), rng, timeout_s, on_step, prefix
-                )
+                if whole:
+                    record = _corrected_whole_rollout(robot, skill, int(seed), rng, timeout_s, on_step)
+                else:
+                    record = _corrected_rollout(
+                        robot, skill, names.index(str(skill.spec.subtask)), int(seed), rng, timeout_s, on_step, prefix
+                    )
             except SimulationDiverged as exc:  # this seed is lost, not the round
                 log.warning("seed %d: %s; no episode kept", seed, exc)
                 record = _Recorded(CorrectedRollout(int(seed), False, 0))
@@ -242,6 +250,92 @@ def _corrected_rollout(
     rollout.corrected = True
     steps = prefix + [(o, a, "policy") for o, a in own[:t]] + [(o, a, "correction") for o, a in corrections]
     return _Recorded(rollout, steps, [*marks, (sub.name, len(steps) - 1)])
+
+
+def _corrected_whole_rollout(
+    robot: Any,
+    skill: Skill,
+    seed: int,
+    rng: np.random.Generator,
+    timeout_s: float | None,
+    on_step: StepProbe | None,
+) -> _Recorded:
+    """``_corrected_rollout`` for an end-to-end skill: from the reset until the task succeeds; a
+    takeover finishes the stage the rollout was in at that step and every later one."""
+    subs = robot.task.subtasks()
+    limit = int(round((timeout_s if timeout_s is not None else robot.task.max_steps * DT) / DT))
+    obs = robot.reset(seed)
+    safety = SafetyFilter(robot.spec)
+    hold = Action(qpos=obs.qpos.copy(), spec=robot.spec)
+    safety.reset(hold.qpos)
+    skill.policy.reset(NoArgs())
+    snapshots: list[Any] = []
+    stage_at: list[int] = []
+    """Subtasks done (in order, each predicate met once) before each policy step."""
+    own: list[tuple[Observation, Action]] = []
+    marks: list[tuple[str, int]] = []
+    stage, success, run = 0, False, 0
+    for _ in range(limit):
+        snapshots.append(robot.snapshot())
+        stage_at.append(stage)
+        action = hold = safety(restrict_to_arms(skill.policy.act(obs), skill.spec.arms, hold, robot.spec))
+        own.append((obs, action))
+        robot.act(action)
+        obs = robot.observe()
+        while stage < len(subs) and subs[stage].done(obs.sim):
+            marks.append((subs[stage].name, len(own) - 1))
+            stage += 1
+        holds = bool(robot.task.success(obs.sim))
+        run = run + 1 if holds else 0
+        if on_step is not None:
+            on_step(seed, obs, holds)
+        if run >= HOLD_STEPS:
+            success = True
+            break
+    rollout = CorrectedRollout(seed, success, len(own))
+    if success:
+        return _Recorded(rollout)
+    t = int(rng.integers(0, len(own)))
+    for attempt in range(TAKEOVER_TRIES):
+        corrections, ends = _expert_finishes(robot, snapshots[t], subs[stage_at[t] :], seed, on_step)
+        rollout.takeover_step = t
+        if corrections:
+            break
+        if t == 0 or attempt == TAKEOVER_TRIES - 1:
+            return _Recorded(rollout)
+        t //= 2
+    rollout.corrected = True
+    steps = [(o, a, "policy") for o, a in own[:t]] + [(o, a, "correction") for o, a in corrections]
+    kept = [(n, i) for n, i in marks if i < t] + [(n, t + i) for n, i in ends]
+    return _Recorded(rollout, steps, kept)
+
+
+def _expert_finishes(
+    robot: Any, snapshot: Any, subs: Sequence[Any], seed: int, on_step: StepProbe | None
+) -> tuple[list[tuple[Observation, Action]], list[tuple[str, int]]]:
+    """The expert's steps from ``snapshot`` through each of ``subs`` in turn, with the index of the
+    step each ends on; empty if one of them does not finish within its timeout."""
+    controllers = robot.task.controllers()
+    steps: list[tuple[Observation, Action]] = []
+    ends: list[tuple[str, int]] = []
+    obs = robot.restore(snapshot)
+    for sub in subs:
+        obs, done = run_expert_subtask(
+            robot,
+            obs,
+            sub,
+            controllers[sub.name],
+            on_step=lambda o, a: steps.append((o, a)),
+            on_observe=None if on_step is None else (lambda o: on_step(seed, o, bool(robot.task.success(o.sim)))),
+        )
+        if not done:
+            return [], []
+        if steps:
+            ends.append((sub.name, len(steps) - 1))
+    assert obs.sim is not None
+    if not steps or not robot.task.success(obs.sim):  # nothing left to do, or done without success
+        return [], []
+    return steps, ends
 
 
 def _expert_from(

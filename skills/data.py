@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from hardware.episodes import EpisodeReader, list_episodes
+from hardware.episodes import STEP_SOURCES, EpisodeReader, list_episodes
 
 log = logging.getLogger(__name__)
 
@@ -140,10 +140,12 @@ def load_segments(
     for p in paths:
         with EpisodeReader(p) as r:
             spans: list[tuple[str | None, int, int]]
-            if subtask is None:
-                spans = [(None, 0, len(r))] if not (r.step_source == 1).any() else []
+            if subtask is None:  # the whole episode, or what follows a policy's last step (a correction)
+                chosen = np.flatnonzero(r.step_source == STEP_SOURCES.index("policy"))
+                start = int(chosen[-1]) + 1 if len(chosen) else 0
+                spans = [(None, start, len(r))] if start < len(r) else []
                 if not spans:
-                    log.warning("episode %s has policy steps; a whole-task dataset skips it", p.name)
+                    log.warning("episode %s ends on a policy step: nothing in it to imitate; skipped", p.name)
                     continue
             else:
                 spans = [(n, s, e) for n, s, e in r.segments(trainable=True) if n == subtask]

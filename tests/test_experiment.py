@@ -396,3 +396,24 @@ def test_aggregation_seeds_never_overlap_the_evaluation() -> None:
     with pytest.raises(ExperimentError, match="aggregation rollouts use seeds 5000-5059"):
         configure("table5", "transfer_cube", seeds="5050-5059", rounds=2, out="x")
     assert configure("table5", "transfer_cube", rounds=2, out="x").aggregate_seeds() == range(5000, 5060)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(LIMIT_S)
+def test_table3_aggregates_an_end_to_end_policy_on_the_whole_task(table3: Path, tmp_path: Path) -> None:
+    """--rounds on Table III: an end-to-end policy's row is aggregated too, on whole-task rollouts,
+    with as many fine-tuning steps a round as the tree's skills get together (the same budget)."""
+    work = tmp_path / "t3"
+    shutil.copytree(table3, work)
+    agg = ["--methods", "dp_e2e", "--rounds", "1", "--round-episodes", "1", "--round-steps", "1"]
+    assert main(_argv("table3", "clean_trash", work, *agg, "--round-subtasks", "grasp_trash,move_to_bin")) == 0
+    summary = json.loads((work / "results" / "table3_clean_trash.json").read_text())
+    rows = {r["method"]: r for r in summary["rows"]}
+    assert rows["dp_e2e+agg1"]["base"] == "dp_e2e"
+    budget = summary["training"]["dp_e2e+agg1"]
+    assert budget["steps_each"] == 8 + 2 and budget["total_steps"] == 10  # one round of 1 step x 2 subtasks
+    work_dir = work / "aggregate" / "dp_e2e+agg1" / "clean_trash_e2e"
+    report = json.loads((work_dir / "aggregate.json").read_text())
+    assert report["settings"]["steps"] == 2 and report["rounds"][0]["rollouts"] == 1
+    final = json.loads((work / "skills" / "dp_e2e+agg1" / "clean_trash_e2e" / "skill.json").read_text())
+    assert final["subtask"] is None and final["arms"] == "all"

@@ -355,3 +355,69 @@ def test_collect_from_prefix_skills_needs_a_later_subtask(tmp_path: Path, capsys
     assert "no trained skill for subtask(s) ['grasp_cube']" in capsys.readouterr().err
     assert main([*base, "--prefix-skills", str(tmp_path / "lib"), "--subtask", "grasp_cube"]) == 2
     assert "first subtask" in capsys.readouterr().err
+
+
+def test_an_end_to_end_rollout_is_finished_by_the_expert_from_the_stage_it_reached(tmp_path: Path) -> None:
+    """An end-to-end policy that grasps (the expert's grasp inside it) and then holds still: the
+    rollout reaches the grasp stage and stalls; the expert takes over at a drawn step, finishing the
+    grasp first only when the takeover comes before the grasp was done, and the whole-task training
+    data of the episode is exactly the correction."""
+    from hardware.interface import Action, Observation
+    from robomatch_bt.testing import FunctionChecker
+    from skills.aggregate import collect_corrections
+    from skills.base import NoArgs, Policy, Skill, SkillSpec
+    from skills.sim_experts import sim_expert_library
+
+    grasp = sim_expert_library(["transfer_cube"]).get("grasp_cube")
+
+    class GraspThenStill(Policy):
+        def reset(self, args: NoArgs) -> None:
+            grasp.policy.reset(args)
+
+        def act(self, obs: Observation) -> Action:
+            return grasp.policy.act(obs)
+
+    spec = SkillSpec("transfer_cube_e2e", "transfer the cube", arms="all", subtask=None)
+    skill = Skill(spec=spec, policy=GraspThenStill(), checker=FunctionChecker(lambda obs: False))
+    stages_seen: dict[int, list[str]] = {}
+    for rng_seed in (0, 1):  # rng_seed 0 draws a takeover at step 127, 1 at step 141 (the grasp held from 127)
+        out = tmp_path / str(rng_seed)
+        result = collect_corrections(skill, "transfer_cube", [11], out, cameras=(), timeout_s=6.0, rng_seed=rng_seed)
+        (r,) = result.rollouts
+        assert not r.policy_success and r.corrected and r.takeover_step is not None
+        with EpisodeReader(list_episodes(out)[0]) as ep:
+            sources = [STEP_SOURCES[i] for i in ep.step_source]
+            marks = ep.marks
+        assert sources[: r.takeover_step] == ["policy"] * r.takeover_step
+        assert set(sources[r.takeover_step :]) == {"correction"}
+        assert [n for n, _ in marks] == ["grasp_cube", "handover_cube"] and marks[-1][1] == len(sources) - 1
+        grasp_end = marks[0][1]
+        stages_seen[rng_seed] = [sources[grasp_end], "late" if grasp_end < r.takeover_step else "early"]
+        (seg,) = load_segments(list_episodes(out), (), (8, 8), subtask=None)
+        assert (seg.start, seg.end) == (r.takeover_step, len(sources))
+    # one takeover came after the policy's grasp (the expert only handed over), one before it
+    assert sorted(stages_seen.values()) == [["correction", "early"], ["policy", "late"]], stages_seen
+
+
+def test_an_end_to_end_skill_aggregates_on_the_whole_task(tiny_grasp: tuple[Path, Path], tmp_path: Path) -> None:
+    """``robomatch aggregate`` on a ``train --whole-task`` skill: the rollout runs the whole task,
+    the expert finishes it, and the round fine-tunes an end-to-end policy on demos + correction."""
+    demos, _ = tiny_grasp
+    e2e = tmp_path / "transfer_cube_e2e"
+    train = ["train", "--data", str(demos), "--whole-task", "--config", "tiny", "--out", str(e2e), "--steps", "2"]
+    assert main([*train, "--no-progress"]) == 0
+    out = tmp_path / "agg"
+    rc = main(
+        ["aggregate", "--skill", str(e2e), "--data", str(demos), "--task", "transfer_cube", "--out", str(out)]
+        + ["--rounds", "1", "--episodes", "1", "--steps", "2", "--timeout", "0.3", "--no-progress", "--no-final-eval"]
+    )
+    assert rc == 0
+    (row,) = json.loads((out / "aggregate.json").read_text())["rounds"]
+    assert row["rollouts"] == 1 and row["successes"] == 0 and row["corrections_kept"] == 1
+    (episode,) = list_episodes(out / "round_1" / "episodes")
+    with EpisodeReader(episode) as r:
+        assert [n for n, _ in r.marks] == ["grasp_cube", "handover_cube"]  # the expert did every stage
+    meta = json.loads((out / "round_1" / "skill" / "skill.json").read_text())
+    assert meta["name"] == "transfer_cube_e2e" and meta.get("subtask") is None
+    ckpt = json.loads((out / "round_1" / "skill" / "checkpoint.json").read_text())
+    assert ckpt["extra"]["episodes"] == 3  # two demonstrations and the corrected rollout

@@ -3,7 +3,8 @@
 Each round rolls the current policy out on fresh seeds (from the expert's prefix, or with
 ``--prefix-skills`` from where a tree of the earlier subtasks' trained skills hands over); where it
 fails, the scripted expert takes over from a step of the failed rollout and finishes the
-subtask. Those corrected rollouts (steps marked policy / correction) join the demonstrations
+subtask. An end-to-end skill (trained with ``train --whole-task``) runs the whole task from the
+reset, and the expert finishes every stage it had not reached. Those corrected rollouts (steps marked policy / correction) join the demonstrations
 and the policy is fine-tuned from its current weights on all of it. After the last round the
 final policy is rolled out once more, so every round's policy has a success rate. Writes
 ``OUT/round_K/{episodes,skill}``, ``OUT/aggregate.json`` and the plot ``OUT/aggregate.png``.
@@ -137,7 +138,8 @@ def _fine_tune_argv(args: argparse.Namespace, skill: Any, current: Path, out: Pa
     """The ``robomatch train`` command of a round: ``skill`` (loaded from ``current``) fine-tuned
     into ``out`` on ``data``, with its family, preset, cameras and own settings."""
     cfg: Any = skill.policy.cfg
-    argv = ["train", "--policy", str(skill.meta.get("kind", "pvedp")), "--subtask", str(skill.spec.subtask)]
+    which = ["--subtask", str(skill.spec.subtask)] if skill.spec.subtask is not None else ["--whole-task"]
+    argv = ["train", "--policy", str(skill.meta.get("kind", "pvedp")), *which]
     argv += ["--out", str(out), "--init", str(current), "--steps", str(args.steps), "--name", skill.name]
     argv += ["--config", str(cfg.name), "--cameras", ",".join(cfg.cameras), *_carried_settings(cfg)]
     if skill.meta.get("noise_scale") is not None:  # the round's skill runs as this one did

@@ -115,24 +115,25 @@ def _add_table_arguments(p: argparse.ArgumentParser, table: str) -> None:
         metavar="S",
         help="robot seconds per evaluated run (default: eval's, 1.5 x the task's step limit)",
     )
-    if table == "table5":
-        p.add_argument(
-            "--rounds",
-            type=int,
-            default=0,
-            help="data-aggregation rounds after behaviour cloning (default 0: none). Each method then also gets a "
-            "row METHOD+aggR: its skills rolled out, the scripted expert finishing each failed rollout, fine-tuned "
-            "on demonstrations + corrections (robomatch aggregate); the behaviour-cloned rows stay",
-        )
-        p.add_argument("--round-episodes", type=int, default=30, help="rollouts per skill and round (default 30)")
-        p.add_argument("--round-steps", type=int, default=1500, help="fine-tuning steps per round (default 1500)")
-        p.add_argument(
-            "--round-subtasks",
-            default=None,
-            metavar="NAMES",
-            help="only these subtasks' skills go through the rounds, comma-separated (default: every one); the "
-            "others enter the aggregated rows as behaviour cloning left them",
-        )
+    p.add_argument(
+        "--rounds",
+        type=int,
+        default=0,
+        help="data-aggregation rounds after behaviour cloning (default 0: none). Each method then also gets a "
+        "row METHOD+aggR: its skills rolled out, the scripted expert finishing each failed rollout, fine-tuned "
+        "on demonstrations + corrections (robomatch aggregate); the behaviour-cloned rows stay. An end-to-end "
+        "policy (Table III) is rolled out on the whole task and the expert finishes every stage it missed",
+    )
+    p.add_argument("--round-episodes", type=int, default=30, help="rollouts per skill and round (default 30)")
+    p.add_argument("--round-steps", type=int, default=1500, help="fine-tuning steps per round (default 1500)")
+    p.add_argument(
+        "--round-subtasks",
+        default=None,
+        metavar="NAMES",
+        help="only these subtasks' skills go through the rounds, comma-separated (default: every one); the "
+        "others enter the aggregated rows as behaviour cloning left them. An end-to-end policy's rounds get "
+        "--round-steps for each of these subtasks (the tree's budget)",
+    )
     keys = ",".join(m.key for m in METHODS[table])
     p.add_argument("--methods", default=None, help=f"only these methods, comma-separated (default all: {keys})")
     p.add_argument(
@@ -186,10 +187,10 @@ def _config(args: argparse.Namespace) -> Any:
         threads=args.threads,
         backend=args.backend,
         eval_seconds=args.eval_seconds,
-        rounds=getattr(args, "rounds", 0),
-        round_episodes=getattr(args, "round_episodes", 30),
-        round_steps=getattr(args, "round_steps", 1500),
-        round_subtasks=tuple(n.strip() for n in (getattr(args, "round_subtasks", None) or "").split(",") if n.strip()),
+        rounds=args.rounds,
+        round_episodes=args.round_episodes,
+        round_steps=args.round_steps,
+        round_subtasks=tuple(n.strip() for n in (args.round_subtasks or "").split(",") if n.strip()),
         progress=not args.no_progress,
     )
 

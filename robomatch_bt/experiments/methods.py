@@ -23,14 +23,14 @@ class Method:
 
 def aggregated(method: Method, rounds: int) -> Method:
     """``method``'s skills after ``rounds`` rounds of data aggregation (``robomatch aggregate``):
-    a row of its own beside the behaviour-cloned one, ``<key>+agg<rounds>``."""
-    if method.whole_task:
-        raise ValueError(f"{method.key}: aggregation corrects per-subtask skills, not an end-to-end policy")
+    a row of its own beside the behaviour-cloned one, ``<key>+agg<rounds>``. An end-to-end
+    policy is aggregated on the whole task (the expert finishes every stage it did not reach)."""
     return Method(
         f"{method.key}+agg{rounds}",
         f"{method.label} + {rounds} agg. rounds",
         method.policy,
         method.flags,
+        whole_task=method.whole_task,
         base=method.key,
     )
 

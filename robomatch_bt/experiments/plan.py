@@ -104,8 +104,8 @@ class ExperimentConfig(BaseModel):
         return tuple(m for m in every if not self.methods or m.key in self.methods)
 
     def aggregated(self, method: Method) -> Method | None:
-        """``method``'s aggregated row with this run's ``rounds`` (None: no rounds, or an end-to-end policy)."""
-        return aggregated(method, self.rounds) if self.rounds and not method.whole_task else None
+        """``method``'s aggregated row with this run's ``rounds`` (None: no rounds)."""
+        return aggregated(method, self.rounds) if self.rounds else None
 
     def method(self, key: str) -> Method:
         """A row by key: a table method or its aggregated row with this run's rounds."""
@@ -118,8 +118,18 @@ class ExperimentConfig(BaseModel):
         raise ExperimentError(f"{self.table} has no method {key!r}")
 
     def rounds_of(self, subtask: str) -> int:
-        """Aggregation rounds of the skill for ``subtask`` in the aggregated rows."""
-        return self.rounds if not self.round_subtasks or subtask in self.round_subtasks else 0
+        """Aggregation rounds of the skill for ``subtask`` in the aggregated rows (an end-to-end
+        skill, ``<task>_e2e``, always has them)."""
+        if subtask not in subtasks(self.task) or not self.round_subtasks or subtask in self.round_subtasks:
+            return self.rounds
+        return 0
+
+    def round_steps_of(self, method: Method) -> int:
+        """Fine-tuning steps a round gives each of ``method``'s skills: ``round_steps``, and an
+        end-to-end policy that many for each subtask the tree's skills aggregate (the same budget)."""
+        if not method.whole_task:
+            return self.round_steps
+        return self.round_steps * len(self.round_subtasks or subtasks(self.task))
 
     def aggregate_seeds(self) -> range:
         """Every aggregation rollout seed (the same for every method's skills)."""
@@ -315,9 +325,8 @@ def result_path(cfg: ExperimentConfig) -> Path:
 def train_steps(cfg: ExperimentConfig, method: Method) -> int:
     """Gradient steps of each of ``method``'s skills: an end-to-end policy gets what the whole tree
     gets; an aggregated row its behaviour cloning plus every round's fine-tuning."""
-    if method.base is not None:
-        return cfg.steps + cfg.rounds * cfg.round_steps
-    return cfg.steps * len(subtasks(cfg.task)) if method.whole_task else cfg.steps
+    bc = cfg.steps * len(subtasks(cfg.task)) if method.whole_task else cfg.steps
+    return bc + cfg.rounds * cfg.round_steps_of(method) if method.base is not None else bc
 
 
 def count_episodes(directory: Path) -> int:
@@ -423,12 +432,13 @@ def aggregate_step(cfg: ExperimentConfig, method: Method, subtask: str) -> Step:
     source = cfg.out / "skills" / method.base / subtask
     argv = ["aggregate", "--skill", str(source), "--data", str(data_dir(cfg)), "--task", cfg.task]
     rounds = cfg.rounds_of(subtask)
-    argv += ["--rounds", str(rounds), "--episodes", str(cfg.round_episodes), "--steps", str(cfg.round_steps)]
+    round_steps = cfg.round_steps_of(method)
+    argv += ["--rounds", str(rounds), "--episodes", str(cfg.round_episodes), "--steps", str(round_steps)]
     argv += ["--seeds-from", str(AGGREGATE_FIRST_SEED), "--out", str(work), "--final", str(final)]
     argv += ["--no-final-eval", "--resume", *_process_flags(cfg)]
     step = Step("aggregate", f"aggregate {method.key}/{subtask}", argv, final, method.key)
     report = work / "aggregate.json"
-    asked = {"rounds": rounds, "episodes": cfg.round_episodes, "steps": cfg.round_steps}
+    asked = {"rounds": rounds, "episodes": cfg.round_episodes, "steps": round_steps}
     try:
         settings = json.loads(report.read_text()).get("settings") if report.is_file() else None
     except (OSError, ValueError):

@@ -49,7 +49,7 @@ def training_budget(cfg: ExperimentConfig, methods: tuple[Method, ...]) -> dict[
         names = [d.name for d in skill_dirs(cfg, m)]
         batch = int(family_config(m.policy, cfg.preset, cfg.cameras).train.batch_size)
         total = steps * len(names)
-        if m.base is not None:  # skills left out of the rounds keep their behaviour cloning's steps
+        if m.base is not None and not m.whole_task:  # skills left out of the rounds keep their BC steps
             total = sum(cfg.steps + cfg.rounds_of(n) * cfg.round_steps for n in names)
         out[m.key] = {
             "policy": m.policy,
@@ -67,7 +67,7 @@ def training_budget(cfg: ExperimentConfig, methods: tuple[Method, ...]) -> dict[
                 "rounds": cfg.rounds,
                 "subtasks": [n for n in names if cfg.rounds_of(n)],
                 "rollouts_per_round": cfg.round_episodes,
-                "steps_per_round": cfg.round_steps,
+                "steps_per_round": cfg.round_steps_of(m),
                 "seeds": f"{seeds.start}-{seeds.stop - 1}",
             }
     return out
@@ -115,9 +115,9 @@ def remaining(cfg: ExperimentConfig, steps: list[Step], state: dict[str, Any]) -
                 left += max(0, train_steps(cfg, cfg.method(str(s.method))) - reached)
         elif s.kind == "aggregate" and s.status != "done":
             work = aggregate_dir(cfg, cfg.method(str(s.method)), s.output.name)
-            rounds = cfg.rounds_of(s.output.name)
-            done = sum(min(trained_steps(work / f"round_{k}" / "skill"), cfg.round_steps) for k in range(1, rounds + 1))
-            left += rounds * cfg.round_steps - done
+            rounds, each = cfg.rounds_of(s.output.name), cfg.round_steps_of(cfg.method(str(s.method)))
+            done = sum(min(trained_steps(work / f"round_{k}" / "skill"), each) for k in range(1, rounds + 1))
+            left += rounds * each - done
         elif s.kind in ("eval", "eval_skill"):
             if s.status == "done" and seconds:
                 eval_s.append(seconds)
@@ -262,8 +262,14 @@ def build(cfg: ExperimentConfig, state: dict[str, Any]) -> dict[str, Any]:
             + f" after {cfg.rounds} rounds of data "
             f"aggregation (robomatch aggregate): {cfg.round_episodes} rollouts a round on seeds {seeds.start}-"
             f"{seeds.stop - 1} (the same for every method), the scripted expert finishing each failed rollout "
-            f"from a random step of it, then {cfg.round_steps} fine-tuning steps on demonstrations + corrections. "
-            "Each method learns from its own corrections, so their data differ; the paper aggregated nothing "
+            f"from a random step of it, then {cfg.round_steps} fine-tuning steps on demonstrations + corrections"
+            + (
+                " (an end-to-end policy: rollouts of the whole task, the expert finishing every stage it had not "
+                "reached, and that many steps per aggregated subtask). "
+                if cfg.table == "table3"
+                else ". "
+            )
+            + "Each method learns from its own corrections, so their data differ; the paper aggregated nothing "
             "(its column repeats the behaviour-cloned figure)."
         )
     if cfg.table == "table5":
