@@ -213,42 +213,16 @@ def _corrected_rollout(
         safety.reset(hold.qpos)
     if not ok:
         return _Recorded(CorrectedRollout(seed, False, 0, prefix_ok=False))
-    skill.policy.reset(NoArgs())
-    snapshots = []
-    own: list[tuple[Observation, Action]] = []
-    success, run = False, 0
-    for _ in range(limit):
-        snapshots.append(robot.snapshot())
-        # as in a tree: the skill moves only what it declares, the rest holds its last command,
-        # through the executive's safety filter
-        action = hold = safety(restrict_to_arms(skill.policy.act(obs), skill.spec.arms, hold, robot.spec))
-        own.append((obs, action))
-        robot.act(action)
-        obs = robot.observe()
-        holds = bool(sub.done(obs.sim))
-        run = run + 1 if holds else 0
-        if on_step is not None:
-            on_step(seed, obs, holds)
-        if run >= HOLD_STEPS:  # held for 0.2 s: a flickering contact is not a success
-            success = True
-            break
-    rollout = CorrectedRollout(seed, success, len(own))
-    if success:
+    run = _roll_out(robot, skill, obs, safety, hold, limit, sub.done, (), seed, on_step)
+    rollout = CorrectedRollout(seed, run.success, len(run.own))
+    if run.success:
         return _Recorded(rollout)
-    # A late failure may be past saving (a dropped cube): each failed takeover tries again from
-    # half as far into the rollout, so the states kept are the latest the expert can still recover.
-    t = int(rng.integers(0, len(own)))
-    for attempt in range(TAKEOVER_TRIES):
-        corrections = _expert_from(robot, snapshots[t], sub, seed, on_step)
-        rollout.takeover_step = t
-        if corrections:
-            break
-        if t == 0 or attempt == TAKEOVER_TRIES - 1:
-            return _Recorded(rollout)
-        log.debug("seed %d: the expert could not finish from step %d; trying step %d", seed, t, t // 2)
-        t //= 2
+    t, corrections = _take_over(rng, len(run.own), lambda t: _expert_from(robot, run.snapshots[t], sub, seed, on_step))
+    rollout.takeover_step = t
+    if not corrections:
+        return _Recorded(rollout)
     rollout.corrected = True
-    steps = prefix + [(o, a, "policy") for o, a in own[:t]] + [(o, a, "correction") for o, a in corrections]
+    steps = prefix + [(o, a, "policy") for o, a in run.own[:t]] + [(o, a, "correction") for o, a in corrections]
     return _Recorded(rollout, steps, [*marks, (sub.name, len(steps) - 1)])
 
 
@@ -268,46 +242,93 @@ def _corrected_whole_rollout(
     safety = SafetyFilter(robot.spec)
     hold = Action(qpos=obs.qpos.copy(), spec=robot.spec)
     safety.reset(hold.qpos)
+    run = _roll_out(robot, skill, obs, safety, hold, limit, robot.task.success, subs, seed, on_step)
+    rollout = CorrectedRollout(seed, run.success, len(run.own))
+    if run.success:
+        return _Recorded(rollout)
+    ends: list[tuple[str, int]] = []
+
+    def finish(t: int) -> list[tuple[Observation, Action]]:
+        steps, ends[:] = _expert_finishes(robot, run.snapshots[t], subs[run.stage_at[t] :], seed, on_step)
+        return steps
+
+    t, corrections = _take_over(rng, len(run.own), finish)
+    rollout.takeover_step = t
+    if not corrections:
+        return _Recorded(rollout)
+    rollout.corrected = True
+    steps = [(o, a, "policy") for o, a in run.own[:t]] + [(o, a, "correction") for o, a in corrections]
+    kept = [(n, i) for n, i in run.marks if i < t] + [(n, t + i) for n, i in ends]
+    return _Recorded(rollout, steps, kept)
+
+
+@dataclass
+class _PolicyRun:
+    success: bool
+    own: list[tuple[Observation, Action]] = field(default_factory=list)
+    """Each policy step: the observation and the (filtered) action taken from it."""
+    snapshots: list[Any] = field(default_factory=list)
+    """The simulation before each policy step (where a takeover restarts)."""
+    stage_at: list[int] = field(default_factory=list)
+    """Stages passed before each policy step."""
+    marks: list[tuple[str, int]] = field(default_factory=list)
+    """Each stage passed, and the policy step it was passed on."""
+
+
+def _roll_out(
+    robot: Any,
+    skill: Skill,
+    obs: Observation,
+    safety: SafetyFilter,
+    hold: Action,
+    limit: int,
+    goal: Callable[[Any], bool],
+    stages: Sequence[Any],
+    seed: int,
+    on_step: StepProbe | None,
+) -> _PolicyRun:
+    """The policy from ``obs`` until ``goal`` has held ``HOLD_STEPS`` steps or ``limit`` steps
+    pass, as in a tree: it moves only the arms it declares (the rest hold their last command),
+    through the executive's safety filter. ``stages`` (subtasks) are followed in order, each
+    passed the first time its predicate holds."""
     skill.policy.reset(NoArgs())
-    snapshots: list[Any] = []
-    stage_at: list[int] = []
-    """Subtasks done (in order, each predicate met once) before each policy step."""
-    own: list[tuple[Observation, Action]] = []
-    marks: list[tuple[str, int]] = []
-    stage, success, run = 0, False, 0
+    run = _PolicyRun(False)
+    stage, held = 0, 0
     for _ in range(limit):
-        snapshots.append(robot.snapshot())
-        stage_at.append(stage)
+        run.snapshots.append(robot.snapshot())
+        run.stage_at.append(stage)
         action = hold = safety(restrict_to_arms(skill.policy.act(obs), skill.spec.arms, hold, robot.spec))
-        own.append((obs, action))
+        run.own.append((obs, action))
         robot.act(action)
         obs = robot.observe()
-        while stage < len(subs) and subs[stage].done(obs.sim):
-            marks.append((subs[stage].name, len(own) - 1))
+        while stage < len(stages) and stages[stage].done(obs.sim):
+            run.marks.append((stages[stage].name, len(run.own) - 1))
             stage += 1
-        holds = bool(robot.task.success(obs.sim))
-        run = run + 1 if holds else 0
+        holds = bool(goal(obs.sim))
+        held = held + 1 if holds else 0
         if on_step is not None:
             on_step(seed, obs, holds)
-        if run >= HOLD_STEPS:
-            success = True
+        if held >= HOLD_STEPS:  # held for 0.2 s: a flickering contact is not a success
+            run.success = True
             break
-    rollout = CorrectedRollout(seed, success, len(own))
-    if success:
-        return _Recorded(rollout)
-    t = int(rng.integers(0, len(own)))
+    return run
+
+
+def _take_over(
+    rng: np.random.Generator, n: int, finish: Callable[[int], list[tuple[Observation, Action]]]
+) -> tuple[int, list[tuple[Observation, Action]]]:
+    """The expert's correction from a uniformly drawn step of an ``n``-step failed rollout:
+    ``(step, finish(step))``. A late failure may be past saving (a dropped cube): each failed
+    takeover tries again from half as far in, up to ``TAKEOVER_TRIES`` points, so the states kept
+    are the latest the expert can still recover; an empty correction if none worked."""
+    t = int(rng.integers(0, n))
     for attempt in range(TAKEOVER_TRIES):
-        corrections, ends = _expert_finishes(robot, snapshots[t], subs[stage_at[t] :], seed, on_step)
-        rollout.takeover_step = t
-        if corrections:
-            break
-        if t == 0 or attempt == TAKEOVER_TRIES - 1:
-            return _Recorded(rollout)
+        corrections = finish(t)
+        if corrections or t == 0 or attempt == TAKEOVER_TRIES - 1:
+            return t, corrections
+        log.debug("the expert could not finish from step %d; trying step %d", t, t // 2)
         t //= 2
-    rollout.corrected = True
-    steps = [(o, a, "policy") for o, a in own[:t]] + [(o, a, "correction") for o, a in corrections]
-    kept = [(n, i) for n, i in marks if i < t] + [(n, t + i) for n, i in ends]
-    return _Recorded(rollout, steps, kept)
+    return t, []
 
 
 def _expert_finishes(
