@@ -417,3 +417,46 @@ def test_table3_aggregates_an_end_to_end_policy_on_the_whole_task(table3: Path, 
     assert report["settings"]["steps"] == 2 and report["rounds"][0]["rollouts"] == 1
     final = json.loads((work / "skills" / "dp_e2e+agg1" / "clean_trash_e2e" / "skill.json").read_text())
     assert final["subtask"] is None and final["arms"] == "all"
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(LIMIT_S)
+def test_the_table_grows_as_evaluations_finish(table5: Path, tmp_path: Path) -> None:
+    """A run of hours shows each row once it is evaluated: after dp's evaluation the results hold
+    its row and name pvedp as pending, even though the run then stops at pvedp's."""
+    from robomatch_bt.cli.experiment import _execute
+    from robomatch_bt.experiments.run import StepFailed, run
+
+    work = tmp_path / "t5"
+    shutil.copytree(table5, work)
+    for key in ("dp", "pvedp"):
+        (work / "eval" / f"{key}_1s.json").unlink()
+    shutil.rmtree(work / "results")
+    cfg = configure(
+        "table5",
+        "transfer_cube",
+        demos=1,
+        steps=2,
+        seeds="2",
+        preset="tiny",
+        cameras=("cam_high",),
+        image_size=(48, 64),
+        methods=("dp", "pvedp"),
+        out=work,
+        results=work / "results",
+        workers=1,
+        threads=1,
+        eval_seconds=1,
+        progress=False,
+    )
+
+    def execute(step: Any, log_file: Path) -> int:
+        return 1 if step.name.startswith("eval pvedp") else _execute(step, log_file)
+
+    with pytest.raises(StepFailed, match="eval pvedp"):
+        run(cfg, execute)
+    summary = json.loads((work / "results" / "table5_transfer_cube.json").read_text())
+    rows = [r["method"] for r in summary["rows"]]
+    assert "dp" in rows and "pvedp" not in rows and summary["pending"] == ["pvedp"]
+    assert "not evaluated yet: pvedp" in (work / "results" / "table5_transfer_cube.md").read_text()
+    assert (work / "results.md").is_file()

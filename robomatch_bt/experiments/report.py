@@ -20,6 +20,7 @@ from robomatch_bt.experiments.plan import (
     Step,
     aggregate_dir,
     eval_report,
+    eval_step,
     evaluates_skills_alone,
     family_config,
     plan,
@@ -233,10 +234,13 @@ def _alone(cfg: ExperimentConfig, method: Method, subtask: str) -> dict[str, Any
     }
 
 
-def build(cfg: ExperimentConfig, state: dict[str, Any]) -> dict[str, Any]:
+def build(cfg: ExperimentConfig, state: dict[str, Any], partial: bool = False) -> dict[str, Any]:
     """The table as one JSON-ready dict (what ``write`` puts on disk): the methods of
-    ``plan.reported``, each from its evaluation report."""
+    ``plan.reported``, each from its evaluation report. ``partial``: while the run goes on, only
+    the rows evaluated so far, the others named as ``pending``."""
     methods = reported(cfg)
+    pending = [m for m in methods if eval_step(cfg, m).status != "done"] if partial else []
+    methods = tuple(m for m in methods if m not in pending)
     steps = plan(cfg, methods)
     times = wall_times(state, steps)
     subs = subtasks(cfg.task)
@@ -306,6 +310,7 @@ def build(cfg: ExperimentConfig, state: dict[str, Any]) -> dict[str, Any]:
         "wall_time_s": times,
         "rows": [_row(cfg, m, times) for m in methods],
         "notes": notes,
+        "pending": [m.key for m in pending],
         "commands": [s.command for s in steps],
         "work_folder": str(cfg.out),
         "created": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
@@ -333,6 +338,8 @@ def markdown(summary: dict[str, Any]) -> str:
     rows = summary["rows"]
     stages = [s["stage"] for s in rows[0]["stages"]] if rows else []
     lines = [f"## {summary['title']}", ""]
+    if summary.get("pending"):
+        lines += [f"*Partial: the run goes on; not evaluated yet: {', '.join(summary['pending'])}.*", ""]
     if summary["table"] == "table5":
         lines += [
             "| method | whole task | rate | 95% CI | paper | " + " | ".join(stages) + " |",

@@ -219,6 +219,18 @@ def _refuse_crashed(step: Step) -> None:
     )
 
 
+def _write_partial(cfg: ExperimentConfig) -> None:
+    """The table so far (the rows evaluated until now), so a run of hours shows its results as they
+    come; a report that cannot be written now is left for the end of the run."""
+    try:
+        with _locked(cfg):
+            state = load_state(cfg)
+        report.write(cfg, report.build(cfg, state, partial=True))
+        index.write_index(cfg.results)
+    except Exception:
+        log.warning("the partial table could not be written; it is written at the end of the run", exc_info=True)
+
+
 def run(
     cfg: ExperimentConfig,
     execute: Executor,
@@ -253,6 +265,7 @@ def run(
             raise StepFailed(step, code, target)
         if step.kind in ("eval", "eval_skill"):
             _refuse_crashed(step)
+            _write_partial(cfg)
         if step.kind == "collect":
             partial_data_dir(cfg).rename(data_dir(cfg))
     with _locked(cfg):
