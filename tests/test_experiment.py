@@ -460,3 +460,10 @@ def test_the_table_grows_as_evaluations_finish(table5: Path, tmp_path: Path) -> 
     assert "dp" in rows and "pvedp" not in rows and summary["pending"] == ["pvedp"]
     assert "not evaluated yet: pvedp" in (work / "results" / "table5_transfer_cube.md").read_text()
     assert (work / "results.md").is_file()
+    # --report-only writes the same table from the folder and runs nothing
+    (work / "results" / "table5_transfer_cube.json").unlink()
+    recorded = _state(work)["steps"]
+    assert main(_argv("table5", "transfer_cube", work, "--methods", "dp,pvedp", "--report-only")) == 0
+    again = json.loads((work / "results" / "table5_transfer_cube.json").read_text())
+    assert [r["method"] for r in again["rows"]] == rows and again["pending"] == ["pvedp"]
+    assert _state(work)["steps"] == recorded

@@ -12,11 +12,12 @@ Each step is an ordinary robomatch command (collect, train, eval), run in this p
 whose output already exists is skipped, an interrupted training continues from its last
 checkpoint (train --resume, exact) and an interrupted evaluation from its last seed (eval
 --resume). table5 --rounds R adds, per method, its skills after R rounds of data aggregation
-(robomatch aggregate --resume) as a row of its own. So after Ctrl-C, a crash or a budget running
+(robomatch aggregate --resume) as a row of its own (table3: its end-to-end policies on the whole task). So after Ctrl-C, a crash or a budget running
 out, run the same command again. The
 work (demonstrations, skills, evaluation reports, each command's log, experiment.json with the
 budget and the wall time) goes to --out; the table to RESULTS/<table>_<task>.json, .md and .png,
-with the paper's figures beside ours. --dry-run prints the plan and what already exists.
+with the paper's figures beside ours, rewritten after every evaluation. --dry-run prints the plan
+and what already exists; --report-only writes the table from what the folder holds and runs nothing.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ EPILOG = """examples:
   robomatch experiment table5 --task transfer_cube --workers 2 --threads 1
   robomatch experiment table5 --task insertion --demos 50 --steps 4000 --seeds 20 --methods pvedp,dp
   robomatch experiment table5 --task transfer_cube --demos 200 --steps 5000 --rounds 2 --methods pvedp
+  robomatch experiment table5 --task transfer_cube --demos 200 --steps 5000 --rounds 2 --report-only
   robomatch experiment table3 --task clean_trash --workers 2 --threads 1
   robomatch experiment table3 --task clean_trash --config tiny --demos 2 --steps 5 --seeds 2 --out /tmp/t3
 """
@@ -143,6 +145,12 @@ def _add_table_arguments(p: argparse.ArgumentParser, table: str) -> None:
         "--results", default="docs/results", help=f"where {table}_TASK.json, .md and .png go (default docs/results)"
     )
     p.add_argument("--dry-run", action="store_true", help="print the plan (what exists, what would run) and stop")
+    p.add_argument(
+        "--report-only",
+        action="store_true",
+        help="write the table from what the work folder holds now (rows not evaluated yet listed as pending), "
+        "run nothing: e.g. while the methods run in other processes",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--json", action="store_true", help="print the report (or, with --dry-run, the plan) as JSON")
 
@@ -266,7 +274,28 @@ def run(args: argparse.Namespace) -> int:
         else:
             _print_plan(cfg, steps, state)
         return 0
+    if args.report_only:
+        return _report_only(args, cfg, state)
     return _run(args, cfg, len(steps))
+
+
+def _report_only(args: argparse.Namespace, cfg: Any, state: dict[str, Any]) -> int:
+    from robomatch_bt.experiments import index, report
+    from robomatch_bt.experiments.plan import ExperimentError
+
+    try:
+        summary = report.build(cfg, state, partial=True)
+    except ExperimentError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    path = report.write(cfg, summary)
+    index.write_index(cfg.results)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        pending = f"; not evaluated yet: {', '.join(summary['pending'])}" if summary["pending"] else ""
+        print(f"{len(summary['rows'])} rows in {path} (and .md, .png){pending}")
+    return 0
 
 
 def _run(args: argparse.Namespace, cfg: Any, total: int) -> int:
