@@ -99,8 +99,18 @@ def table5_side_by_side(tables: dict[str, dict[str, Any]]) -> list[str]:
     lines.append("")
     for t in tasks:
         lines += _orderings(rows.get(t, {}), t)
+    budgets = [f"{t}: {_budget(tables[f'table5_{t}'])}" for t in tasks if f"table5_{t}" in tables]
+    lines += ["", "Budgets (each task's table below has the rest): " + "; ".join(budgets) + "."]
     lines.append("")
     return lines
+
+
+def _budget(summary: dict[str, Any]) -> str:
+    """A table's budget in a few words: demonstrations, steps per skill, aggregation rounds."""
+    b = summary.get("budget", {})
+    rounds = b.get("aggregation_rounds") or 0
+    text = f"{b.get('demos')} demonstrations, {b.get('steps_per_skill')} steps per skill"
+    return text + (f", {rounds} aggregation rounds" if rounds else "")
 
 
 def table5_combined(tables: dict[str, dict[str, Any]]) -> dict[str, Any] | None:
