@@ -115,7 +115,8 @@ def _add_table_arguments(p: argparse.ArgumentParser, table: str) -> None:
         type=float,
         default=None,
         metavar="S",
-        help="robot seconds per evaluated run (default: eval's, 1.5 x the task's step limit)",
+        help="robot seconds per evaluated run (default: eval's, 1.5 x the task's step limit) and per whole-task "
+        "aggregation rollout of an end-to-end policy (default: the task's step limit)",
     )
     p.add_argument(
         "--rounds",

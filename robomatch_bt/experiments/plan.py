@@ -80,7 +80,8 @@ class ExperimentConfig(BaseModel):
     backend: str | None = None
     """``robomatch eval --backend`` of every evaluation (None: eval's default); outside the budget."""
     eval_seconds: float | None = None
-    """Robot seconds per evaluated run (None: ``robomatch eval``'s default, 1.5 x the task's step limit)."""
+    """Robot seconds per evaluated run (None: ``robomatch eval``'s default, 1.5 x the task's step limit),
+    and per whole-task aggregation rollout of an end-to-end policy (None: the task's step limit)."""
     rounds: int = Field(default=0, ge=0)
     """Data-aggregation rounds after behaviour cloning (0: none). Each per-subtask method then also
     gets a row ``<key>+agg<R>``: its skills rolled out ``round_episodes`` times a round, the scripted
@@ -436,6 +437,8 @@ def aggregate_step(cfg: ExperimentConfig, method: Method, subtask: str) -> Step:
     argv += ["--rounds", str(rounds), "--episodes", str(cfg.round_episodes), "--steps", str(round_steps)]
     argv += ["--seeds-from", str(AGGREGATE_FIRST_SEED), "--out", str(work), "--final", str(final)]
     argv += ["--no-final-eval", "--resume", *_process_flags(cfg)]
+    if method.whole_task and cfg.eval_seconds:  # an end-to-end rollout is a whole-task run, as an evaluation
+        argv += ["--timeout", f"{cfg.eval_seconds:g}"]
     step = Step("aggregate", f"aggregate {method.key}/{subtask}", argv, final, method.key)
     report = work / "aggregate.json"
     asked = {"rounds": rounds, "episodes": cfg.round_episodes, "steps": round_steps}
