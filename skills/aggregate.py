@@ -217,7 +217,9 @@ def _corrected_rollout(
     rollout = CorrectedRollout(seed, run.success, len(run.own))
     if run.success:
         return _Recorded(rollout)
-    t, corrections = _take_over(rng, len(run.own), lambda t: _expert_from(robot, run.snapshots[t], sub, seed, on_step))
+    t, corrections = _take_over(
+        rng, len(run.own), lambda t: _expert_finishes(robot, run.snapshots[t], [sub], sub.done, seed, on_step)[0]
+    )
     rollout.takeover_step = t
     if not corrections:
         return _Recorded(rollout)
@@ -249,7 +251,8 @@ def _corrected_whole_rollout(
     ends: list[tuple[str, int]] = []
 
     def finish(t: int) -> list[tuple[Observation, Action]]:
-        steps, ends[:] = _expert_finishes(robot, run.snapshots[t], subs[run.stage_at[t] :], seed, on_step)
+        left = subs[run.stage_at[t] :]
+        steps, ends[:] = _expert_finishes(robot, run.snapshots[t], left, robot.task.success, seed, on_step)
         return steps
 
     t, corrections = _take_over(rng, len(run.own), finish)
@@ -332,10 +335,16 @@ def _take_over(
 
 
 def _expert_finishes(
-    robot: Any, snapshot: Any, subs: Sequence[Any], seed: int, on_step: StepProbe | None
+    robot: Any,
+    snapshot: Any,
+    subs: Sequence[Any],
+    goal: Callable[[Any], bool],
+    seed: int,
+    on_step: StepProbe | None,
 ) -> tuple[list[tuple[Observation, Action]], list[tuple[str, int]]]:
-    """The expert's steps from ``snapshot`` through each of ``subs`` in turn, with the index of the
-    step each ends on; empty if one of them does not finish within its timeout."""
+    """The scripted expert's steps from ``snapshot`` through each of ``subs`` in turn (each until
+    done and settled, as in the demonstrations), with the index of the step each ends on; empty if
+    one of them does not finish within its timeout or ``goal`` does not hold at the end."""
     controllers = robot.task.controllers()
     steps: list[tuple[Observation, Action]] = []
     ends: list[tuple[str, int]] = []
@@ -347,33 +356,16 @@ def _expert_finishes(
             sub,
             controllers[sub.name],
             on_step=lambda o, a: steps.append((o, a)),
-            on_observe=None if on_step is None else (lambda o: on_step(seed, o, bool(robot.task.success(o.sim)))),
+            on_observe=None if on_step is None else (lambda o: on_step(seed, o, bool(goal(o.sim)))),
         )
         if not done:
             return [], []
         if steps:
             ends.append((sub.name, len(steps) - 1))
     assert obs.sim is not None
-    if not steps or not robot.task.success(obs.sim):  # nothing left to do, or done without success
+    if not steps or not goal(obs.sim):  # nothing left to do, or done without reaching the goal
         return [], []
     return steps, ends
-
-
-def _expert_from(
-    robot: Any, snapshot: Any, sub: Any, seed: int, on_step: StepProbe | None
-) -> list[tuple[Observation, Action]]:
-    """The scripted expert's steps from ``snapshot`` until the subtask is done and its motion has
-    settled, as in the demonstrations; empty if it does not finish within the subtask's timeout."""
-    corrections: list[tuple[Observation, Action]] = []
-    _, done = run_expert_subtask(
-        robot,
-        robot.restore(snapshot),
-        sub,
-        robot.task.controllers()[sub.name],
-        on_step=lambda o, a: corrections.append((o, a)),
-        on_observe=None if on_step is None else (lambda o: on_step(seed, o, bool(sub.done(o.sim)))),
-    )
-    return corrections if done and corrections else []
 
 
 @dataclass

@@ -4,8 +4,9 @@ Each round rolls the current policy out on fresh seeds (from the expert's prefix
 ``--prefix-skills`` from where a tree of the earlier subtasks' trained skills hands over); where it
 fails, the scripted expert takes over from a step of the failed rollout and finishes the
 subtask. An end-to-end skill (trained with ``train --whole-task``) runs the whole task from the
-reset, and the expert finishes every stage it had not reached. Those corrected rollouts (steps marked policy / correction) join the demonstrations
-and the policy is fine-tuned from its current weights on all of it. After the last round the
+reset, and the expert finishes every stage it had not reached. Those corrected rollouts (steps
+marked policy / correction) join the demonstrations and the policy is fine-tuned from its current
+weights on all of it. After the last round the
 final policy is rolled out once more, so every round's policy has a success rate. Writes
 ``OUT/round_K/{episodes,skill}``, ``OUT/aggregate.json`` and the plot ``OUT/aggregate.png``.
 

@@ -11,11 +11,11 @@
 Each step is an ordinary robomatch command (collect, train, eval), run in this process; a step
 whose output already exists is skipped, an interrupted training continues from its last
 checkpoint (train --resume, exact) and an interrupted evaluation from its last seed (eval
---resume). table5 --rounds R adds, per method, its skills after R rounds of data aggregation
-(robomatch aggregate --resume) as a row of its own (table3: its end-to-end policies on the whole task). So after Ctrl-C, a crash or a budget running
-out, run the same command again. The
-work (demonstrations, skills, evaluation reports, each command's log, experiment.json with the
-budget and the wall time) goes to --out; the table to RESULTS/<table>_<task>.json, .md and .png,
+--resume). --rounds R adds, per method, its skills after R rounds of data aggregation (robomatch
+aggregate --resume; table3's end-to-end policies on the whole task) as a row of its own. So after
+Ctrl-C, a crash or a budget running out, run the same command again. The work (demonstrations,
+skills, evaluation reports, each command's log, experiment.json with the budget and the wall
+time) goes to --out; the table to RESULTS/<table>_<task>.json, .md and .png,
 with the paper's figures beside ours, rewritten after every evaluation. --dry-run prints the plan
 and what already exists; --report-only writes the table from what the folder holds and runs nothing.
 """
@@ -276,26 +276,24 @@ def run(args: argparse.Namespace) -> int:
             _print_plan(cfg, steps, state)
         return 0
     if args.report_only:
-        return _report_only(args, cfg, state)
+        return _report_only(args, cfg)
     return _run(args, cfg, len(steps))
 
 
-def _report_only(args: argparse.Namespace, cfg: Any, state: dict[str, Any]) -> int:
-    from robomatch_bt.experiments import index, report
-    from robomatch_bt.experiments.plan import ExperimentError
+def _report_only(args: argparse.Namespace, cfg: Any) -> int:
+    from robomatch_bt.experiments.plan import ExperimentError, result_path
+    from robomatch_bt.experiments.run import write_table
 
     try:
-        summary = report.build(cfg, state, partial=True)
+        summary = write_table(cfg, partial=True)
     except ExperimentError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    path = report.write(cfg, summary)
-    index.write_index(cfg.results)
     if args.json:
         print(json.dumps(summary))
     else:
         pending = f"; not evaluated yet: {', '.join(summary['pending'])}" if summary["pending"] else ""
-        print(f"{len(summary['rows'])} rows in {path} (and .md, .png){pending}")
+        print(f"{len(summary['rows'])} rows in {result_path(cfg)} (and .md, .png){pending}")
     return 0
 
 

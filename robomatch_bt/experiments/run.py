@@ -219,14 +219,22 @@ def _refuse_crashed(step: Step) -> None:
     )
 
 
+def write_table(cfg: ExperimentConfig, partial: bool = False) -> dict[str, Any]:
+    """Build the table from what the work folder holds (with what other processes on it recorded),
+    write it and the results page; ``partial``: only the rows evaluated so far (``report.build``)."""
+    with _locked(cfg):
+        state = load_state(cfg)
+    summary = report.build(cfg, state, partial=partial)
+    report.write(cfg, summary)
+    index.write_index(cfg.results)
+    return summary
+
+
 def _write_partial(cfg: ExperimentConfig) -> None:
-    """The table so far (the rows evaluated until now), so a run of hours shows its results as they
-    come; a report that cannot be written now is left for the end of the run."""
+    """The table so far, so a run of hours shows its results as they come; a table that cannot be
+    written now is left for the end of the run."""
     try:
-        with _locked(cfg):
-            state = load_state(cfg)
-        report.write(cfg, report.build(cfg, state, partial=True))
-        index.write_index(cfg.results)
+        write_table(cfg, partial=True)
     except Exception:
         log.warning("the partial table could not be written; it is written at the end of the run", exc_info=True)
 
@@ -268,9 +276,4 @@ def run(
             _write_partial(cfg)
         if step.kind == "collect":
             partial_data_dir(cfg).rename(data_dir(cfg))
-    with _locked(cfg):
-        state = load_state(cfg)  # with what other processes on this folder recorded meanwhile
-    summary = report.build(cfg, state)
-    report.write(cfg, summary)
-    index.write_index(cfg.results)
-    return summary
+    return write_table(cfg)
