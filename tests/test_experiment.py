@@ -160,6 +160,9 @@ def test_dry_run_lists_what_exists_and_what_would_run(table5: Path, capsys: pyte
     assert [s["kind"] for s in plan[:4]] == ["collect", "train", "train", "eval"]
     assert {s["status"] for s in plan} == {"done"}
     assert plan[1]["command"].startswith("robomatch train --data ") and "--no-fe-ema --no-quat" in plan[1]["command"]
+    evals = [s for s in plan if s["kind"] in ("eval", "eval_skill")]  # --eval-seconds limits every evaluated run
+    assert len(evals) == 15 and all("--timeout 1 " in s["command"] + " " for s in evals), [s["command"] for s in evals]
+    assert all(s["output"].endswith("_1s.json") for s in evals)
 
     fresh = table5.parent / "fresh"
     assert main([*_argv("table5", "insertion", fresh), "--dry-run"]) == 0

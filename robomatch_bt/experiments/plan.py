@@ -7,7 +7,7 @@ Work folder layout (``ExperimentConfig.out``)::
     data/<task>/               demonstrations (collected into data/<task>.partial, renamed when complete)
     skills/<method>/<skill>/   one trained skill per subtask, or <task>_e2e for an end-to-end method
     eval/<method>[_<S>s].json  ``robomatch eval`` whole-task reports (+ .md, .png); _<S>s: --eval-seconds S
-    eval/<method>.<subtask>.json  table5: each skill alone from the scripted expert's prefix
+    eval/<method>.<subtask>[_<S>s].json  table5: each skill alone from the scripted expert's prefix
     aggregate/<method>+agg<R>/<skill>/  with --rounds R: ``robomatch aggregate``'s rounds of one skill;
                                the last round's skill is copied to skills/<method>+agg<R>/<skill>
     logs/<step>.log            each command's standard output
@@ -294,16 +294,20 @@ def skill_dirs(cfg: ExperimentConfig, method: Method) -> list[Path]:
     return [skills_dir(cfg, method) / n for n in names]
 
 
+def _limit(cfg: ExperimentConfig) -> str:
+    return f"_{cfg.eval_seconds:g}s" if cfg.eval_seconds else ""
+
+
 def eval_report(cfg: ExperimentConfig, method: Method) -> Path:
     """``eval/<method>.json``; with ``eval_seconds``, ``eval/<method>_<S>s.json`` (another limit is another
     measurement, never mistaken for this one)."""
-    limit = f"_{cfg.eval_seconds:g}s" if cfg.eval_seconds else ""
-    return cfg.out / "eval" / f"{method.key}{limit}.json"
+    return cfg.out / "eval" / f"{method.key}{_limit(cfg)}.json"
 
 
 def skill_eval_report(cfg: ExperimentConfig, method: Method, subtask: str) -> Path:
-    """``eval/<method>.<subtask>.json``: one skill alone, from the scripted expert's prefix."""
-    return cfg.out / "eval" / f"{method.key}.{subtask}.json"
+    """``eval/<method>.<subtask>.json``: one skill alone, from the scripted expert's prefix (with
+    ``eval_seconds``, ``..._<S>s.json``, as the whole-task report)."""
+    return cfg.out / "eval" / f"{method.key}.{subtask}{_limit(cfg)}.json"
 
 
 def evaluates_skills_alone(cfg: ExperimentConfig, method: Method) -> bool:
@@ -348,6 +352,8 @@ class Step:
     method: str | None = None
     status: Status = "pending"
     detail: str = ""
+    subtask: str | None = None
+    """The subtask an ``eval_skill`` step measures its skill alone on."""
 
     @property
     def command(self) -> str:
@@ -490,7 +496,9 @@ def skill_eval_step(cfg: ExperimentConfig, method: Method, skill: Path) -> Step:
     report = skill_eval_report(cfg, method, skill.name)
     argv = ["eval", "--skill", str(skill), "--task", cfg.task, "--seeds", seed_spec(cfg.seeds), "--stop-on", "truth"]
     argv += _eval_flags(cfg, report)
-    step = Step("eval_skill", f"eval {method.key}.{skill.name}", argv, report, method.key)
+    if cfg.eval_seconds:
+        argv += ["--timeout", f"{cfg.eval_seconds:g}"]
+    step = Step("eval_skill", f"eval {method.key}.{skill.name}", argv, report, method.key, subtask=skill.name)
     return _eval_status(cfg, step, [skill / "skill.json"])
 
 
@@ -527,7 +535,7 @@ def refresh(cfg: ExperimentConfig, step: Step) -> Step:
     if step.kind == "aggregate":
         return aggregate_step(cfg, method, step.output.name)
     if step.kind == "eval_skill":
-        return skill_eval_step(cfg, method, skills_dir(cfg, method) / step.output.stem.split(".", 1)[1])
+        return skill_eval_step(cfg, method, skills_dir(cfg, method) / str(step.subtask))
     return eval_step(cfg, method)
 
 
