@@ -16,7 +16,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from skills.base import ARMS_VALUES, Skill, SuccessChecker
+from skills.base import ARMS_VALUES, Policy, Skill, SkillSpec, SuccessChecker
 
 log = logging.getLogger(__name__)
 
@@ -94,6 +94,32 @@ def write_skill_json(
     }
     path.write_text(json.dumps(meta, indent=1))
     return path
+
+
+def skill_from_json(directory: Path, meta: dict[str, Any], policy: Policy, extra: dict[str, Any]) -> Skill:
+    """The ``Skill`` a family's loader returns: ``policy`` with the spec ``skill.json`` (``meta``)
+    gives and its checker (the learned one in ``checker/`` where ``"checker": "learned"``, else the
+    simulator's stage predicate). ``extra`` (the checkpoint's) joins ``meta`` in ``Skill.meta``."""
+    from skills.checkers import SimStageChecker
+
+    name = str(meta["name"])
+    subtask = meta.get("subtask")
+    checker: SuccessChecker
+    if meta.get("checker") == "learned" and (directory / CHECKER_DIR).is_dir():
+        from skills.learned_checker import LearnedChecker
+
+        checker = LearnedChecker.load(directory / CHECKER_DIR)
+    else:
+        checker = SimStageChecker(subtask or name)
+    spec = SkillSpec(
+        name=name,
+        description=str(meta.get("description", "")),
+        arms=meta.get("arms", "all" if subtask is None else "both"),
+        subtask=subtask,
+        task=meta.get("task"),
+        timeout_s=float(meta.get("timeout_s", 30.0)),
+    )
+    return Skill(spec=spec, policy=policy, checker=checker, meta={"directory": str(directory), **meta, **extra})
 
 
 class UnknownSkillError(KeyError):

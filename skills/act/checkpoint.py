@@ -18,12 +18,10 @@ from typing import Any
 
 import torch
 from pydantic import ValidationError
-from safetensors import SafetensorError
-from safetensors.torch import load_file
 
 from skills.act.config import ACTConfig
 from skills.act.model import ACTModel
-from skills.pvedp.checkpoint import read_checkpoint_meta, sha256_file, write_checkpoint
+from skills.pvedp.checkpoint import load_weights, read_checkpoint_meta, read_normalizer, write_checkpoint
 from skills.pvedp.normalize import MinMaxNormalizer
 
 log = logging.getLogger(__name__)
@@ -78,39 +76,9 @@ def load_checkpoint(directory: str | Path, device: str | torch.device = "cpu") -
         config = ACTConfig.model_validate(meta["config"])
     except ValidationError as exc:
         raise CheckpointError(f"{d / META_FILE}: the stored config is not a valid ACTConfig: {exc}") from exc
-    try:
-        normalizer = MinMaxNormalizer(meta["stats"])
-        dims = (normalizer.dim("state"), normalizer.dim("action"))
-    except (KeyError, TypeError) as exc:
-        raise CheckpointError(f"{d / META_FILE}: malformed normalisation stats ({exc})") from exc
-    if dims != (config.state_dim, config.action_dim):
-        raise CheckpointError(
-            f"{d}: normalisation stats are for state / action dims {dims}, "
-            f"the config expects {(config.state_dim, config.action_dim)}"
-        )
-    weights = d / WEIGHTS_FILE
-    if not weights.is_file():
-        raise CheckpointError(f"{weights} is missing")
-    expected_hash = meta.get("weights_sha256")
-    if expected_hash and sha256_file(weights) != expected_hash:
-        raise CheckpointError(
-            f"{weights} does not match the hash in {META_FILE}: the weights are corrupt or were replaced"
-        )
-    try:
-        tensors = load_file(str(weights), device="cpu")
-    except (SafetensorError, OSError, ValueError) as exc:
-        raise CheckpointError(f"{weights} is not a readable safetensors file ({exc})") from exc
+    normalizer = read_normalizer(d, meta, config.state_dim, config.action_dim, CheckpointError)
     model = ACTModel(config)
-    expected = model.state_dict()
-    missing = sorted(set(expected) - set(tensors))
-    unexpected = sorted(set(tensors) - set(expected))
-    wrong = [k for k in expected if k in tensors and tuple(tensors[k].shape) != tuple(expected[k].shape)]
-    if missing or unexpected or wrong:
-        raise CheckpointError(
-            f"{weights} does not fit the config in {META_FILE} (preset {config.name!r}): "
-            f"missing {missing[:3]}, unexpected {unexpected[:3]}, wrong shape {wrong[:3]}"
-        )
-    model.load_state_dict(tensors, strict=True)
+    load_weights(d, meta, model, f"preset {config.name!r}", CheckpointError)
     model.to(device).eval()
     return LoadedCheckpoint(
         model, config, normalizer, str(meta.get("data_fingerprint", "")), dict(meta.get("extra", {}))

@@ -147,30 +147,50 @@ def load_checkpoint(directory: str | Path, device: str | torch.device = "cpu") -
         config = PVEDPConfig.model_validate(meta["config"])
     except ValidationError as exc:
         raise CheckpointError(f"{d / META_FILE}: the stored config is not a valid PVEDPConfig: {exc}") from exc
+    normalizer = read_normalizer(d, meta, config.state_dim, config.action_dim)
+    model = PVEDPModel(config)
+    described = f"preset {config.name!r}, fe_ema={config.fe_ema}, quat={config.quat}"
+    load_weights(d, meta, model, described)
+    model.to(device).eval()
+    return LoadedCheckpoint(
+        model, config, normalizer, str(meta.get("data_fingerprint", "")), dict(meta.get("extra", {}))
+    )
+
+
+def read_normalizer(
+    directory: Path, meta: dict[str, Any], state_dim: int, action_dim: int, error: type[ValueError] | None = None
+) -> MinMaxNormalizer:
+    """The checkpoint's normalisation stats, checked against the model's state and action sizes."""
+    err = error or CheckpointError
     try:
         normalizer = MinMaxNormalizer(meta["stats"])
-        if normalizer.dim("state") != config.state_dim or normalizer.dim("action") != config.action_dim:
-            raise CheckpointError(
-                f"{d}: normalisation stats are for state {normalizer.dim('state')} / action "
-                f"{normalizer.dim('action')} dims, the config expects {config.state_dim} / {config.action_dim}"
-            )
+        dims = (normalizer.dim("state"), normalizer.dim("action"))
     except (KeyError, TypeError) as exc:
-        raise CheckpointError(f"{d / META_FILE}: malformed normalisation stats ({exc})") from exc
-    weights = d / WEIGHTS_FILE
+        raise err(f"{directory / META_FILE}: malformed normalisation stats ({exc})") from exc
+    if dims != (state_dim, action_dim):
+        raise err(
+            f"{directory}: normalisation stats are for state {dims[0]} / action {dims[1]} dims, "
+            f"the config expects {state_dim} / {action_dim}"
+        )
+    return normalizer
+
+
+def load_weights(
+    directory: Path, meta: dict[str, Any], model: torch.nn.Module, described: str, error: type[ValueError] | None = None
+) -> None:
+    """Load ``model.safetensors`` into ``model`` strictly, after checking its hash against the JSON;
+    a mismatch names the tensors that do not fit (``described`` says which config they were built from)."""
+    err = error or CheckpointError
+    weights = directory / WEIGHTS_FILE
     if not weights.is_file():
-        raise CheckpointError(f"{weights} is missing")
+        raise err(f"{weights} is missing")
     expected_hash = meta.get("weights_sha256")
     if expected_hash and sha256_file(weights) != expected_hash:
-        raise CheckpointError(
-            f"{weights} does not match the hash in {META_FILE}: the weights are corrupt or were replaced"
-        )
+        raise err(f"{weights} does not match the hash in {META_FILE}: the weights are corrupt or were replaced")
     try:
         tensors = load_file(str(weights), device="cpu")
     except (SafetensorError, OSError, ValueError) as exc:
-        raise CheckpointError(
-            f"{weights} is not a readable safetensors file ({exc}); the checkpoint is corrupt"
-        ) from exc
-    model = PVEDPModel(config)
+        raise err(f"{weights} is not a readable safetensors file ({exc}); the checkpoint is corrupt") from exc
     expected = model.state_dict()
     missing = sorted(set(expected) - set(tensors))
     unexpected = sorted(set(tensors) - set(expected))
@@ -187,15 +207,8 @@ def load_checkpoint(directory: str | Path, device: str | torch.device = "cpu") -
                 f"{len(wrong)} of the wrong shape (e.g. {k}: file {tuple(tensors[k].shape)}, "
                 f"config {tuple(expected[k].shape)})"
             )
-        raise CheckpointError(
-            f"{weights} does not fit the config in {META_FILE} (preset {config.name!r}, fe_ema={config.fe_ema}, "
-            f"quat={config.quat}): tensors " + "; ".join(parts)
-        )
+        raise err(f"{weights} does not fit the config in {META_FILE} ({described}): tensors " + "; ".join(parts))
     model.load_state_dict(tensors, strict=True)
-    model.to(device).eval()
-    return LoadedCheckpoint(
-        model, config, normalizer, str(meta.get("data_fingerprint", "")), dict(meta.get("extra", {}))
-    )
 
 
 def convert_weights(directory: str | Path, dtype: str = "float16") -> Path:

@@ -22,9 +22,8 @@ import json
 import logging
 from pathlib import Path
 
-from skills.base import Skill, SkillSpec, SuccessChecker
-from skills.checkers import SimStageChecker
-from skills.library import CHECKER_DIR, SKILL_FORMAT_VERSION
+from skills.base import Skill
+from skills.library import SKILL_FORMAT_VERSION, skill_from_json
 
 log = logging.getLogger(__name__)
 
@@ -76,21 +75,4 @@ def load_skill(
         precision=precision,
         seed=seed,
     )
-    name = str(meta["name"])
-    subtask = meta.get("subtask")
-    checker: SuccessChecker
-    if meta.get("checker") == "learned" and (directory / CHECKER_DIR).is_dir():
-        from skills.learned_checker import LearnedChecker
-
-        checker = LearnedChecker.load(directory / CHECKER_DIR)
-    else:
-        checker = SimStageChecker(subtask or name)
-    spec = SkillSpec(
-        name=name,
-        description=str(meta.get("description", "")),
-        arms=meta.get("arms", "all" if subtask is None else "both"),
-        subtask=subtask,
-        task=meta.get("task"),
-        timeout_s=float(meta.get("timeout_s", 30.0)),
-    )
-    return Skill(spec=spec, policy=policy, checker=checker, meta={"directory": str(directory), **meta, **ckpt.extra})
+    return skill_from_json(directory, meta, policy, ckpt.extra)
