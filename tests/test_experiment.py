@@ -128,6 +128,9 @@ def test_the_results_page_puts_both_tasks_of_table5_beside_the_papers(table5: Pa
 
 def test_ordering_ranks_methods_and_joins_ties() -> None:
     assert ordering({"dp": 0.5, "pvedp": 0.9, "act": 0.5}) == "PVE-DP > DP = ACT"
+    # measured rates: a higher one whose interval overlaps the next one's is not called better
+    apart = {"pvedp": (0.8, 0.97), "dp": (0.35, 0.62), "act": (0.3, 0.6)}
+    assert ordering({"pvedp": 0.9, "dp": 0.48, "act": 0.44}, apart) == "PVE-DP > DP ≳ ACT"
     assert ordering({}) == ""
 
 

@@ -45,16 +45,27 @@ def _cell(row: dict[str, Any] | None) -> str:
     return f"{row['successes']}/{row['n']} = {100 * row['rate']:.0f}% ({100 * lo:.0f}-{100 * hi:.0f})"
 
 
-def ordering(rates: dict[str, float]) -> str:
-    """Methods from best to worst, ties joined by ``=`` (``PVE-DP > DP + quat = DP``)."""
+def ordering(rates: dict[str, float], intervals: dict[str, tuple[float, float]] | None = None) -> str:
+    """Methods from best to worst, ties joined by ``=`` (``PVE-DP > DP + quat = DP``). With
+    ``intervals`` (measured rates' 95% intervals) a higher rate whose interval overlaps the next one's
+    is joined by ``≳``: ``>`` then means the intervals are apart."""
     labels = {m.key: m.label for m in METHODS["table5"]}
     ranked = sorted(rates.items(), key=lambda kv: -kv[1])
     text = ""
     for i, (key, rate) in enumerate(ranked):
         if i:
-            text += " = " if abs(rate - ranked[i - 1][1]) < 1e-9 else " > "
+            above = ranked[i - 1][0]
+            if abs(rate - ranked[i - 1][1]) < 1e-9:
+                text += " = "
+            elif intervals is not None and intervals[above][0] <= intervals[key][1]:
+                text += " ≳ "
+            else:
+                text += " > "
         text += labels.get(key, key)
     return text
+
+
+ORDERING_LEGEND = "(ours: `>` the Wilson 95% intervals are apart, `≳` higher but they overlap, `=` the same count)"
 
 
 def _aggregated_keys(tables: dict[str, dict[str, Any]]) -> list[str]:
@@ -68,13 +79,17 @@ def _orderings(rows: dict[str, dict[str, Any]], task: str) -> list[str]:
     """The task's ordering of the behaviour-cloned methods beside the paper's, and (where measured)
     that of the same methods after aggregation."""
     lines: list[str] = []
-    bc = {k: r["rate"] for k, r in rows.items() if not r.get("base")}
+    measured = [r for r in rows.values() if r.get("rate") is not None]
+    bc = {r["method"]: r["rate"] for r in measured if not r.get("base")}
+    ci = {r["method"]: (r["ci95"][0], r["ci95"][1]) for r in measured if not r.get("base")}
     if bc:
         theirs = {k: v / 100 for k, v in paper.TABLE5[task].items() if k in bc}
-        lines.append(f"- {task}, ordering ours: {ordering(bc)}; the paper's (same methods): {ordering(theirs)}.")
-    agg = {r["base"]: r["rate"] for r in rows.values() if r.get("base")}
+        ours = ordering(bc, ci)
+        lines.append(f"- {task}, ordering ours: {ours}; the paper's (same methods): {ordering(theirs)}.")
+    agg = {r["base"]: r["rate"] for r in measured if r.get("base")}
+    agg_ci = {r["base"]: (r["ci95"][0], r["ci95"][1]) for r in measured if r.get("base")}
     if agg:
-        lines.append(f"- {task}, after aggregation: {ordering(agg)}.")
+        lines.append(f"- {task}, after aggregation: {ordering(agg, agg_ci)}.")
     return lines
 
 
@@ -99,6 +114,7 @@ def table5_side_by_side(tables: dict[str, dict[str, Any]]) -> list[str]:
     lines.append("")
     for t in tasks:
         lines += _orderings(rows.get(t, {}), t)
+    lines.append(f"- {ORDERING_LEGEND}")
     budgets = [f"{t}: {_budget(tables[f'table5_{t}'])}" for t in tasks if f"table5_{t}" in tables]
     lines += ["", "Budgets (each task's table below has the rest): " + "; ".join(budgets) + "."]
     lines.append("")
