@@ -251,7 +251,8 @@ def build(cfg: ExperimentConfig, state: dict[str, Any], partial: bool = False) -
         ),
         (
             "Subtasks are ended by the simulator's ground-truth predicates (no learned checkers), so the "
-            "table measures the policies; an end-to-end policy is ended by the task's final success."
+            "table measures the policies; an end-to-end policy is ended by the task's final success. The whole "
+            "task counts when the task's success holds the instant the tree ends (ACT's simulated convention)."
         ),
         (
             f"Policies are the '{cfg.preset}' preset on {', '.join(cfg.cameras)} from {cfg.image_size[0]}x"
@@ -361,7 +362,8 @@ def markdown(summary: dict[str, Any]) -> str:
                 "",
                 (
                     "Each skill alone, started from the scripted expert's prefix, ended by the simulator's "
-                    "predicate (Wilson 95%):"
+                    "predicate held 0.2 s in a row while the policy acts on, a stricter rule than the whole "
+                    "task's instant (Wilson 95%):"
                 ),
                 "",
                 "| method | " + " | ".join(names) + " |",
