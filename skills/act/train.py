@@ -14,7 +14,6 @@ Output directory (a loadable skill once ``write_skill_json`` ran)::
 from __future__ import annotations
 
 import csv
-import json
 import logging
 import math
 import os
@@ -27,16 +26,15 @@ from typing import Any
 
 import numpy as np
 import torch
-from safetensors.torch import load_file, save_file
 from torch import Tensor, nn
 
 from skills.act.checkpoint import load_checkpoint, save_checkpoint
 from skills.act.config import ACTConfig
 from skills.act.model import ACTModel, kl_divergence, parameter_count
 from skills.data import WindowDataset
-from skills.pvedp.checkpoint import state_tensors
 from skills.pvedp.normalize import MinMaxNormalizer
 from skills.pvedp.train import lr_lambda, pick_device, random_shift, to_tensors
+from skills.train_state import read_train_state_meta, restore_train_state, save_train_state
 
 log = logging.getLogger(__name__)
 
@@ -95,34 +93,17 @@ def _save_train_state(
     fingerprint: str,
     config: ACTConfig,
 ) -> None:
-    tensors = {f"model.{k}": v for k, v in state_tensors(model).items()}
-    tensors["noise_rng"] = noise_gen.get_state().contiguous()
-    tensors["torch_rng"] = torch.get_rng_state().contiguous()
-    device = next(model.parameters()).device
-    if device.type == "cuda":
-        tensors["cuda_rng"] = torch.cuda.get_rng_state(device).contiguous()
-    for i, p in enumerate(model.parameters()):
-        for key, val in optim.state.get(p, {}).items():
-            if isinstance(val, torch.Tensor):
-                tensors[f"optim.{i}.{key}"] = (
-                    val.detach().cpu().reshape(-1).clone() if val.dim() == 0 else val.detach().cpu().contiguous()
-                )
-    tmp = out / "train_state.safetensors.tmp"
-    save_file(tensors, str(tmp))
-    tmp.replace(out / "train_state.safetensors")
     meta = {
         "format": TRAIN_STATE_FORMAT,
         "format_version": TRAIN_STATE_VERSION,
         "step": step,
-        "rng": rng.bit_generator.state,
         "losses": curves.total,
         "l1": curves.l1,
         "kl": curves.kl,
         "data_fingerprint": fingerprint,
         "config": config.model_dump(mode="json"),
     }
-    (out / "train_state.json.tmp").write_text(json.dumps(meta))
-    (out / "train_state.json.tmp").replace(out / "train_state.json")
+    save_train_state(out, model, optim, rng, noise_gen, meta)
 
 
 def _load_train_state(
@@ -135,42 +116,20 @@ def _load_train_state(
     config: ACTConfig,
 ) -> tuple[int, _Curves]:
     """The step and loss curves of the run in ``out``, its state restored into the given objects."""
-    meta_path = out / "train_state.json"
-    if not meta_path.is_file():
-        raise FileNotFoundError(f"--resume: {meta_path} does not exist (no earlier run in {out})")
-    meta = json.loads(meta_path.read_text())
+    meta = read_train_state_meta(out, fingerprint)
     if meta.get("format") != TRAIN_STATE_FORMAT or meta.get("format_version") != TRAIN_STATE_VERSION:
         raise ValueError(
-            f"{meta_path}: a {meta.get('format')!r} v{meta.get('format_version')} train state, "
+            f"{out / 'train_state.json'}: a {meta.get('format')!r} v{meta.get('format_version')} train state, "
             f"not {TRAIN_STATE_FORMAT} v{TRAIN_STATE_VERSION} (was it trained with another --policy?)"
         )
-    if meta.get("data_fingerprint") != fingerprint:
-        raise ValueError(f"--resume: the data differ from the run in {out} (fingerprint mismatch); use a new --out")
     if ACTConfig.model_validate(meta["config"]).model_dump(exclude={"train"}) != config.model_dump(exclude={"train"}):
         raise ValueError(f"--resume: the model config differs from the run in {out}; use the same --config")
-    tensors = load_file(str(out / "train_state.safetensors"))
-    model.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model.")})
-    noise_gen.set_state(tensors["noise_rng"])
-    torch.set_rng_state(tensors["torch_rng"])
-    device = next(model.parameters()).device
-    if device.type == "cuda" and "cuda_rng" in tensors:
-        torch.cuda.set_rng_state(tensors["cuda_rng"], device)
-    rng.bit_generator.state = meta["rng"]
-    params = list(model.parameters())
-    state: dict[int, dict[str, Tensor]] = {}
-    for k, v in tensors.items():
-        if k.startswith("optim."):
-            _, idx, key = k.split(".", 2)
-            state.setdefault(int(idx), {})[key] = v
-    for i, st in state.items():
-        optim.state[params[i]] = {
-            key: (val.reshape(()) if key == "step" else val.to(device)) for key, val in st.items()
-        }
+    step = restore_train_state(out, meta, model, optim, rng, noise_gen)
 
     def curve(key: str) -> Curve:
         return [(int(s), float(v)) for s, v in meta.get(key, [])]
 
-    return int(meta["step"]), _Curves(curve("losses"), curve("l1"), curve("kl"))
+    return step, _Curves(curve("losses"), curve("l1"), curve("kl"))
 
 
 def write_loss_curve(out: Path, curves: _Curves) -> None:

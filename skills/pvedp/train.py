@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import copy
 import csv
-import json
 import logging
 import math
 import os
@@ -30,14 +29,14 @@ from typing import Any
 
 import numpy as np
 import torch
-from safetensors.torch import load_file, save_file
 from torch import nn
 
 from skills.data import WindowDataset
-from skills.pvedp.checkpoint import save_checkpoint, state_tensors
+from skills.pvedp.checkpoint import save_checkpoint
 from skills.pvedp.config import PVEDPConfig
 from skills.pvedp.model import PVEDPModel, images_to_tensor
 from skills.pvedp.normalize import MinMaxNormalizer
+from skills.train_state import read_train_state_meta, restore_train_state, save_train_state
 
 log = logging.getLogger(__name__)
 
@@ -172,33 +171,17 @@ def _save_train_state(
     config: PVEDPConfig,
     aux_losses: list[tuple[int, float]] | None = None,
 ) -> None:
-    tensors = {f"model.{k}": v for k, v in state_tensors(model).items()}
-    tensors["noise_rng"] = noise_gen.get_state().contiguous()
-    tensors["torch_rng"] = torch.get_rng_state().contiguous()
-    params = list(model.parameters())
-    for i, p in enumerate(params):
-        st = optim.state.get(p, {})
-        for key, val in st.items():
-            if isinstance(val, torch.Tensor):
-                tensors[f"optim.{i}.{key}"] = (
-                    val.detach().to("cpu").reshape(-1).clone() if val.dim() == 0 else val.detach().cpu().contiguous()
-                )
-    tmp = out / "train_state.safetensors.tmp"
-    save_file(tensors, str(tmp))
-    tmp.replace(out / "train_state.safetensors")
     meta = {
         "format": "pvedp-train-state",
         "format_version": TRAIN_STATE_VERSION,
         "step": step,
         "ema_updates": ema.updates,
-        "rng": rng.bit_generator.state,
         "losses": losses,
         "aux_losses": aux_losses or [],
         "data_fingerprint": fingerprint,
         "config": config.model_dump(mode="json"),
     }
-    (out / "train_state.json.tmp").write_text(json.dumps(meta))
-    (out / "train_state.json.tmp").replace(out / "train_state.json")
+    save_train_state(out, model, optim, rng, noise_gen, meta)
 
 
 def _load_train_state(
@@ -212,38 +195,21 @@ def _load_train_state(
     config: PVEDPConfig,
 ) -> tuple[int, list[tuple[int, float]], list[tuple[int, float]]]:
     """The step, the loss curve and the auxiliary loss curve of the run in ``out``, restored into the given objects."""
-    meta_path = out / "train_state.json"
-    if not meta_path.is_file():
-        raise FileNotFoundError(f"--resume: {meta_path} does not exist (no earlier run in {out})")
-    meta = json.loads(meta_path.read_text())
+    meta = read_train_state_meta(out, fingerprint)
     if meta.get("format_version") != TRAIN_STATE_VERSION:
-        raise ValueError(f"{meta_path}: train-state version {meta.get('format_version')} is not {TRAIN_STATE_VERSION}")
-    if meta.get("data_fingerprint") != fingerprint:
-        raise ValueError(f"--resume: the data differ from the run in {out} (fingerprint mismatch); use a new --out")
+        raise ValueError(
+            f"{out / 'train_state.json'}: train-state version {meta.get('format_version')} is not {TRAIN_STATE_VERSION}"
+        )
     if PVEDPConfig.model_validate(meta["config"]).model_dump(exclude={"train"}) != config.model_dump(exclude={"train"}):
         raise ValueError(f"--resume: the model config differs from the run in {out}; use the same --config")
-    tensors = load_file(str(out / "train_state.safetensors"))
-    model.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model.")})
+    step = restore_train_state(out, meta, model, optim, rng, noise_gen)
     from skills.pvedp.checkpoint import load_checkpoint
 
     ema.model.load_state_dict(load_checkpoint(out).model.state_dict())
     ema.updates = int(meta["ema_updates"])
-    noise_gen.set_state(tensors["noise_rng"])
-    torch.set_rng_state(tensors["torch_rng"])
-    rng.bit_generator.state = meta["rng"]
-    params = list(model.parameters())
-    state: dict[int, dict[str, torch.Tensor]] = {}
-    for k, v in tensors.items():
-        if k.startswith("optim."):
-            _, idx, key = k.split(".", 2)
-            state.setdefault(int(idx), {})[key] = v
-    device = next(model.parameters()).device
-    for i, st in state.items():
-        p = params[i]
-        optim.state[p] = {key: (val.reshape(()) if key == "step" else val.to(device)) for key, val in st.items()}
     losses = [(int(s), float(v)) for s, v in meta["losses"]]
     aux = [(int(s), float(v)) for s, v in meta.get("aux_losses", [])]
-    return int(meta["step"]), losses, aux
+    return step, losses, aux
 
 
 def write_loss_curve(
