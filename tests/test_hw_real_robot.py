@@ -74,11 +74,16 @@ def test_robot_observes_acts_and_stops(tmp_path: Path, rig: dict[str, Any]) -> N
         target = obs.qpos.copy()
         target[0] += 0.05  # within one step's limit
         target[13] = 0.0  # close the right gripper
-        deadline = time.monotonic() + 0.15
-        while time.monotonic() < deadline:  # a control loop: the base moves only while it is commanded
+        # a control loop (the base moves only while it is commanded): at least 0.15 s, then until the
+        # base's 50 Hz feedback shows the command (a loaded machine may delay the first frames)
+        start = time.monotonic()
+        while True:
             robot.act(Action(qpos=target, base_vel=np.array([0.2, 0.0])))
             time.sleep(0.02)
-        obs2 = robot.observe()
+            obs2 = robot.observe()
+            elapsed = time.monotonic() - start
+            if (elapsed > 0.15 and abs(obs2.base_vel[0] - 0.2) < 1e-3) or elapsed > 3.0:
+                break
         assert obs2.qpos[0] == pytest.approx(target[0], abs=0.003)
         assert obs2.qpos[13] == pytest.approx(0.0, abs=0.003)
         # the end-effector pose follows the measured joints, by the same kinematics as the sim
