@@ -16,14 +16,18 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import dataclass
 from typing import Any
 
 from hardware.interface import Action
 from hardware.sim.tasks.transfer_cube import CUBE, CUBE_HALF, left_touch, off_table
+from robomatch_bt.command import cameras_needed
 from robomatch_bt.factories import load_library
 from robomatch_bt.task_eval import TaskEvalJob, TaskOutcome
+from skills.evaluate import parse_seeds
 
 
+@dataclass
 class _AfterSuccess(TaskEvalJob):
     """``TaskEvalJob`` that also reads the cube ``hold`` steps after a success."""
 
@@ -54,11 +58,6 @@ class _AfterSuccess(TaskEvalJob):
         return outcome, bool(left_touch(sim) and off_table(sim, CUBE, CUBE_HALF))
 
 
-def _seeds(spec: str) -> list[int]:
-    lo, _, hi = spec.partition("-")
-    return list(range(int(lo), int(hi or lo) + 1))
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--skills", required=True, help="a directory of trained skills (or 'sim-experts')")
@@ -69,25 +68,22 @@ def main() -> None:
     args = ap.parse_args()
     h, w = (int(v) for v in args.image_size.split("x"))
     library = load_library(args.skills, "transfer_cube", backend=args.backend)
-    cams: set[str] = {"cam_high"}
-    for s in library:
-        cams.update(s.cameras())
-    job = _AfterSuccess(library, "transfer_cube", tuple(sorted(cams)), (h, w), args.skills != "sim-experts")
-    job.hold = args.hold
+    cams = cameras_needed(library, ("cam_high",))
+    job = _AfterSuccess(library, "transfer_cube", cams, (h, w), args.skills != "sim-experts", hold=args.hold)
     job.setup()
     rows: list[dict[str, Any]] = []
     try:
-        for seed in _seeds(args.seeds):
+        for seed in parse_seeds(args.seeds):
             outcome, kept = job.run(seed)
             rows.append({"seed": seed, "success": outcome.success, "kept": kept})
             print(json.dumps(rows[-1]), flush=True)
     finally:
         job.close()
     successes = [r for r in rows if r["success"]]
-    kept = sum(bool(r["kept"]) for r in successes)
+    n_kept = sum(bool(r["kept"]) for r in successes)
     print(
         f"{len(successes)}/{len(rows)} successes; cube still in the left gripper {args.hold} steps later: "
-        f"{kept}/{len(successes)}"
+        f"{n_kept}/{len(successes)}"
     )
 
 
