@@ -370,7 +370,8 @@ def test_aggregation_rounds_add_a_row_per_method_and_a_rerun_keeps_them(
     assert rows["dp"]["base"] is None  # the other BC rows are still in the table, not aggregated
     budget = summary["training"]["pvedp+agg1"]
     assert budget["steps_each"] == 2 + 1 and budget["total_steps"] == (2 + 1) + 2
-    assert budget["aggregation"]["seeds"] == "5000-5000" and budget["aggregation"]["subtasks"] == ["grasp_cube"]
+    assert budget["aggregation"]["seeds"] == "5000-5001" and budget["aggregation"]["subtasks"] == ["grasp_cube"]
+    assert budget["aggregation"]["kept_rounds"] == {"grasp_cube": 1}  # both rounds failed their rollout: the later
     runs = {k: v["runs"] for k, v in _state(work)["steps"].items()}
     assert {k for k in runs if "+agg1" in k} == {
         "aggregate pvedp+agg1/grasp_cube",
@@ -394,14 +395,24 @@ def test_aggregation_rounds_add_a_row_per_method_and_a_rerun_keeps_them(
 
     assert main(_argv("table5", "transfer_cube", work, *agg)) == 0
     assert {k: v["runs"] for k, v in _state(work)["steps"].items()} == runs  # nothing ran again
+    rolled = (work / "aggregate" / "pvedp+agg1" / "grasp_cube" / "round_1" / "rollouts.json").stat().st_mtime_ns
+    assert main(_argv("table5", "transfer_cube", work, *agg, "--round-keep", "last")) == 0
+    again = {k: v["runs"] - runs.get(k, 0) for k, v in _state(work)["steps"].items()}
+    assert again["aggregate pvedp+agg1/grasp_cube"] == 1 and again["aggregate pvedp+agg1/handover_cube"] == 0
+    assert again["eval pvedp+agg1_1s"] == 0  # the last round is the one kept before: its evaluations stand
+    assert (work / "aggregate" / "pvedp+agg1" / "grasp_cube" / "round_1" / "rollouts.json").stat().st_mtime_ns == rolled
+    assert "The skill kept is the last round's" in (work / "results" / "table5_transfer_cube.md").read_text()
     other = ["--methods", "pvedp", "--rounds", "1", "--round-episodes", "1", "--round-steps", "1"]
     assert main(_argv("table5", "transfer_cube", work, *other)) == 2  # handover_cube now in the rounds: refused
 
 
 def test_aggregation_seeds_never_overlap_the_evaluation() -> None:
-    with pytest.raises(ExperimentError, match="aggregation rollouts use seeds 5000-5059"):
+    with pytest.raises(ExperimentError, match="aggregation rollouts use seeds 5000-5089"):
         configure("table5", "transfer_cube", seeds="5050-5059", rounds=2, out="x")
-    assert configure("table5", "transfer_cube", rounds=2, out="x").aggregate_seeds() == range(5000, 5060)
+    assert configure("table5", "transfer_cube", rounds=2, out="x", round_keep="last").aggregate_seeds() == range(
+        5000, 5060
+    )
+    assert configure("table5", "transfer_cube", rounds=2, out="x").aggregate_seeds() == range(5000, 5090)
 
 
 @pytest.mark.slow

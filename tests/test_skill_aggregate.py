@@ -17,6 +17,7 @@ import torch
 
 from hardware.episodes import STEP_SOURCES, EpisodeReader, list_episodes
 from robomatch_bt.cli import main
+from skills.aggregate import wilson_interval
 from skills.data import crop_frame, load_segments, prepare_frame
 from skills.learned_checker import LearnedChecker, ambiguous, calibrate_threshold, held_labels
 from skills.library import load_skill_dir
@@ -93,12 +94,40 @@ def test_a_resumed_aggregation_keeps_finished_rounds_and_copies_the_final_skill(
     assert (out / "round_1" / "skill" / "model.safetensors").stat().st_mtime_ns == first_weights  # not retrained
     report = json.loads((out / "aggregate.json").read_text())
     assert [r["round"] for r in report["rounds"]] == [0, 1]  # both rounds' rows, the first from its record
-    assert report["settings"] == {"rounds": 2, "episodes": 1, "steps": 2, "seeds_from": 5000}
+    assert report["settings"] == {"rounds": 2, "episodes": 1, "steps": 2, "seeds_from": 5000, "keep": "last"}
+    assert report["kept_round"] == 2
     assert report["rounds"][1]["seeds"] == [5001, 5001]  # round 2 rolled out the next seed
     assert (final / "skill.json").is_file() and not list(final.glob("train_state.*"))
     assert load_skill_dir(final).name == "grasp_cube"
     round2 = (out / "round_2" / "skill" / "model.safetensors").read_bytes()
     assert (final / "model.safetensors").read_bytes() == round2
+
+
+def test_keep_best_keeps_the_round_whose_rollouts_succeeded_most(tiny_grasp: tuple[Path, Path], tmp_path: Path) -> None:
+    """A later round can be worse than an earlier one: ``--keep best`` makes the best measured round the result."""
+    demos, skill = tiny_grasp
+    out, final = tmp_path / "agg", tmp_path / "library" / "grasp_cube"
+    base = ["aggregate", "--skill", str(skill), "--data", str(demos), "--task", "transfer_cube", "--out", str(out)]
+    base += ["--episodes", "1", "--steps", "2", "--timeout", "0.3", "--no-progress", "--resume", "--rounds", "2"]
+    assert main([*base, "--keep", "best", "--no-final-eval"]) == 2  # nothing to compare the last round with
+    assert main([*base, "--keep", "best", "--final", str(final)]) == 0
+    report = json.loads((out / "aggregate.json").read_text())
+    assert [(r["round"], r["successes"]) for r in report["rounds"]] == [(0, 0), (1, 0), (2, 0)]
+    assert report["kept_round"] == 2 and report["settings"]["keep"] == "best"  # a tie keeps the later round
+    assert (final / "model.safetensors").read_bytes() == (out / "round_2" / "skill" / "model.safetensors").read_bytes()
+    copied = (final / "skill.json").stat().st_mtime_ns
+    # round 2's rollouts are round 1's policy at work: say it succeeded there, as a better round would
+    record = out / "round_2" / "rollouts.json"
+    row = json.loads(record.read_text())
+    record.write_text(json.dumps({**row, "successes": 1, "success_rate": 1.0, "ci95": list(wilson_interval(1, 1))}))
+    report["rounds"][2]["from_the_first_run"] = True
+    (out / "aggregate.json").write_text(json.dumps(report))
+    assert main([*base, "--keep", "best", "--final", str(final)]) == 0
+    report = json.loads((out / "aggregate.json").read_text())
+    assert report["kept_round"] == 1 and report["final_skill"] == str(out / "round_1" / "skill")
+    assert report["rounds"][2]["from_the_first_run"]  # the final rollouts were not run again
+    assert (final / "model.safetensors").read_bytes() == (out / "round_1" / "skill" / "model.safetensors").read_bytes()
+    assert (final / "skill.json").stat().st_mtime_ns > copied  # evaluations of the earlier copy read as older
 
 
 def test_policy_steps_are_never_trained_on(tmp_path: Path) -> None:

@@ -7,8 +7,11 @@ subtask. An end-to-end skill (trained with ``train --whole-task``) runs the whol
 reset, and the expert finishes every stage it had not reached. Those corrected rollouts (steps
 marked policy / correction) join the demonstrations and the policy is fine-tuned from its current
 weights on all of it. After the last round the
-final policy is rolled out once more, so every round's policy has a success rate. Writes
-``OUT/round_K/{episodes,skill}``, ``OUT/aggregate.json`` and the plot ``OUT/aggregate.png``.
+final policy is rolled out once more, so every round's policy has a success rate, each on its own
+fresh seeds. ``--keep best`` keeps the round whose policy did best there (a later round can be
+worse: fine-tuning on its corrections may undo what the round before learned); the default keeps
+the last. Writes ``OUT/round_K/{episodes,skill}``, ``OUT/aggregate.json`` and the plot
+``OUT/aggregate.png``.
 
 ``--resume`` goes on where an interrupted run stopped: a round whose rollouts finished
 (``OUT/round_K/rollouts.json``) is not rolled out again, a fine-tuning that reached its steps is
@@ -18,6 +21,7 @@ kept and one that did not resumes exactly (``train --resume``).
 from __future__ import annotations
 
 import argparse
+import filecmp
 import json
 import shutil
 import sys
@@ -65,6 +69,13 @@ def register(subparsers: Any) -> None:
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--no-final-eval", action="store_true", help="skip rolling out the last round's policy")
     p.add_argument(
+        "--keep",
+        choices=("last", "best"),
+        default="last",
+        help="which round's skill is the result (--final, final_skill): the last (default) or the one whose "
+        "rollouts succeeded most (ties: the later; needs the final rollouts)",
+    )
+    p.add_argument(
         "--final",
         default=None,
         metavar="DIR",
@@ -95,7 +106,7 @@ def _row(round_: int, skill: Path, seeds: list[int], successes: int, n: int) -> 
     }
 
 
-def _plot(out: Path, rows: list[dict[str, Any]]) -> None:
+def _plot(out: Path, rows: list[dict[str, Any]], kept: int) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -107,6 +118,10 @@ def _plot(out: Path, rows: list[dict[str, Any]]) -> None:
     hi = [r["ci95"][1] - r["success_rate"] for r in rows]
     fig, ax = plt.subplots(figsize=(5, 3.2))
     ax.errorbar(xs, ps, yerr=[lo, hi], marker="o", capsize=4)
+    for r in rows:
+        if r["round"] == kept:
+            ax.plot([kept], [r["success_rate"]], marker="*", markersize=14, color="tab:orange", label="kept")
+            ax.legend(loc="lower right")
     ax.set_xlabel("aggregation round (0 = the starting policy)")
     ax.set_ylabel("policy success (Wilson 95%)")
     ax.set_ylim(0, 1.05)
@@ -164,14 +179,42 @@ def _finished_rollouts(record: Path, seeds: list[int]) -> dict[str, Any] | None:
 
 
 def _copy_skill(src: Path, dst: Path) -> None:
-    """``src``'s loadable files (no resumable training state) into ``dst``, replacing it whole."""
+    """``src``'s loadable files (no resumable training state) into ``dst``, replacing it whole;
+    nothing if ``dst`` holds them already. A new copy's ``skill.json`` gets the time of the copy,
+    so an evaluation of an earlier copy reads as older."""
+    files = sorted(f.name for f in src.iterdir() if f.is_file() and not f.name.startswith("train_state."))
+    same = dst.is_dir() and sorted(f.name for f in dst.iterdir()) == files
+    if same and all(filecmp.cmp(src / f, dst / f, shallow=False) for f in files):
+        return
     tmp = dst.with_name(f".{dst.name}.tmp")
     if tmp.exists():
         shutil.rmtree(tmp)
     shutil.copytree(src, tmp, ignore=shutil.ignore_patterns("train_state.*"))
+    (tmp / "skill.json").touch()
     if dst.exists():
         shutil.rmtree(dst)
     tmp.rename(dst)
+
+
+def best_row(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The row of the round whose policy succeeded most often on its rollouts (ties: the later)."""
+    return max(reversed(rows), key=lambda r: r["success_rate"] if r["rollouts"] else -1.0)
+
+
+def _earlier_final_row(out: Path, rounds: int, skill: Path, seeds: list[int]) -> dict[str, Any] | None:
+    """The final rollouts' row of an earlier run of the same rounds (same skill, same seeds, the
+    skill not written since), if any."""
+    report = out / "aggregate.json"
+    try:
+        if report.stat().st_mtime < (skill / "skill.json").stat().st_mtime:
+            return None
+        rows = json.loads(report.read_text()).get("rounds", [])
+    except (OSError, ValueError, AttributeError):
+        return None
+    for row in rows:
+        if row.get("round") == rounds and row.get("skill") == str(skill) and row.get("seeds") == [seeds[0], seeds[-1]]:
+            return dict(row)
+    return None
 
 
 def _rollouts(
@@ -239,6 +282,12 @@ def run(args: argparse.Namespace) -> int:
     if args.rounds < 0 or args.episodes < 1:
         print("error: --rounds must be 0 or more and --episodes at least 1", file=sys.stderr)
         return 2
+    if args.keep == "best" and args.no_final_eval:
+        print(
+            "error: --keep best compares every round's policy, the last one's too: drop --no-final-eval",
+            file=sys.stderr,
+        )
+        return 2
     if args.threads:
         torch.set_num_threads(args.threads)
     out = Path(args.out)
@@ -248,6 +297,10 @@ def run(args: argparse.Namespace) -> int:
     rows: list[dict[str, Any]] = []
     seed = args.seeds_from
     settings = {"rounds": args.rounds, "episodes": args.episodes, "steps": args.steps, "seeds_from": args.seeds_from}
+    settings["keep"] = args.keep
+    final_seeds = list(range(seed + args.rounds * args.episodes, seed + (args.rounds + 1) * args.episodes))
+    last = out / f"round_{args.rounds}" / "skill" if args.rounds else current
+    earlier = _earlier_final_row(out, args.rounds, last, final_seeds) if args.resume else None  # before the rounds
     for k in range(1, args.rounds + 1):
         seeds = list(range(seed, seed + args.episodes))
         seed += args.episodes
@@ -295,11 +348,14 @@ def run(args: argparse.Namespace) -> int:
         (out / "aggregate.json").write_text(
             json.dumps({"task": args.task, "settings": settings, "rounds": rows}, indent=1)
         )
-    if not args.no_final_eval:
+    if earlier is not None and not args.no_final_eval:
+        print(f"final rollouts already done ({out / 'aggregate.json'})", file=sys.stderr)
+        rows.append(earlier)
+    elif not args.no_final_eval:
         skill = load_skill_dir(current)
         policy_cfg = skill.policy.cfg  # type: ignore[attr-defined]
         size = tuple(skill.meta.get("source_image_size") or (240, 320))
-        seeds = list(range(seed, seed + args.episodes))
+        seeds = final_seeds
         bar = tqdm(total=len(seeds), desc="final rollouts", unit="ep", disable=args.no_progress, file=sys.stderr)
 
         def advance(_: Any, bar: Any = bar) -> None:
@@ -321,9 +377,12 @@ def run(args: argparse.Namespace) -> int:
         n = len(result.counted)
         k_ok = sum(o.success for o in result.counted)
         rows.append(_row(args.rounds, current, seeds, k_ok, n))
+    kept = best_row(rows) if args.keep == "best" else {"round": args.rounds, "skill": str(current)}
+    current = Path(kept["skill"])
     report = {
         "task": args.task,
         "final_skill": str(current),
+        "kept_round": kept["round"],
         "data": data,
         "settings": settings,
         "rounds": rows,
@@ -333,7 +392,7 @@ def run(args: argparse.Namespace) -> int:
         report["final_copy"] = str(args.final)
     (out / "aggregate.json").write_text(json.dumps(report, indent=1))
     if rows:
-        _plot(out, rows)
+        _plot(out, rows, kept["round"])
     if args.json:
         print(json.dumps(report))
     else:
@@ -342,5 +401,6 @@ def run(args: argparse.Namespace) -> int:
                 f"round {r['round']}: {r['successes']}/{r['rollouts']} = {100 * r['success_rate']:.0f}% "
                 f"(95% CI {100 * r['ci95'][0]:.0f}-{100 * r['ci95'][1]:.0f}%)"
             )
-        print(f"final skill: {current}; report {out / 'aggregate.json'}, plot {out / 'aggregate.png'}")
+        print(f"kept round {kept['round']} ({args.keep}); final skill: {current}")
+        print(f"report {out / 'aggregate.json'}, plot {out / 'aggregate.png'}")
     return 0

@@ -137,6 +137,14 @@ def _add_table_arguments(p: argparse.ArgumentParser, table: str) -> None:
         "others enter the aggregated rows as behaviour cloning left them. An end-to-end policy's rounds get "
         "--round-steps for each of these subtasks (the tree's budget)",
     )
+    p.add_argument(
+        "--round-keep",
+        choices=("best", "last"),
+        default="best",
+        help="which round's skill enters the aggregated rows: the one whose rollouts on the aggregation seeds "
+        "succeeded most (default; the last round's skill gets --round-episodes more rollouts for it) or the "
+        "last. A folder aggregated under the other choice keeps its rounds; only the pick is made again",
+    )
     keys = ",".join(m.key for m in METHODS[table])
     p.add_argument("--methods", default=None, help=f"only these methods, comma-separated (default all: {keys})")
     p.add_argument(
@@ -200,6 +208,7 @@ def _config(args: argparse.Namespace) -> Any:
         round_episodes=args.round_episodes,
         round_steps=args.round_steps,
         round_subtasks=tuple(n.strip() for n in (args.round_subtasks or "").split(",") if n.strip()),
+        round_keep=args.round_keep,
         progress=not args.no_progress,
     )
 
@@ -228,6 +237,7 @@ def _print_plan(cfg: Any, steps: list[Any], state: dict[str, Any]) -> None:
         + (
             f"; {cfg.rounds} aggregation rounds of {cfg.round_episodes} rollouts and {cfg.round_steps} steps"
             + (f" ({', '.join(cfg.round_subtasks)})" if cfg.round_subtasks else "")
+            + f", keeping the {cfg.round_keep} round"
             if cfg.rounds
             else ""
         )

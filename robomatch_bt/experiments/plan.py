@@ -46,6 +46,7 @@ from robomatch_bt.experiments.methods import (
 Table = Literal["table3", "table5"]
 Status = Literal["done", "resume", "pending"]
 StepKind = Literal["collect", "train", "aggregate", "eval", "eval_skill"]
+RoundKeep = Literal["best", "last"]
 
 
 class ExperimentError(Exception):
@@ -92,6 +93,10 @@ class ExperimentConfig(BaseModel):
     round_subtasks: tuple[str, ...] = ()
     """The subtasks whose skills go through the rounds (empty: every one); the others' skills enter
     the aggregated row as behaviour cloning left them (``aggregate --rounds 0``)."""
+    round_keep: RoundKeep = "best"
+    """Which round's skill enters the aggregated row (``aggregate --keep``): the one whose rollouts
+    on the aggregation seeds succeeded most (the last round's skill rolled out once more for it), or
+    the last. Never chosen on the evaluation's seeds."""
     progress: bool = True
 
     def budget(self) -> dict[str, Any]:
@@ -133,8 +138,10 @@ class ExperimentConfig(BaseModel):
         return self.round_steps * len(self.round_subtasks or subtasks(self.task))
 
     def aggregate_seeds(self) -> range:
-        """Every aggregation rollout seed (the same for every method's skills)."""
-        return range(AGGREGATE_FIRST_SEED, AGGREGATE_FIRST_SEED + self.rounds * self.round_episodes)
+        """Every aggregation rollout seed (the same for every method's skills), with ``round_keep``
+        best the last round's skill's rollouts too."""
+        rolled = self.rounds + (1 if self.rounds and self.round_keep == "best" else 0)
+        return range(AGGREGATE_FIRST_SEED, AGGREGATE_FIRST_SEED + rolled * self.round_episodes)
 
 
 def configure(
@@ -158,6 +165,7 @@ def configure(
     round_episodes: int = 30,
     round_steps: int = 1500,
     round_subtasks: tuple[str, ...] = (),
+    round_keep: RoundKeep = "best",
     progress: bool = True,
 ) -> ExperimentConfig:
     """An ``ExperimentConfig`` with the defaults filled in: the paper's number of demonstrations,
@@ -205,6 +213,7 @@ def configure(
         round_episodes=round_episodes,
         round_steps=round_steps,
         round_subtasks=tuple(round_subtasks),
+        round_keep=round_keep,
         progress=progress,
     )
     unknown_subtasks = [n for n in cfg.round_subtasks if n not in subtasks(task)]
@@ -432,8 +441,9 @@ def train_step(cfg: ExperimentConfig, method: Method, out: Path) -> Step:
 
 
 def aggregate_step(cfg: ExperimentConfig, method: Method, subtask: str) -> Step:
-    """Rounds of data aggregation of ``method.base``'s skill for ``subtask``; its last round's
-    skill becomes ``skills/<method>/<subtask>``."""
+    """Rounds of data aggregation of ``method.base``'s skill for ``subtask``; the round's skill
+    ``round_keep`` picks becomes ``skills/<method>/<subtask>``. Rounds done under the other
+    ``round_keep`` are kept; only the pick is made again."""
     assert method.base is not None
     work, final = aggregate_dir(cfg, method, subtask), skills_dir(cfg, method) / subtask
     source = cfg.out / "skills" / method.base / subtask
@@ -442,7 +452,9 @@ def aggregate_step(cfg: ExperimentConfig, method: Method, subtask: str) -> Step:
     round_steps = cfg.round_steps_of(method)
     argv += ["--rounds", str(rounds), "--episodes", str(cfg.round_episodes), "--steps", str(round_steps)]
     argv += ["--seeds-from", str(AGGREGATE_FIRST_SEED), "--out", str(work), "--final", str(final)]
-    argv += ["--no-final-eval", "--resume", *_process_flags(cfg)]
+    keep = cfg.round_keep if rounds else "last"  # no rounds: nothing to choose between
+    argv += ["--keep", keep, *(["--no-final-eval"] if keep == "last" else [])]
+    argv += ["--resume", *_process_flags(cfg)]
     if method.whole_task and cfg.eval_seconds:  # an end-to-end rollout is a whole-task run, as an evaluation
         argv += ["--timeout", f"{cfg.eval_seconds:g}"]
     step = Step("aggregate", f"aggregate {method.key}/{subtask}", argv, final, method.key)
@@ -457,8 +469,10 @@ def aggregate_step(cfg: ExperimentConfig, method: Method, subtask: str) -> Step:
             f"{work} holds aggregation rounds with other settings ({settings}); use another --out or the same "
             f"--rounds/--round-episodes/--round-steps/--round-subtasks"
         )
-    if (final / "skill.json").is_file() and settings is not None:
+    if (final / "skill.json").is_file() and settings is not None and settings.get("keep", "last") == keep:
         step.status, step.detail = "done", f"{rounds} rounds"
+    elif settings is not None and (final / "skill.json").is_file():
+        step.status, step.detail = "resume", f"rounds done; the {keep} round is kept instead"
     elif work.exists():
         step.status, step.detail = "resume", "rounds under way"
     return step

@@ -70,8 +70,22 @@ def training_budget(cfg: ExperimentConfig, methods: tuple[Method, ...]) -> dict[
                 "rollouts_per_round": cfg.round_episodes,
                 "steps_per_round": cfg.round_steps_of(m),
                 "seeds": f"{seeds.start}-{seeds.stop - 1}",
+                "keep": cfg.round_keep,
+                "kept_rounds": {n: kept_round(cfg, m, n) for n in names if cfg.rounds_of(n)},
             }
     return out
+
+
+def kept_round(cfg: ExperimentConfig, method: Method, subtask: str) -> int | None:
+    """The round whose skill ``robomatch aggregate`` made the result (None: not aggregated yet);
+    a report from before ``--keep`` kept the last."""
+    try:
+        report = json.loads((aggregate_dir(cfg, method, subtask) / "aggregate.json").read_text())
+    except (OSError, ValueError):
+        return None
+    if "final_copy" not in report:
+        return None
+    return int(report.get("kept_round", report.get("settings", {}).get("rounds", cfg.rounds)))
 
 
 def wall_times(state: dict[str, Any], steps: list[Step]) -> dict[str, Any]:
@@ -274,6 +288,12 @@ def build(cfg: ExperimentConfig, state: dict[str, Any], partial: bool = False) -
                 if cfg.table == "table3"
                 else ". "
             )
+            + (
+                f"The skill kept is the round's whose rollouts succeeded most (the last round's skill rolled out "
+                f"{cfg.round_episodes} more times for it): a later round can undo what an earlier learned. "
+                if cfg.round_keep == "best"
+                else "The skill kept is the last round's. "
+            )
             + "Each method learns from its own corrections, so their data differ; the paper aggregated nothing "
             "(its column repeats the behaviour-cloned figure)."
         )
@@ -408,6 +428,16 @@ def markdown(summary: dict[str, Any]) -> str:
     ]
     for key, tb in summary["training"].items():
         lines.append(f"| {key} | {len(tb['skills'])} | {tb['steps_each']} | {tb['total_steps']} | {tb['batch_size']} |")
+    kept = [
+        f"{key} " + ", ".join(f"{n} {'?' if r is None else r}" for n, r in tb["aggregation"]["kept_rounds"].items())
+        for key, tb in summary["training"].items()
+        if tb.get("aggregation", {}).get("kept_rounds")
+    ]
+    if kept:
+        lines += [
+            "",
+            f"Aggregation round kept per skill (0: behaviour cloning; ?: not aggregated yet): {'; '.join(kept)}.",
+        ]
     lines += [
         "",
         (
