@@ -33,9 +33,9 @@ import torch
 
 from hardware.interface import DT
 from robomatch_bt.testing import random_observation
+from skills.normalize import MinMaxNormalizer
 from skills.pvedp.config import preset
 from skills.pvedp.model import PVEDPModel, count_parameters
-from skills.pvedp.normalize import MinMaxNormalizer
 from skills.pvedp.policy import PVEDPPolicy
 
 LEROBOT_REFERENCE_MS = {"paper": 580.0}

@@ -33,9 +33,9 @@ from robomatch_bt.executive import Executive
 from robomatch_bt.testing import FAKE_SPEC, FakeRobot, FunctionChecker, start_qpos
 from skills.base import Skill, SkillSpec
 from skills.library import SkillLibrary
+from skills.normalize import MinMaxNormalizer
 from skills.pvedp.config import preset
 from skills.pvedp.model import PVEDPModel
-from skills.pvedp.normalize import MinMaxNormalizer
 from skills.pvedp.policy import PVEDPPolicy
 
 

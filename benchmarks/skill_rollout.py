@@ -29,9 +29,9 @@ import torch
 
 from hardware.interface import DT, START_ARM_QPOS, Action
 from hardware.sim.robot import SimRobot
+from skills.normalize import MinMaxNormalizer
 from skills.pvedp.config import preset
 from skills.pvedp.model import PVEDPModel
-from skills.pvedp.normalize import MinMaxNormalizer
 from skills.pvedp.policy import PVEDPPolicy
 
 

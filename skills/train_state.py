@@ -19,7 +19,7 @@ import torch
 from safetensors.torch import load_file, save_file
 from torch import nn
 
-from skills.pvedp.checkpoint import state_tensors
+from skills.checkpoint_io import state_tensors
 
 TENSORS_FILE = "train_state.safetensors"
 META_FILE = "train_state.json"

@@ -25,7 +25,7 @@ from skills.act.train import train
 from skills.data import WindowDataset, load_segments
 from skills.families import get_family
 from skills.library import SkillLibrary
-from skills.pvedp.normalize import MinMaxNormalizer
+from skills.normalize import MinMaxNormalizer
 
 torch.set_num_threads(1)
 

@@ -65,7 +65,7 @@ def test_windows_carry_the_newest_steps_normalised_object_position(posed: Path) 
     assert ds.has_aux and "aux" in ds.fit_stats()
     raw = ds.batch(np.array([7]))["aux"]
     np.testing.assert_allclose(raw[0], [7 / 20, 0, 0], atol=1e-6)
-    from skills.pvedp.normalize import MinMaxNormalizer
+    from skills.normalize import MinMaxNormalizer
 
     ds.set_normalizer(MinMaxNormalizer.fit(ds.fit_stats()))
     aux = ds.batch(np.arange(len(ds)))["aux"]

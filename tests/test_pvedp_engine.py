@@ -11,10 +11,10 @@ import pytest
 import torch
 
 from robomatch_bt.testing import random_observation
+from skills.normalize import MinMaxNormalizer
 from skills.pvedp.config import preset
 from skills.pvedp.engine import EagerEngine, cpu_has_bf16, make_engine
 from skills.pvedp.model import PVEDPModel
-from skills.pvedp.normalize import MinMaxNormalizer
 from skills.pvedp.policy import PVEDPPolicy
 
 needs_openvino = pytest.mark.skipif(

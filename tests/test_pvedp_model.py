@@ -163,7 +163,7 @@ def test_cost_table_rows_for_the_three_variants() -> None:
 def test_normalizer_round_trips_and_pins_constant_dimensions() -> None:
     import numpy as np
 
-    from skills.pvedp.normalize import MinMaxNormalizer
+    from skills.normalize import MinMaxNormalizer
 
     data = np.stack([np.linspace(-2.0, 4.0, 50), np.full(50, 0.7), np.zeros(50)], axis=1)
     n = MinMaxNormalizer.fit({"action": data})

@@ -12,9 +12,9 @@ import torch
 from hardware.interface import Observation
 from hardware.sim.frames import LazyFrames
 from robomatch_bt.testing import random_observation
+from skills.normalize import MinMaxNormalizer
 from skills.pvedp.config import preset
 from skills.pvedp.model import PVEDPModel
-from skills.pvedp.normalize import MinMaxNormalizer
 from skills.pvedp.policy import PVEDPPolicy
 
 

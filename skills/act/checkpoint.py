@@ -21,15 +21,13 @@ from pydantic import ValidationError
 
 from skills.act.config import ACTConfig
 from skills.act.model import ACTModel
-from skills.pvedp.checkpoint import load_weights, read_checkpoint_meta, read_normalizer, write_checkpoint
-from skills.pvedp.normalize import MinMaxNormalizer
+from skills.checkpoint_io import META_FILE, load_weights, read_checkpoint_meta, read_normalizer, write_checkpoint
+from skills.normalize import MinMaxNormalizer
 
 log = logging.getLogger(__name__)
 
 CHECKPOINT_FORMAT = "act-checkpoint"
 CHECKPOINT_VERSION = 1
-WEIGHTS_FILE = "model.safetensors"
-META_FILE = "checkpoint.json"
 
 
 class CheckpointError(ValueError):

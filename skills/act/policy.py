@@ -26,7 +26,7 @@ from hardware.interface import Action, Observation
 from skills.act.config import ACTConfig
 from skills.act.model import ACTModel
 from skills.base import Policy
-from skills.pvedp.normalize import MinMaxNormalizer
+from skills.normalize import MinMaxNormalizer
 
 log = logging.getLogger(__name__)
 

@@ -32,7 +32,7 @@ from skills.act.checkpoint import load_checkpoint, save_checkpoint
 from skills.act.config import ACTConfig
 from skills.act.model import ACTModel, kl_divergence, parameter_count
 from skills.data import WindowDataset
-from skills.pvedp.normalize import MinMaxNormalizer
+from skills.normalize import MinMaxNormalizer
 from skills.pvedp.train import lr_lambda, pick_device, random_shift, to_tensors
 from skills.train_state import read_train_state_meta, restore_train_state, save_train_state
 

@@ -38,10 +38,10 @@ from pydantic import BaseModel
 
 from hardware.interface import Action, Observation
 from skills.base import Policy
+from skills.normalize import MinMaxNormalizer
 from skills.pvedp.config import PVEDPConfig
 from skills.pvedp.engine import Engine, make_engine
 from skills.pvedp.model import PVEDPModel
-from skills.pvedp.normalize import MinMaxNormalizer
 
 log = logging.getLogger(__name__)
 

@@ -32,10 +32,10 @@ import torch
 from torch import nn
 
 from skills.data import WindowDataset
+from skills.normalize import MinMaxNormalizer
 from skills.pvedp.checkpoint import save_checkpoint
 from skills.pvedp.config import PVEDPConfig
 from skills.pvedp.model import PVEDPModel, images_to_tensor
-from skills.pvedp.normalize import MinMaxNormalizer
 from skills.train_state import read_train_state_meta, restore_train_state, save_train_state
 
 log = logging.getLogger(__name__)
