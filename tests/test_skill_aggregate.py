@@ -94,7 +94,14 @@ def test_a_resumed_aggregation_keeps_finished_rounds_and_copies_the_final_skill(
     assert (out / "round_1" / "skill" / "model.safetensors").stat().st_mtime_ns == first_weights  # not retrained
     report = json.loads((out / "aggregate.json").read_text())
     assert [r["round"] for r in report["rounds"]] == [0, 1]  # both rounds' rows, the first from its record
-    assert report["settings"] == {"rounds": 2, "episodes": 1, "steps": 2, "seeds_from": 5000, "keep": "last"}
+    assert report["settings"] == {
+        "rounds": 2,
+        "episodes": 1,
+        "steps": 2,
+        "seeds_from": 5000,
+        "keep": "last",
+        "prefix_skills": None,
+    }
     assert report["kept_round"] == 2
     assert report["rounds"][1]["seeds"] == [5001, 5001]  # round 2 rolled out the next seed
     assert (final / "skill.json").is_file() and not list(final.glob("train_state.*"))

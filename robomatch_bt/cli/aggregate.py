@@ -298,6 +298,7 @@ def run(args: argparse.Namespace) -> int:
     seed = args.seeds_from
     settings = {"rounds": args.rounds, "episodes": args.episodes, "steps": args.steps, "seeds_from": args.seeds_from}
     settings["keep"] = args.keep
+    settings["prefix_skills"] = args.prefix_skills
     final_seeds = list(range(seed + args.rounds * args.episodes, seed + (args.rounds + 1) * args.episodes))
     last = out / f"round_{args.rounds}" / "skill" if args.rounds else current
     earlier = _earlier_final_row(out, args.rounds, last, final_seeds) if args.resume else None  # before the rounds

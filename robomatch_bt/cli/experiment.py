@@ -138,6 +138,14 @@ def _add_table_arguments(p: argparse.ArgumentParser, table: str) -> None:
         "--round-steps for each of these subtasks (the tree's budget)",
     )
     p.add_argument(
+        "--round-prefix",
+        choices=("expert", "tree"),
+        default="expert",
+        help="where a later subtask's aggregation rollouts start: the scripted expert's prefix (default) or "
+        "where the row's own tree hands over (its earlier subtasks' aggregated skills run first; the states "
+        "the whole task meets)",
+    )
+    p.add_argument(
         "--round-keep",
         choices=("best", "last"),
         default="best",
@@ -208,6 +216,7 @@ def _config(args: argparse.Namespace) -> Any:
         round_episodes=args.round_episodes,
         round_steps=args.round_steps,
         round_subtasks=tuple(n.strip() for n in (args.round_subtasks or "").split(",") if n.strip()),
+        round_prefix=args.round_prefix,
         round_keep=args.round_keep,
         progress=not args.no_progress,
     )
@@ -238,6 +247,7 @@ def _print_plan(cfg: Any, steps: list[Any], state: dict[str, Any]) -> None:
             f"; {cfg.rounds} aggregation rounds of {cfg.round_episodes} rollouts and {cfg.round_steps} steps"
             + (f" ({', '.join(cfg.round_subtasks)})" if cfg.round_subtasks else "")
             + f", keeping the {cfg.round_keep} round"
+            + (", later subtasks from the tree's hand-over" if cfg.round_prefix == "tree" else "")
             if cfg.rounds
             else ""
         )

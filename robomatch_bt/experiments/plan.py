@@ -47,6 +47,7 @@ Table = Literal["table3", "table5"]
 Status = Literal["done", "resume", "pending"]
 StepKind = Literal["collect", "train", "aggregate", "eval", "eval_skill"]
 RoundKeep = Literal["best", "last"]
+RoundPrefix = Literal["expert", "tree"]
 
 
 class ExperimentError(Exception):
@@ -93,6 +94,10 @@ class ExperimentConfig(BaseModel):
     round_subtasks: tuple[str, ...] = ()
     """The subtasks whose skills go through the rounds (empty: every one); the others' skills enter
     the aggregated row as behaviour cloning left them (``aggregate --rounds 0``)."""
+    round_prefix: RoundPrefix = "expert"
+    """Where a later subtask's aggregation rollouts start: the scripted expert's prefix (the state its
+    demonstrations start from), or where the row's own tree hands over (its earlier subtasks'
+    aggregated skills run first, ``aggregate --prefix-skills``), the states the whole task meets."""
     round_keep: RoundKeep = "best"
     """Which round's skill enters the aggregated row (``aggregate --keep``): the one whose rollouts
     on the aggregation seeds succeeded most (the last round's skill rolled out once more for it), or
@@ -165,6 +170,7 @@ def configure(
     round_episodes: int = 30,
     round_steps: int = 1500,
     round_subtasks: tuple[str, ...] = (),
+    round_prefix: RoundPrefix = "expert",
     round_keep: RoundKeep = "best",
     progress: bool = True,
 ) -> ExperimentConfig:
@@ -213,6 +219,7 @@ def configure(
         round_episodes=round_episodes,
         round_steps=round_steps,
         round_subtasks=tuple(round_subtasks),
+        round_prefix=round_prefix,
         round_keep=round_keep,
         progress=progress,
     )
@@ -454,12 +461,16 @@ def aggregate_step(cfg: ExperimentConfig, method: Method, subtask: str) -> Step:
     argv += ["--seeds-from", str(AGGREGATE_FIRST_SEED), "--out", str(work), "--final", str(final)]
     keep = cfg.round_keep if rounds else "last"  # no rounds: nothing to choose between
     argv += ["--keep", keep, *(["--no-final-eval"] if keep == "last" else [])]
+    prefix = None
+    if rounds and cfg.round_prefix == "tree" and not method.whole_task and subtasks(cfg.task).index(subtask) > 0:
+        prefix = str(skills_dir(cfg, method))  # the earlier subtasks' skills of this row, aggregated before
+        argv += ["--prefix-skills", prefix]
     argv += ["--resume", *_process_flags(cfg)]
     if method.whole_task and cfg.eval_seconds:  # an end-to-end rollout is a whole-task run, as an evaluation
         argv += ["--timeout", f"{cfg.eval_seconds:g}"]
     step = Step("aggregate", f"aggregate {method.key}/{subtask}", argv, final, method.key)
     report = work / "aggregate.json"
-    asked = {"rounds": rounds, "episodes": cfg.round_episodes, "steps": round_steps}
+    asked = {"rounds": rounds, "episodes": cfg.round_episodes, "steps": round_steps, "prefix_skills": prefix}
     try:
         settings = json.loads(report.read_text()).get("settings") if report.is_file() else None
     except (OSError, ValueError):
@@ -467,7 +478,7 @@ def aggregate_step(cfg: ExperimentConfig, method: Method, subtask: str) -> Step:
     if settings is not None and {k: settings.get(k) for k in asked} != asked:
         raise ExperimentError(
             f"{work} holds aggregation rounds with other settings ({settings}); use another --out or the same "
-            f"--rounds/--round-episodes/--round-steps/--round-subtasks"
+            f"--rounds/--round-episodes/--round-steps/--round-subtasks/--round-prefix"
         )
     if (final / "skill.json").is_file() and settings is not None and settings.get("keep", "last") == keep:
         step.status, step.detail = "done", f"{rounds} rounds"

@@ -280,7 +280,13 @@ def build(cfg: ExperimentConfig, state: dict[str, Any], partial: bool = False) -
             + (f" of {', '.join(cfg.round_subtasks)} (the others as BC left them)" if cfg.round_subtasks else "")
             + f" after {cfg.rounds} rounds of data "
             f"aggregation (robomatch aggregate): {cfg.round_episodes} rollouts a round on seeds {seeds.start}-"
-            f"{seeds.stop - 1} (the same for every method), the scripted expert finishing each failed rollout "
+            f"{seeds.stop - 1} (the same for every method"
+            + (
+                "; a later subtask's rollouts start where the row's tree of its earlier aggregated skills hands over"
+                if cfg.round_prefix == "tree"
+                else "; a later subtask's rollouts start from the scripted expert's prefix"
+            )
+            + "), the scripted expert finishing each failed rollout "
             f"from a random step of it, then {cfg.round_steps} fine-tuning steps on demonstrations + corrections"
             + (
                 " (an end-to-end policy: rollouts of the whole task, the expert finishing every stage it had not "
