@@ -244,9 +244,10 @@ def prefix_skill_dirs(root: Path, task: str, subtasks: list[str], upto: str) -> 
     return [found[n] for n in wanted]
 
 
-def load_skill_dir(directory: Path, **options: Any) -> Skill:
+def load_skill_dir(directory: str | Path, **options: Any) -> Skill:
     """Load one trained skill directory through the loader registered for its kind (``options``
     are passed to it; a loader ignores none it does not know: it raises ``TypeError``)."""
+    directory = Path(directory)
     meta_path = directory / SKILL_FILE
     try:
         meta = json.loads(meta_path.read_text())

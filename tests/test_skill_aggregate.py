@@ -106,6 +106,7 @@ def test_a_resumed_aggregation_keeps_finished_rounds_and_copies_the_final_skill(
     assert report["rounds"][1]["seeds"] == [5001, 5001]  # round 2 rolled out the next seed
     assert (final / "skill.json").is_file() and not list(final.glob("train_state.*"))
     assert load_skill_dir(final).name == "grasp_cube"
+    assert load_skill_dir(str(final)).name == "grasp_cube"  # a path as text, as a user types it
     round2 = (out / "round_2" / "skill" / "model.safetensors").read_bytes()
     assert (final / "model.safetensors").read_bytes() == round2
 
