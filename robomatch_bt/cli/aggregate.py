@@ -79,7 +79,7 @@ def register(subparsers: Any) -> None:
         "--final",
         default=None,
         metavar="DIR",
-        help="also copy the last round's skill to DIR (e.g. a library folder's <subtask>), once every round is done",
+        help="also copy the resulting skill (see --keep) to DIR (e.g. a library folder's <subtask>), once every round is done",
     )
     p.add_argument(
         "--resume",
