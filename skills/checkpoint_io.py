@@ -36,6 +36,19 @@ def state_tensors(module: torch.nn.Module) -> dict[str, torch.Tensor]:
     return {k: v.detach().to("cpu").contiguous() for k, v in module.state_dict().items()}
 
 
+def checkpoint_fields(
+    config: Any, normalizer: MinMaxNormalizer, data_fingerprint: str = "", extra: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """What a policy checkpoint's JSON holds beside its format: the config (a pydantic model), the
+    normalisation stats, the data fingerprint and any extra entries."""
+    return {
+        "config": config.model_dump(mode="json"),
+        "stats": normalizer.to_json(),
+        "data_fingerprint": data_fingerprint,
+        "extra": extra or {},
+    }
+
+
 def write_checkpoint(
     directory: str | Path,
     model: torch.nn.Module,
@@ -68,25 +81,24 @@ def read_checkpoint_meta(
 ) -> dict[str, Any]:
     """A checkpoint's JSON, validated for format, version and its config and stats entries; a
     problem raises ``error`` (the family's checkpoint error) naming what is wrong."""
-    err = error
     path = Path(directory) / META_FILE
     if not path.is_file():
-        raise err(f"{path} does not exist: {directory} is not a {family} checkpoint directory")
+        raise error(f"{path} does not exist: {directory} is not a {family} checkpoint directory")
     try:
         meta = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise err(f"{path} is not valid JSON ({exc}); the checkpoint is corrupt") from exc
+        raise error(f"{path} is not valid JSON ({exc}); the checkpoint is corrupt") from exc
     if not isinstance(meta, dict) or meta.get("format") != fmt:
         found = meta.get("format") if isinstance(meta, dict) else None
-        raise err(f"{path} is not a {fmt} file (format={found!r})")
+        raise error(f"{path} is not a {fmt} file (format={found!r})")
     if meta.get("format_version") != version:
-        raise err(
+        raise error(
             f"{path} has format_version {meta.get('format_version')!r}; this code reads version {version}. "
             "Retrain or convert the checkpoint."
         )
     for key in ("config", "stats"):
         if key not in meta:
-            raise err(f"{path} lacks its {key!r} entry; the checkpoint is incomplete")
+            raise error(f"{path} lacks its {key!r} entry; the checkpoint is incomplete")
     return meta
 
 
@@ -94,14 +106,13 @@ def read_normalizer(
     directory: Path, meta: dict[str, Any], state_dim: int, action_dim: int, error: type[ValueError] = ValueError
 ) -> MinMaxNormalizer:
     """The checkpoint's normalisation stats, checked against the model's state and action sizes."""
-    err = error
     try:
         normalizer = MinMaxNormalizer(meta["stats"])
         dims = (normalizer.dim("state"), normalizer.dim("action"))
     except (KeyError, TypeError) as exc:
-        raise err(f"{directory / META_FILE}: malformed normalisation stats ({exc})") from exc
+        raise error(f"{directory / META_FILE}: malformed normalisation stats ({exc})") from exc
     if dims != (state_dim, action_dim):
-        raise err(
+        raise error(
             f"{directory}: normalisation stats are for state {dims[0]} / action {dims[1]} dims, "
             f"the config expects {state_dim} / {action_dim}"
         )
@@ -113,17 +124,16 @@ def load_weights(
 ) -> None:
     """Load ``model.safetensors`` into ``model`` strictly, after checking its hash against the JSON;
     a mismatch names the tensors that do not fit (``described`` says which config they were built from)."""
-    err = error
     weights = directory / WEIGHTS_FILE
     if not weights.is_file():
-        raise err(f"{weights} is missing")
+        raise error(f"{weights} is missing")
     expected_hash = meta.get("weights_sha256")
     if expected_hash and sha256_file(weights) != expected_hash:
-        raise err(f"{weights} does not match the hash in {META_FILE}: the weights are corrupt or were replaced")
+        raise error(f"{weights} does not match the hash in {META_FILE}: the weights are corrupt or were replaced")
     try:
         tensors = load_file(str(weights), device="cpu")
     except (SafetensorError, OSError, ValueError) as exc:
-        raise err(f"{weights} is not a readable safetensors file ({exc}); the checkpoint is corrupt") from exc
+        raise error(f"{weights} is not a readable safetensors file ({exc}); the checkpoint is corrupt") from exc
     expected = model.state_dict()
     missing = sorted(set(expected) - set(tensors))
     unexpected = sorted(set(tensors) - set(expected))
@@ -140,5 +150,5 @@ def load_weights(
                 f"{len(wrong)} of the wrong shape (e.g. {k}: file {tuple(tensors[k].shape)}, "
                 f"config {tuple(expected[k].shape)})"
             )
-        raise err(f"{weights} does not fit the config in {META_FILE} ({described}): tensors " + "; ".join(parts))
+        raise error(f"{weights} does not fit the config in {META_FILE} ({described}): tensors " + "; ".join(parts))
     model.load_state_dict(tensors, strict=True)

@@ -118,10 +118,9 @@ def _plot(out: Path, rows: list[dict[str, Any]], kept: int) -> None:
     hi = [r["ci95"][1] - r["success_rate"] for r in rows]
     fig, ax = plt.subplots(figsize=(5, 3.2))
     ax.errorbar(xs, ps, yerr=[lo, hi], marker="o", capsize=4)
-    for r in rows:
-        if r["round"] == kept:
-            ax.plot([kept], [r["success_rate"]], marker="*", markersize=14, color="tab:orange", label="kept")
-            ax.legend(loc="lower right")
+    if kept in xs:  # without the final rollouts the last round has no point
+        ax.plot([kept], [ps[xs.index(kept)]], marker="*", markersize=14, color="tab:orange", label="kept")
+        ax.legend(loc="lower right")
     ax.set_xlabel("aggregation round (0 = the starting policy)")
     ax.set_ylabel("policy success (Wilson 95%)")
     ax.set_ylim(0, 1.05)
@@ -297,8 +296,7 @@ def run(args: argparse.Namespace) -> int:
     rows: list[dict[str, Any]] = []
     seed = args.seeds_from
     settings = {"rounds": args.rounds, "episodes": args.episodes, "steps": args.steps, "seeds_from": args.seeds_from}
-    settings["keep"] = args.keep
-    settings["prefix_skills"] = args.prefix_skills
+    settings |= {"keep": args.keep, "prefix_skills": args.prefix_skills}
     final_seeds = list(range(seed + args.rounds * args.episodes, seed + (args.rounds + 1) * args.episodes))
     last = out / f"round_{args.rounds}" / "skill" if args.rounds else current
     earlier = _earlier_final_row(out, args.rounds, last, final_seeds) if args.resume else None  # before the rounds

@@ -21,7 +21,14 @@ from pydantic import ValidationError
 
 from skills.act.config import ACTConfig
 from skills.act.model import ACTModel
-from skills.checkpoint_io import META_FILE, load_weights, read_checkpoint_meta, read_normalizer, write_checkpoint
+from skills.checkpoint_io import (
+    META_FILE,
+    checkpoint_fields,
+    load_weights,
+    read_checkpoint_meta,
+    read_normalizer,
+    write_checkpoint,
+)
 from skills.normalize import MinMaxNormalizer
 
 log = logging.getLogger(__name__)
@@ -52,12 +59,7 @@ def save_checkpoint(
     extra: dict[str, Any] | None = None,
 ) -> Path:
     """Write ``model.safetensors`` and ``checkpoint.json`` into ``directory`` (each atomically)."""
-    fields = {
-        "config": config.model_dump(mode="json"),
-        "stats": normalizer.to_json(),
-        "data_fingerprint": data_fingerprint,
-        "extra": extra or {},
-    }
+    fields = checkpoint_fields(config, normalizer, data_fingerprint, extra)
     return write_checkpoint(directory, model, fields, CHECKPOINT_FORMAT, CHECKPOINT_VERSION)
 
 

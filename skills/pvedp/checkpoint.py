@@ -31,8 +31,6 @@ log = logging.getLogger(__name__)
 
 CHECKPOINT_FORMAT = "pvedp-checkpoint"
 CHECKPOINT_VERSION = 1
-__all__ = ["CheckpointError", "LoadedCheckpoint", "convert_weights", "load_checkpoint", "read_meta", "save_checkpoint"]
-__all__ += ["META_FILE", "WEIGHTS_FILE"]
 
 
 class CheckpointError(ValueError):
@@ -57,12 +55,7 @@ def save_checkpoint(
     extra: dict[str, Any] | None = None,
 ) -> Path:
     """Write ``model.safetensors`` and ``checkpoint.json`` into ``directory`` (atomically each)."""
-    fields = {
-        "config": config.model_dump(mode="json"),
-        "stats": normalizer.to_json(),
-        "data_fingerprint": data_fingerprint,
-        "extra": extra or {},
-    }
+    fields = checkpoint_io.checkpoint_fields(config, normalizer, data_fingerprint, extra)
     return checkpoint_io.write_checkpoint(directory, model, fields, CHECKPOINT_FORMAT, CHECKPOINT_VERSION)
 
 
