@@ -115,6 +115,7 @@ def collect_corrections(
     on_rollout: Callable[[CorrectedRollout], None] | None = None,
     on_step: StepProbe | None = None,
     prefix: Sequence[Skill] = (),
+    done: Sequence[CorrectedRollout] = (),
 ) -> RoundResult:
     """Roll ``skill`` out on ``seeds`` of ``task``; where it fails, let the expert take over from a
     uniformly drawn step of the failed rollout (or, where it cannot finish from there, from half as
@@ -122,20 +123,35 @@ def collect_corrections(
 
     With ``prefix`` (skills for the earlier subtasks) each rollout starts where a tree of them
     hands over (``run_skill_prefix``); their steps are recorded as policy steps, so no training
-    imitates them."""
+    imitates them.
+
+    Each seed draws its takeover step from its own generator (``rng_seed``, seed), so a round
+    interrupted part way can go on: ``done`` (rollouts of an earlier run of the same round) are
+    kept as they are and their seeds not rolled out again, and the rest come out as they would
+    have in one go."""
     from hardware.sim.robot import SimRobot, SimulationDiverged
 
     whole = skill.spec.subtask is None
     if whole and prefix:
         raise ValueError(f"skill {skill.name!r} is an end-to-end policy: it has no earlier subtasks to run first")
-    robot = SimRobot(task, seed=int(seeds[0]), cameras=with_prefix_cameras(cameras, prefix), image_size=image_size)
+    finished = {r.seed: r for r in done}
+    pending = [int(s) for s in seeds if int(s) not in finished]
+    result = RoundResult()
+    if not pending:  # an earlier run rolled every seed out
+        result.rollouts = [finished[int(s)] for s in seeds]
+        for s in (skill, *prefix):
+            s.policy.close()
+        return result
+    robot = SimRobot(task, seed=pending[0], cameras=with_prefix_cameras(cameras, prefix), image_size=image_size)
     names = [s.name for s in robot.task.subtasks()]
     if not whole and skill.spec.subtask not in names:
         raise ValueError(f"task {task!r} has no subtask {skill.spec.subtask!r}; its subtasks are {names}")
-    rng = np.random.default_rng(rng_seed)
-    result = RoundResult()
     try:
         for seed in seeds:
+            if int(seed) in finished:
+                result.rollouts.append(finished[int(seed)])
+                continue
+            rng = np.random.default_rng((rng_seed, int(seed)))
             try:
                 if whole:
                     record = _corrected_whole_rollout(robot, skill, int(seed), rng, timeout_s, on_step)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -109,6 +110,62 @@ def test_a_resumed_aggregation_keeps_finished_rounds_and_copies_the_final_skill(
     assert load_skill_dir(str(final)).name == "grasp_cube"  # a path as text, as a user types it
     round2 = (out / "round_2" / "skill" / "model.safetensors").read_bytes()
     assert (final / "model.safetensors").read_bytes() == round2
+
+
+def _steps_of(episode: Path) -> tuple[list[list[float]], list[int], list[tuple[str, int]]]:
+    """An episode's actions, step sources and subtask marks (what training reads of it)."""
+    with EpisodeReader(episode) as r:
+        return np.round(r.action, 6).tolist(), r.step_source.tolist(), r.marks
+
+
+def test_a_round_stopped_part_way_goes_on_after_its_last_recorded_rollout(
+    tiny_grasp: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A session can end mid-round: --resume keeps the rollouts recorded so far (and their
+    episodes), drops the half-written one, and rolls out only the seeds left, each as it would
+    have come out in one go. Interrupted final rollouts go on the same way."""
+    demos, skill = tiny_grasp
+    out = tmp_path / "agg"
+    base = ["aggregate", "--skill", str(skill), "--data", str(demos), "--task", "transfer_cube", "--out", str(out)]
+    base += ["--rounds", "1", "--episodes", "2", "--steps", "2", "--timeout", "0.3", "--no-progress", "--resume"]
+    assert main(base) == 0
+    round_dir = out / "round_1"
+    assert not (round_dir / "rollouts.partial.json").exists()  # the finished round has its record
+    assert "round 1 rollout 2/2: seed 5001" in capsys.readouterr().err  # a log says how far a round is
+    whole = json.loads((round_dir / "rollouts.json").read_text())
+    first, second = list_episodes(round_dir / "episodes")
+    first_bytes, second_steps = first.read_bytes(), _steps_of(second)
+    outcomes = json.loads((out / "aggregate.json").read_text())["rounds"]
+    # the state a stop after the first rollout leaves: its record, its episode, a half-written one
+    (round_dir / "rollouts.json").unlink()
+    shutil.rmtree(round_dir / "skill")
+    (out / "aggregate.json").unlink()
+    second.unlink()
+    half_written = round_dir / "episodes" / f".{second.name}.tmp"
+    half_written.write_bytes(b"half an episode")
+    recorded = {"seed": 5000, "policy_success": False, "policy_steps": 15, "takeover_step": 3}
+    recorded |= {"corrected": True, "episode": str(first), "prefix_ok": True}
+    partial = {"seeds": [5000, 5001], "seconds": 2.0, "outcomes": [recorded]}
+    (round_dir / "rollouts.partial.json").write_text(json.dumps(partial))
+    # and one final rollout recorded (said to succeed, which a rerun of it would not)
+    final_journal = out / "final_rollouts.partial.json"
+    said = {"seed": 5002, "success": True, "steps": 15}
+    assert main(base[:-1] + ["--no-final-eval", "--resume"]) == 0  # round 1 goes on and fine-tunes
+    assert "1 of 2 rollouts already done" in capsys.readouterr().err
+    final_journal.write_text(json.dumps({"skill": str(round_dir / "skill"), "outcomes": [said]}))
+    (out / "aggregate.json").unlink()
+    assert main(base) == 0
+    again = json.loads((round_dir / "rollouts.json").read_text())
+    assert again["corrections_kept"] == whole["corrections_kept"] == 2
+    assert list_episodes(round_dir / "episodes") == [first, second]
+    assert first.read_bytes() == first_bytes  # the recorded rollout was not rolled out again
+    assert not half_written.exists()
+    assert _steps_of(second) == second_steps  # the seed left came out as it did in one go
+    final = json.loads((out / "aggregate.json").read_text())["rounds"][-1]
+    assert final["seeds"] == [5002, 5003] and final["rollouts"] == 2
+    assert outcomes[-1]["successes"] == 0  # a 3-step policy grasps nothing in 15 steps...
+    assert final["successes"] == 1  # ...so the success is the journal's seed 5002, not rolled out again
+    assert not final_journal.exists()
 
 
 def test_keep_best_keeps_the_round_whose_rollouts_succeeded_most(tiny_grasp: tuple[Path, Path], tmp_path: Path) -> None:
@@ -295,10 +352,10 @@ def test_a_takeover_past_saving_retries_from_earlier_in_the_rollout(tmp_path: Pa
 
     spec = SkillSpec("handover_cube", "hand the cube over", arms="both", subtask="handover_cube")
     skill = Skill(spec=spec, policy=StillThenDrop(), checker=FunctionChecker(lambda obs: False))
-    result = collect_corrections(skill, "transfer_cube", [11], tmp_path, cameras=(), timeout_s=4.0, rng_seed=5)
+    result = collect_corrections(skill, "transfer_cube", [11], tmp_path, cameras=(), timeout_s=4.0, rng_seed=1)
     (r,) = result.rollouts
     assert not r.policy_success and r.corrected
-    assert r.takeover_step == 33  # rng_seed 5 draws step 134 first (past the drop): 134 -> 67 -> 33
+    assert r.takeover_step == 45  # rng_seed 1, seed 11 draws step 181 first (past the drop): 181 -> 90 -> 45
     assert TAKEOVER_TRIES >= 4  # from at most 200 policy steps, halving reaches step 60 or earlier
     with EpisodeReader(list_episodes(tmp_path)[0]) as ep:
         sources = [STEP_SOURCES[i] for i in ep.step_source]

@@ -14,8 +14,10 @@ the last. Writes ``OUT/round_K/{episodes,skill}``, ``OUT/aggregate.json`` and th
 ``OUT/aggregate.png``.
 
 ``--resume`` goes on where an interrupted run stopped: a round whose rollouts finished
-(``OUT/round_K/rollouts.json``) is not rolled out again, a fine-tuning that reached its steps is
-kept and one that did not resumes exactly (``train --resume``).
+(``OUT/round_K/rollouts.json``) is not rolled out again, one stopped part way goes on after the
+last rollout it recorded (``OUT/round_K/rollouts.partial.json``, rewritten after every rollout), a
+fine-tuning that reached its steps is kept and one that did not resumes exactly (``train
+--resume``).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ import json
 import shutil
 import sys
 import time
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -177,6 +180,52 @@ def _finished_rollouts(record: Path, seeds: list[int]) -> dict[str, Any] | None:
     return row if row.get("seeds") == [seeds[0], seeds[-1]] else None
 
 
+PARTIAL_RECORD = "rollouts.partial.json"
+"""A round's rollouts so far (rewritten after each), until the round's ``rollouts.json`` is written."""
+
+
+def _earlier_rollouts(round_dir: Path, seeds: list[int]) -> tuple[list[Any], float]:
+    """The rollouts an interrupted run of this round recorded, and the seconds they took; every
+    other file in the round's episodes (the one being written when it stopped) is deleted, so the
+    round goes on from a clean folder. ([], 0.0) and an empty folder if it recorded none."""
+    from skills.aggregate import CorrectedRollout
+
+    episodes = round_dir / "episodes"
+    try:
+        partial = json.loads((round_dir / PARTIAL_RECORD).read_text())
+        done = [CorrectedRollout(**d) for d in partial["outcomes"]] if partial["seeds"] == [seeds[0], seeds[-1]] else []
+        seconds = float(partial.get("seconds", 0.0))
+    except (OSError, ValueError, KeyError, TypeError):
+        done, seconds = [], 0.0
+    done = [r for r in done if r.seed in seeds and (r.episode is None or Path(r.episode).is_file())]
+    keep = {Path(r.episode).name for r in done if r.episode}
+    if episodes.is_dir():
+        for f in episodes.iterdir():
+            if f.name not in keep:
+                shutil.rmtree(f) if f.is_dir() else f.unlink()
+    return done, (seconds if done else 0.0)
+
+
+FINAL_PARTIAL_RECORD = "final_rollouts.partial.json"
+"""The final rollouts so far (rewritten after each), until ``aggregate.json`` holds their row."""
+
+
+def _earlier_final_outcomes(journal: Path, skill: Path, seeds: list[int]) -> list[Any]:
+    """The final rollouts of ``skill`` an interrupted run recorded ([] if none, or of another skill
+    or written before the skill was)."""
+    from skills.evaluate import EpisodeOutcome
+
+    try:
+        if journal.stat().st_mtime < (skill / "skill.json").stat().st_mtime:
+            return []
+        partial = json.loads(journal.read_text())
+        if partial.get("skill") != str(skill):
+            return []
+        return [o for o in (EpisodeOutcome(**d) for d in partial["outcomes"]) if o.seed in seeds]
+    except (OSError, ValueError, KeyError, TypeError):
+        return []
+
+
 def _copy_skill(src: Path, dst: Path) -> None:
     """``src``'s loadable files (no resumable training state) into ``dst``, replacing it whole;
     nothing if ``dst`` holds them already. A new copy's ``skill.json`` gets the time of the copy,
@@ -230,15 +279,37 @@ def _rollouts(
     The skills' policies are closed afterwards."""
     from tqdm import tqdm
 
+    from robomatch_bt.cli._sweep import write_json_atomic
     from skills.aggregate import collect_corrections
 
     size = tuple(skill.meta.get("source_image_size") or (240, 320))
-    bar = tqdm(total=len(seeds), desc=f"round {k} rollouts", unit="ep", disable=args.no_progress, file=sys.stderr)
-    t0 = time.perf_counter()
+    round_dir = episodes.parent
+    done, seconds = _earlier_rollouts(round_dir, seeds) if args.resume else ([], 0.0)
+    if not args.resume:
+        (round_dir / PARTIAL_RECORD).unlink(missing_ok=True)
+        if episodes.exists():
+            shutil.rmtree(episodes)
+    if done:
+        print(f"round {k}: {len(done)} of {len(seeds)} rollouts already done; going on", file=sys.stderr)
+    bar = tqdm(
+        total=len(seeds),
+        initial=len(done),
+        desc=f"round {k} rollouts",
+        unit="ep",
+        disable=args.no_progress,
+        file=sys.stderr,
+    )
+    t0 = time.perf_counter() - seconds
+    recorded = list(done)
 
     def tick(r: Any) -> None:
+        recorded.append(r)
+        partial = {"seeds": [seeds[0], seeds[-1]], "seconds": round(time.perf_counter() - t0, 1)}
+        write_json_atomic(round_dir / PARTIAL_RECORD, partial | {"outcomes": [asdict(x) for x in recorded]})
         bar.update(1)
         bar.set_postfix(policy_ok=r.policy_success, corrected=r.corrected)
+        if args.no_progress:  # a log still says how far the round is
+            print(f"round {k} rollout {len(recorded)}/{len(seeds)}: {_outcome_line(r)}", file=sys.stderr)
 
     try:
         res = collect_corrections(
@@ -252,6 +323,7 @@ def _rollouts(
             timeout_s=args.timeout,
             on_rollout=tick,
             prefix=prefix,
+            done=done,
         )
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -267,6 +339,18 @@ def _rollouts(
         file=sys.stderr,
     )
     return row
+
+
+def _outcome_line(r: Any) -> str:
+    """One aggregation rollout in words, for a log."""
+    if not r.prefix_ok:
+        return f"seed {r.seed}: the prefix did not hand over (not counted)"
+    if r.policy_success:
+        return f"seed {r.seed}: policy succeeded after {r.policy_steps} steps"
+    kept = "correction kept" if r.corrected else "the expert could not finish"
+    return (
+        f"seed {r.seed}: policy failed after {r.policy_steps} steps; expert took over at step {r.takeover_step}, {kept}"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -314,12 +398,11 @@ def run(args: argparse.Namespace) -> int:
             print(f"error: {exc}", file=sys.stderr)
             return 2
         if row is None:
-            if episodes.exists():  # an interrupted round's partial rollouts: the round starts again
-                shutil.rmtree(episodes)
             row = _rollouts(args, k, skill, prefix, current, seeds, episodes)
             if row is None:
                 return 2
             write_json_atomic(record, row)
+            (round_dir / PARTIAL_RECORD).unlink(missing_ok=True)
         else:
             skill.policy.close()
             print(f"round {k}: rollouts already done ({record})", file=sys.stderr)
@@ -351,31 +434,51 @@ def run(args: argparse.Namespace) -> int:
         print(f"final rollouts already done ({out / 'aggregate.json'})", file=sys.stderr)
         rows.append(earlier)
     elif not args.no_final_eval:
+        from skills.evaluate import EpisodeOutcome
+
         skill = load_skill_dir(current)
         policy_cfg = skill.policy.cfg  # type: ignore[attr-defined]
         size = tuple(skill.meta.get("source_image_size") or (240, 320))
         seeds = final_seeds
-        bar = tqdm(total=len(seeds), desc="final rollouts", unit="ep", disable=args.no_progress, file=sys.stderr)
-
-        def advance(_: Any, bar: Any = bar) -> None:
-            bar.update(1)
-
-        result = evaluate_skill(
-            skill,
-            args.task,
-            seeds,
-            cameras=list(policy_cfg.cameras),
-            image_size=(int(size[0]), int(size[1])),
-            timeout_s=args.timeout,
-            stop_on="truth",
-            confirm_steps=0,
-            on_episode=advance,
-            prefix=prefix_loaders(args, args.task, skill.spec.subtask),
+        journal = out / FINAL_PARTIAL_RECORD
+        finals = _earlier_final_outcomes(journal, current, seeds) if args.resume else []
+        bar = tqdm(
+            total=len(seeds),
+            initial=len(finals),
+            desc="final rollouts",
+            unit="ep",
+            disable=args.no_progress,
+            file=sys.stderr,
         )
+
+        def advance(o: EpisodeOutcome, bar: Any = bar) -> None:
+            finals.append(o)
+            write_json_atomic(journal, {"skill": str(current), "outcomes": [asdict(x) for x in finals]})
+            bar.update(1)
+            if args.no_progress:
+                word = "succeeded" if o.success else "failed"
+                print(f"final rollout {len(finals)}/{len(seeds)}: seed {o.seed} {word}", file=sys.stderr)
+
+        done_seeds = {o.seed for o in finals}
+        pending = [s for s in seeds if s not in done_seeds]
+        if not pending:  # an earlier run rolled every seed out
+            skill.policy.close()
+        else:
+            evaluate_skill(
+                skill,
+                args.task,
+                pending,
+                cameras=list(policy_cfg.cameras),
+                image_size=(int(size[0]), int(size[1])),
+                timeout_s=args.timeout,
+                stop_on="truth",
+                confirm_steps=0,
+                on_episode=advance,
+                prefix=prefix_loaders(args, args.task, skill.spec.subtask),
+            )
         bar.close()
-        n = len(result.counted)
-        k_ok = sum(o.success for o in result.counted)
-        rows.append(_row(args.rounds, current, seeds, k_ok, n))
+        counted = [o for o in finals if o.prefix_ok]
+        rows.append(_row(args.rounds, current, seeds, sum(o.success for o in counted), len(counted)))
     kept = best_row(rows) if args.keep == "best" else {"round": args.rounds, "skill": str(current)}
     current = Path(kept["skill"])
     report = {
@@ -390,6 +493,7 @@ def run(args: argparse.Namespace) -> int:
         _copy_skill(current, Path(args.final))
         report["final_copy"] = str(args.final)
     (out / "aggregate.json").write_text(json.dumps(report, indent=1))
+    (out / FINAL_PARTIAL_RECORD).unlink(missing_ok=True)  # aggregate.json holds the final rollouts' row now
     if rows:
         _plot(out, rows, kept["round"])
     if args.json:
