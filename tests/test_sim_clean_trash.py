@@ -31,6 +31,8 @@ def test_layout_is_seeded_and_bin_far_enough(robot: SimRobot) -> None:
         trash = state.object_poses["trash"]
         bin_pos = state.extras["bin_pos"]
         assert math.hypot(bin_pos[0], bin_pos[1]) >= 1.5
+        # behind the robot, always on its left: at the start no camera sees it, so the side is fixed
+        assert bin_pos[0] < 0 and bin_pos[1] > 0
         assert trash[2] == pytest.approx(rm.TABLE_HEIGHT + 0.03)
         assert rm.TABLE_EDGE_X < trash[0] < rm.TABLE_EDGE_X + 0.6 and trash[1] < 0  # right arm's side of the table
         seen.add((round(float(trash[0]), 6), round(float(bin_pos[1]), 6)))

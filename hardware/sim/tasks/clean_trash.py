@@ -3,8 +3,10 @@
 Layout. The robot starts at the world origin facing +x, parked at a table whose surface is at
 the arms' mount height. A light box of trash lies on the right arm's side of the table
 (base-frame x in [0.55, 0.68], y in [-0.20, -0.05], any yaw in +-45 deg). A bin (open box,
-0.36 x 0.36 m inside, 0.45 m high) stands on the floor 1.6-2.2 m away, behind the robot to the
-left or right (bearing 100-160 deg either side), so the base must turn and drive.
+0.36 x 0.36 m inside, 0.45 m high) stands on the floor 1.6-2.2 m away, behind the robot on its
+left (bearing 100-160 deg), so the base must turn and drive. Always the left: at the start no
+camera sees the bin (it comes into cam_high's view after the base has turned ~60 deg towards
+it), so a bin on either side would leave a learned policy nothing to choose its turn by.
 
 Subtasks and stages (the predicates read ``SimState`` only):
 
@@ -42,6 +44,8 @@ TABLE_HALF = (0.3, 0.55)
 START_POSE = (0.0, 0.0, 0.0)
 BACK_POS_TOL = 0.10
 BACK_YAW_TOL = 0.2
+BIN_BEARING_DEG = (100.0, 160.0)
+"""The bin's bearing from the start pose (deg, counter-clockwise: the robot's left)."""
 CARRY_BASE = (0.50, -0.30, 1.05)
 """Where the right grip site is carried, base frame (m): high above table and bin rim."""
 FINGER_BODIES = ("right_left_finger_link", "right_right_finger_link")
@@ -163,7 +167,7 @@ class CleanTrash(Task):
         data.qpos[adr : adr + 3] = (x, y, rm.TABLE_HEIGHT + TRASH_HALF[2])
         data.qpos[adr + 3 : adr + 7] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
         r = rng.uniform(1.6, 2.2)
-        bearing = rng.uniform(math.radians(100), math.radians(160)) * rng.choice([-1.0, 1.0])
+        bearing = rng.uniform(math.radians(BIN_BEARING_DEG[0]), math.radians(BIN_BEARING_DEG[1]))
         mocap = int(model.body("bin").mocapid[0])
         data.mocap_pos[mocap] = (r * math.cos(bearing), r * math.sin(bearing), 0.0)
 
