@@ -177,14 +177,14 @@ def test_dry_run_lists_what_exists_and_what_would_run(table5: Path, capsys: pyte
     assert not fresh.exists()  # a dry run writes nothing
 
     rounds = ["--methods", "dp", "--rounds", "1", "--dry-run", "--json"]
-    assert main([*_argv("table5", "insertion", fresh, *rounds), "--round-prefix", "tree"]) == 0
+    assert main([*_argv("table5", "insertion", fresh, *rounds)]) == 0  # default: the tree's hand-over
     aggregate = {s["name"]: s["command"] for s in json.loads(capsys.readouterr().out) if s["kind"] == "aggregate"}
     first, second = aggregate["aggregate dp+agg1/grasp_peg_and_socket"], aggregate["aggregate dp+agg1/insert_peg"]
     assert "--prefix-skills" not in first  # the first subtask starts from the reset either way
     assert f"--prefix-skills {fresh / 'skills' / 'dp+agg1'} " in second  # after the row's aggregated grasp
-    assert main([*_argv("table5", "insertion", fresh, *rounds)]) == 0
+    assert main([*_argv("table5", "insertion", fresh, *rounds), "--round-prefix", "expert"]) == 0
     aggregate = {s["name"]: s["command"] for s in json.loads(capsys.readouterr().out) if s["kind"] == "aggregate"}
-    assert "--prefix-skills" not in aggregate["aggregate dp+agg1/insert_peg"]  # default: the expert's prefix
+    assert "--prefix-skills" not in aggregate["aggregate dp+agg1/insert_peg"]  # the expert's prefix
 
 
 @pytest.mark.slow

@@ -140,10 +140,10 @@ def _add_table_arguments(p: argparse.ArgumentParser, table: str) -> None:
     p.add_argument(
         "--round-prefix",
         choices=("expert", "tree"),
-        default="expert",
-        help="where a later subtask's aggregation rollouts start: the scripted expert's prefix (default) or "
-        "where the row's own tree hands over (its earlier subtasks' aggregated skills run first; the states "
-        "the whole task meets)",
+        default="tree",
+        help="where a later subtask's aggregation rollouts start: where the row's own tree hands over (default: "
+        "its earlier subtasks' aggregated skills run first; the states the whole task meets) or the scripted "
+        "expert's prefix (the states its demonstrations start from)",
     )
     p.add_argument(
         "--round-keep",

@@ -94,7 +94,7 @@ class ExperimentConfig(BaseModel):
     round_subtasks: tuple[str, ...] = ()
     """The subtasks whose skills go through the rounds (empty: every one); the others' skills enter
     the aggregated row as behaviour cloning left them (``aggregate --rounds 0``)."""
-    round_prefix: RoundPrefix = "expert"
+    round_prefix: RoundPrefix = "tree"
     """Where a later subtask's aggregation rollouts start: the scripted expert's prefix (the state its
     demonstrations start from), or where the row's own tree hands over (its earlier subtasks'
     aggregated skills run first, ``aggregate --prefix-skills``), the states the whole task meets."""
@@ -170,7 +170,7 @@ def configure(
     round_episodes: int = 30,
     round_steps: int = 1500,
     round_subtasks: tuple[str, ...] = (),
-    round_prefix: RoundPrefix = "expert",
+    round_prefix: RoundPrefix = "tree",
     round_keep: RoundKeep = "best",
     progress: bool = True,
 ) -> ExperimentConfig:
