@@ -8,6 +8,7 @@ says how many failed and with which seeds.
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 from collections.abc import Callable, Sequence
@@ -118,6 +119,41 @@ class CollectJob(SeedJob):
         return {k: v for k, v in self.__dict__.items() if not k.startswith("_")}
 
 
+JOURNAL = "collect.journal.json"
+"""Each finished attempt of a collection in its folder (seed, success, steps, episode file),
+rewritten after every attempt, so an interrupted collection can go on (``collect(resume=True)``)."""
+
+
+def _read_journal(out_dir: Path) -> dict[int, tuple[bool, int, str | None]]:
+    """The attempts an earlier collection into ``out_dir`` recorded, each success's episode still
+    on disk; every other file in the folder that looks like an episode (the one being written
+    when it stopped) is deleted. {} if there is no readable journal."""
+    from hardware.episodes import list_episodes
+
+    try:
+        rows = json.loads((out_dir / JOURNAL).read_text())["attempts"]
+        done = {int(r["seed"]): (bool(r["success"]), int(r["steps"]), r["episode"]) for r in rows}
+    except (OSError, ValueError, KeyError, TypeError):
+        done = {}
+    done = {s: v for s, v in done.items() if not v[0] or (v[2] is not None and Path(v[2]).is_file())}
+    kept = {Path(v[2]).name for v in done.values() if v[2]}
+    for path in [*list_episodes(out_dir), *out_dir.glob(".episode_*.tmp")]:
+        if path.name not in kept:
+            path.unlink()
+    return done
+
+
+def _write_journal(out_dir: Path, results: list[SeedResult]) -> None:
+    rows = [
+        {"seed": r.seed, "success": bool(r.value[0]), "steps": int(r.value[1]), "episode": r.value[2]}
+        for r in sorted(results, key=lambda r: r.seed)
+        if r.ok
+    ]
+    tmp = out_dir / f".{JOURNAL}.tmp"
+    tmp.write_text(json.dumps({"attempts": rows}, indent=1))
+    os.replace(tmp, out_dir / JOURNAL)
+
+
 def collect(
     task: str,
     episodes: int,
@@ -131,6 +167,7 @@ def collect(
     on_episode: EpisodeCallback | None = None,
     workers: int = 1,
     ray: str | None = None,
+    resume: bool = False,
 ) -> CollectSummary:
     """Record ``episodes`` successful expert demonstrations of ``task`` into ``out_dir``.
 
@@ -139,22 +176,43 @@ def collect(
     into the same directory; the episodes kept are those of the first ``episodes`` successful
     seeds, as in a serial run (a worker that finished a later seed meanwhile has its surplus
     episode removed).
+
+    Every finished attempt is recorded in the folder's ``JOURNAL``; with ``resume`` the attempts
+    it holds are not made again (a seed's demonstration is the same every time), the episode being
+    written when the earlier run stopped is deleted, and the result is the one a run in one go
+    gives.
     """
     if episodes <= 0:
         raise ValueError(f"episodes must be positive, got {episodes}")
     limit = 2 * episodes + 5 if max_attempts is None else max_attempts
     summary = CollectSummary(task)
-    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    root = Path(out_dir)
+    root.mkdir(parents=True, exist_ok=True)
     job = CollectJob(task, str(out_dir), tuple(cameras), image_size, compress, max_steps)
+    seeds = range(seed, seed + limit)
+    earlier = _read_journal(root) if resume else {}
+    finished = [SeedResult(s, earlier[s]) for s in seeds if s in earlier]
+    if finished:
+        log.info("%d attempts already made (%s); going on", len(finished), root / JOURNAL)
+
+    def successes(done: list[SeedResult]) -> int:
+        return sum(1 for r in done if r.ok and r.value[0])
+
+    before = list(finished)
 
     def enough(done: list[SeedResult]) -> bool:
-        return sum(1 for r in done if r.ok and r.value[0]) >= episodes
+        return successes(before) + successes(done) >= episodes
 
     def report(r: SeedResult) -> None:
+        finished.append(r)
+        _write_journal(root, finished)
         if on_episode is not None:
             on_episode(r.seed, bool(r.ok and r.value[0]), int(r.value[1]) if r.ok else 0)
 
-    results = run_sweep(job, range(seed, seed + limit), workers=workers, ray=ray, until=enough, on_result=report)
+    pending = [s for s in seeds if s not in earlier]
+    if successes(before) < episodes and pending:
+        run_sweep(job, pending, workers=workers, ray=ray, until=enough, on_result=report)
+    results = sorted(finished, key=lambda r: r.seed)
     crashed = [r for r in results if not r.ok]
     for r in results:
         if r.ok and r.value[0] and len(summary.kept) < episodes:
@@ -165,6 +223,7 @@ def collect(
         else:
             summary.failed_seeds.append(r.seed)
         summary.steps.append(int(r.value[1]) if r.ok else 0)
+    (root / JOURNAL).unlink(missing_ok=True)  # finished: the folder holds only its episodes
     if crashed and len(crashed) == len(results):
         raise RuntimeError(f"every collection attempt failed; the first: seed {crashed[0].seed}: {crashed[0].error}")
     for r in crashed:

@@ -75,6 +75,12 @@ def register(subparsers: Any) -> None:
     p.add_argument("--max-attempts", type=int, default=None, help="give up after this many seeds (default 2N+5)")
     p.add_argument("--max-steps", type=int, default=None, help="step limit per rollout (default: the task's)")
     p.add_argument("--lerobot", default=None, metavar="DIR", help="also export the episodes as a LeRobot v3.0 dataset")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="go on from an interrupted collection into --out: the attempts its journal "
+        "(collect.journal.json) records are not made again",
+    )
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     add_prefix_argument(p)
     p.add_argument("--subtask", default=None, help="with --prefix-skills: the subtask to demonstrate")
@@ -132,6 +138,7 @@ def run(args: argparse.Namespace) -> int:
             on_episode=on_episode,
             workers=workers,
             ray=args.ray,
+            resume=args.resume,
         )
     except (UnknownTaskError, SweepError, RuntimeError) as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -177,6 +184,9 @@ def run_from_prefix(args: argparse.Namespace) -> int:
         return 2
     if args.lerobot:
         print("error: --lerobot exports whole expert demonstrations; not with --prefix-skills", file=sys.stderr)
+        return 2
+    if args.resume:
+        print("error: --resume goes on with expert demonstrations; not with --prefix-skills", file=sys.stderr)
         return 2
     torch.set_num_threads(max(1, args.threads))
     try:

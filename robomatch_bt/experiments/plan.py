@@ -408,7 +408,7 @@ def collect_step(cfg: ExperimentConfig) -> Step:
     h, w = cfg.image_size
     argv = ["collect", "--task", cfg.task, "--episodes", str(cfg.demos), "--out", str(partial_data_dir(cfg))]
     argv += ["--seed", str(cfg.seed), "--cameras", ",".join(cfg.cameras), "--image-size", f"{h}x{w}"]
-    argv += ["--compress", "jpeg"]
+    argv += ["--compress", "jpeg", "--resume"]  # an interrupted collection goes on (its seeds are fixed)
     if cfg.workers:
         argv += ["--workers", str(cfg.workers)]
     step = Step("collect", f"collect {cfg.task}", argv, data_dir(cfg))

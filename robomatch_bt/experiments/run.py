@@ -21,7 +21,6 @@ import fcntl
 import json
 import logging
 import os
-import shutil
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -262,8 +261,6 @@ def run(
             on_step(step, i, len(steps))
         if step.status == "done":
             continue
-        if step.kind == "collect" and partial_data_dir(cfg).exists():
-            shutil.rmtree(partial_data_dir(cfg))  # an interrupted collection starts again (seeds are fixed)
         log.info("%s: %s", step.name, step.command)
         target = log_file(cfg, step)
         target.parent.mkdir(parents=True, exist_ok=True)
