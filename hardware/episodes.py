@@ -43,6 +43,7 @@ import json
 import logging
 import os
 import re
+import signal
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -85,6 +86,23 @@ def episode_path(directory: str | os.PathLike[str], index: int) -> Path:
 def _tmp_path(directory: Path, index: int) -> Path:
     """Where episode ``index`` is written while it is recorded (hidden, never listed)."""
     return directory / f".{episode_path(directory, index).name}.tmp"
+
+
+_INTERRUPTS = {signal.SIGINT, signal.SIGTERM}
+
+
+def _defer_interrupts() -> set[int | signal.Signals] | None:
+    """Hold SIGINT and SIGTERM back from this thread (the previous mask, to restore); None where
+    signal masks do not exist."""
+    if not hasattr(signal, "pthread_sigmask"):
+        return None
+    return signal.pthread_sigmask(signal.SIG_BLOCK, _INTERRUPTS)
+
+
+def _restore_interrupts(previous: set[int | signal.Signals] | None) -> None:
+    """Deliver what ``_defer_interrupts`` held back (a Python handler runs at the next bytecode)."""
+    if previous is not None:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 def list_episodes(directory: str | os.PathLike[str]) -> list[Path]:
@@ -247,9 +265,18 @@ class EpisodeWriter:
             ThreadPoolExecutor(workers, thread_name_prefix="jpeg") if compress == "jpeg" and workers > 1 else None
         )
         # the temporary file is claimed last, and removed again if anything (Ctrl-C included) stops
-        # the constructor after it: no caller holds a writer yet that could keep or discard it
-        claimed, handle = self._claim(index)
+        # the constructor after it: no caller holds a writer yet that could keep or discard it.
+        # SIGINT/SIGTERM wait while the file is created (an interrupt inside h5py's constructor
+        # would leave a file no one knows of) and arrive inside the clean-up below.
+        deferred = _defer_interrupts()
         try:
+            claimed, handle = self._claim(index)
+        except BaseException:
+            _restore_interrupts(deferred)
+            self._shutdown_pool()
+            raise
+        try:
+            _restore_interrupts(deferred)
             self.index = claimed
             self.path = episode_path(self.directory, claimed)
             self.tmp_path = _tmp_path(self.directory, claimed)

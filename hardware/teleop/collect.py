@@ -150,8 +150,12 @@ def _write_journal(out_dir: Path, results: list[SeedResult]) -> None:
         if r.ok
     ]
     tmp = out_dir / f".{JOURNAL}.tmp"
-    tmp.write_text(json.dumps({"attempts": rows}, indent=1))
-    os.replace(tmp, out_dir / JOURNAL)
+    try:
+        tmp.write_text(json.dumps({"attempts": rows}, indent=1))
+        os.replace(tmp, out_dir / JOURNAL)
+    except BaseException:  # an interrupt between the two leaves no temporary file behind
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def collect(
