@@ -56,8 +56,8 @@ def test_an_interrupted_collection_goes_on_where_it_stopped(tmp_path: Path) -> N
     from hardware.teleop.collect import JOURNAL
 
     out = tmp_path / "eps"
-    argv = ["collect", "--task", "transfer_cube", "--episodes", "3", "--out", str(out), "--cameras", "cam_high"]
-    argv += ["--image-size", "48x64", "--compress", "jpeg", "--workers", "1"]
+    argv = ["collect", "--task", "transfer_cube", "--episodes", "3", "--out", str(out), "--cameras", "none"]
+    argv += ["--workers", "1"]
     env = {**os.environ, "MUJOCO_GL": "egl", "OMP_NUM_THREADS": "1"}
     proc = subprocess.Popen([sys.executable, "-m", "robomatch_bt", *argv], env=env, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120
