@@ -17,6 +17,7 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
+from hardware.atomic_file import atomic_path, write_json_atomic
 from skills.normalize import MinMaxNormalizer
 
 WEIGHTS_FILE = "model.safetensors"
@@ -62,13 +63,10 @@ def write_checkpoint(
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
     weights = d / WEIGHTS_FILE
-    tmp = weights.with_suffix(".safetensors.tmp")
-    save_file(state_tensors(model), str(tmp), metadata={"format": fmt, "version": str(version)})
-    tmp.replace(weights)
+    with atomic_path(weights) as tmp:
+        save_file(state_tensors(model), str(tmp), metadata={"format": fmt, "version": str(version)})
     meta = {"format": fmt, "format_version": version, **fields, "weights_sha256": sha256_file(weights)}
-    meta_tmp = d / (META_FILE + ".tmp")
-    meta_tmp.write_text(json.dumps(meta, indent=1))
-    meta_tmp.replace(d / META_FILE)
+    write_json_atomic(d / META_FILE, meta)
     return d
 
 

@@ -23,6 +23,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hardware.atomic_file import atomic_path
+
 log = logging.getLogger(__name__)
 
 CACHE_VERSION = 1
@@ -77,11 +79,8 @@ def cached_frames(
         log.warning("frame cache entry %s is unreadable (%s): prepared again", path, exc)
     frames = prepare()
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        with open(tmp, "wb") as f:
+        with atomic_path(path) as tmp, open(tmp, "wb") as f:
             np.save(f, frames, allow_pickle=False)
-        os.replace(tmp, path)
     except OSError as exc:
         log.warning("could not write the frame cache in %s (%s); training goes on without it", cache_dir, exc)
     return frames

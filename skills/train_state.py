@@ -19,6 +19,7 @@ import torch
 from safetensors.torch import load_file, save_file
 from torch import nn
 
+from hardware.atomic_file import atomic_path, write_json_atomic
 from skills.checkpoint_io import state_tensors
 
 TENSORS_FILE = "train_state.safetensors"
@@ -46,12 +47,9 @@ def save_train_state(
                 tensors[f"optim.{i}.{key}"] = (
                     val.detach().cpu().reshape(-1).clone() if val.dim() == 0 else val.detach().cpu().contiguous()
                 )
-    tmp = out / (TENSORS_FILE + ".tmp")
-    save_file(tensors, str(tmp))
-    tmp.replace(out / TENSORS_FILE)
-    meta_tmp = out / (META_FILE + ".tmp")
-    meta_tmp.write_text(json.dumps({**meta, "rng": rng.bit_generator.state}))
-    meta_tmp.replace(out / META_FILE)
+    with atomic_path(out / TENSORS_FILE) as tmp:
+        save_file(tensors, str(tmp))
+    write_json_atomic(out / META_FILE, {**meta, "rng": rng.bit_generator.state})
 
 
 def read_train_state_meta(out: Path, fingerprint: str) -> dict[str, Any]:

@@ -15,6 +15,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from hardware.atomic_file import write_json_atomic
 from hardware.episodes import Compress, EpisodeWriter
 from hardware.interface import CAMERA_NAMES, Action, Observation
 from hardware.sim.rollout import rollout_expert
@@ -149,13 +150,7 @@ def _write_journal(out_dir: Path, results: list[SeedResult]) -> None:
         for r in sorted(results, key=lambda r: r.seed)
         if r.ok
     ]
-    tmp = out_dir / f".{JOURNAL}.tmp"
-    try:
-        tmp.write_text(json.dumps({"attempts": rows}, indent=1))
-        os.replace(tmp, out_dir / JOURNAL)
-    except BaseException:  # an interrupt between the two leaves no temporary file behind
-        tmp.unlink(missing_ok=True)
-        raise
+    write_json_atomic(out_dir / JOURNAL, {"attempts": rows})
 
 
 def collect(

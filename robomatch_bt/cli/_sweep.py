@@ -36,16 +36,6 @@ def workers_from(args: argparse.Namespace) -> int:
     return default_workers() if args.workers is None else parse_workers(str(args.workers))
 
 
-def write_json_atomic(path: str | os.PathLike[str], data: Any) -> None:
-    """Write JSON to ``path`` through a temporary file and a rename: a reader (or a crash) never
-    sees half a report."""
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = target.with_name(f".{target.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=1))
-    os.replace(tmp, target)
-
-
 def load_resumable(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
     """The per-seed outcomes of an earlier (possibly interrupted) sweep's report; [] if none."""
     target = Path(path)

@@ -201,8 +201,12 @@ def _earlier_rollouts(round_dir: Path, seeds: list[int]) -> tuple[list[Any], flo
     keep = {Path(r.episode).name for r in done if r.episode}
     if episodes.is_dir():
         for f in episodes.iterdir():
-            if f.name not in keep:
-                shutil.rmtree(f) if f.is_dir() else f.unlink()
+            if f.name in keep:
+                continue
+            if f.is_dir():
+                shutil.rmtree(f)
+            else:
+                f.unlink()
     return done, (seconds if done else 0.0)
 
 
@@ -279,7 +283,7 @@ def _rollouts(
     The skills' policies are closed afterwards."""
     from tqdm import tqdm
 
-    from robomatch_bt.cli._sweep import write_json_atomic
+    from hardware.atomic_file import write_json_atomic
     from skills.aggregate import collect_corrections
 
     size = tuple(skill.meta.get("source_image_size") or (240, 320))
@@ -357,8 +361,8 @@ def run(args: argparse.Namespace) -> int:
     import torch
     from tqdm import tqdm
 
+    from hardware.atomic_file import write_json_atomic
     from robomatch_bt.cli import main as cli_main
-    from robomatch_bt.cli._sweep import write_json_atomic
     from skills.evaluate import evaluate_skill
     from skills.library import load_skill_dir, trained_steps
 

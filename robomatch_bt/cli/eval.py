@@ -106,8 +106,9 @@ def run_task(args: argparse.Namespace, seeds: list[int], workers: int) -> int:
 
     from tqdm import tqdm
 
+    from hardware.atomic_file import write_json_atomic
     from hardware.sim.sweep import SweepError
-    from robomatch_bt.cli._sweep import load_resumable, write_json_atomic
+    from robomatch_bt.cli._sweep import load_resumable
     from robomatch_bt.command import cameras_needed
     from robomatch_bt.factories import load_library
     from robomatch_bt.task_eval import TaskOutcome, evaluate_task, markdown_table, plot_stages, summarise
@@ -273,8 +274,9 @@ def run_skill(args: argparse.Namespace, seeds: list[int], workers: int) -> int:
     from dataclasses import fields
     from functools import partial
 
+    from hardware.atomic_file import write_json_atomic
     from hardware.sim.sweep import SweepError
-    from robomatch_bt.cli._sweep import load_resumable, write_json_atomic
+    from robomatch_bt.cli._sweep import load_resumable
     from skills.evaluate import EpisodeOutcome, EvalResult, evaluate_skill
     from skills.library import load_skill_dir
 

@@ -9,10 +9,10 @@ page never shows a figure that is not in a report."""
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Any
 
+from hardware.atomic_file import write_json_atomic, write_text_atomic
 from robomatch_bt.experiments import paper
 from robomatch_bt.experiments.methods import METHODS
 
@@ -249,14 +249,6 @@ def write_index(results: Path) -> Path:
     tables = load_tables(results)
     combined = table5_combined(tables)
     if combined is not None:
-        out = results / "table5.json"
-        tmp = out.with_name(f".{out.name}.tmp")
-        tmp.write_text(json.dumps(combined, indent=1))
-        os.replace(tmp, out)
+        write_json_atomic(results / "table5.json", combined)
         plot_table5(combined, results / "table5.png")
-    path = index_path(results)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(render(results, tables))
-    os.replace(tmp, path)
-    return path
+    return write_text_atomic(index_path(results), render(results, tables))

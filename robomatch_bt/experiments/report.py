@@ -11,6 +11,7 @@ import platform
 from pathlib import Path
 from typing import Any
 
+from hardware.atomic_file import write_json_atomic
 from robomatch_bt._version import __version__
 from robomatch_bt.experiments import paper
 from robomatch_bt.experiments.methods import Method, recipe_flags
@@ -502,11 +503,7 @@ def plot(summary: dict[str, Any], path: str | Path) -> Path:
 
 def write(cfg: ExperimentConfig, summary: dict[str, Any]) -> Path:
     """``<results>/<table>_<task>.json`` with ``.md`` and ``.png`` beside it; returns the JSON's path."""
-    path = result_path(cfg)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(summary, indent=1))
-    os.replace(tmp, path)
+    path = write_json_atomic(result_path(cfg), summary)
     path.with_suffix(".md").write_text(markdown(summary))
     plot(summary, path.with_suffix(".png"))
     return path

@@ -20,13 +20,13 @@ import contextlib
 import fcntl
 import json
 import logging
-import os
 import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
+from hardware.atomic_file import write_json_atomic
 from robomatch_bt.experiments import index, report
 from robomatch_bt.experiments.plan import (
     STATE_FILE,
@@ -79,11 +79,7 @@ def load_state(cfg: ExperimentConfig) -> dict[str, Any]:
 
 
 def save_state(cfg: ExperimentConfig, state: dict[str, Any]) -> None:
-    path = cfg.out / STATE_FILE
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(state, indent=1))
-    os.replace(tmp, path)
+    write_json_atomic(cfg.out / STATE_FILE, state)
 
 
 @contextlib.contextmanager

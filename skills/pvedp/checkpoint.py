@@ -11,7 +11,6 @@ Directory layout::
 
 from __future__ import annotations
 
-import json
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,6 +20,7 @@ import torch
 from pydantic import ValidationError
 from safetensors.torch import load_file, save_file
 
+from hardware.atomic_file import atomic_path, write_json_atomic
 from skills import checkpoint_io
 from skills.checkpoint_io import META_FILE, WEIGHTS_FILE, sha256_file
 from skills.normalize import MinMaxNormalizer
@@ -97,10 +97,9 @@ def convert_weights(directory: str | Path, dtype: str = "float16") -> Path:
     weights = d / WEIGHTS_FILE
     tensors = load_file(str(weights))
     out = {k: (v.to(target) if v.is_floating_point() else v).contiguous() for k, v in tensors.items()}
-    tmp = weights.with_suffix(".safetensors.tmp")
-    save_file(out, str(tmp), metadata={"format": CHECKPOINT_FORMAT, "version": str(CHECKPOINT_VERSION)})
-    tmp.replace(weights)
+    with atomic_path(weights) as tmp:
+        save_file(out, str(tmp), metadata={"format": CHECKPOINT_FORMAT, "version": str(CHECKPOINT_VERSION)})
     meta["weights_sha256"] = sha256_file(weights)
     meta.setdefault("extra", {})["weights_dtype"] = dtype
-    (d / META_FILE).write_text(json.dumps(meta, indent=1))
+    write_json_atomic(d / META_FILE, meta)
     return d
