@@ -182,7 +182,16 @@ def _base_library(
         library.add(skill, replace=True)
     learned = {skill.name for skill in trained}
     scripted = [s.name for s in library if s.spec.subtask is not None and s.name not in learned]
-    if scripted:
+    whole = [s.name for s in trained if s.spec.subtask is None and s.spec.task == task]
+    if scripted and whole and not learned - set(whole):
+        # a folder of end-to-end policies: the subtask experts only run in a tree that asks for them
+        log.info(
+            "%s holds the whole-task skill %s of %s; a tree of its subtasks would run the scripted experts",
+            path,
+            ", ".join(whole),
+            task,
+        )
+    elif scripted:
         log.warning(
             "no trained skill under %s for %s of %s: the scripted expert runs %s",
             path,

@@ -140,3 +140,40 @@ def test_tree_validate_sees_plugin_skills(tmp_path: Path, capsys: pytest.Capture
     assert main(["tree", "validate", str(tree), "--task", "transfer_cube"]) == 1
     assert "unknown skill 'wave_right_wrist'" in capsys.readouterr().err
     assert main(["tree", "validate", str(tree), "--task", "transfer_cube", "--plugin", f"{example}:skills"]) == 0
+
+
+def _copy_trained(src: str, dst: Path, **skill_json: Any) -> Path:
+    """A trained skill's loadable files (``trained/<src>``) in ``dst``, its skill.json updated."""
+    root = Path(__file__).resolve().parents[1] / "trained" / src
+    dst.mkdir(parents=True)
+    for name in ("model.safetensors", "checkpoint.json"):
+        (dst / name).write_bytes((root / name).read_bytes())
+    meta = json.loads((root / "skill.json").read_text()) | skill_json
+    (dst / "skill.json").write_text(json.dumps(meta))
+    return dst
+
+
+def test_a_folder_missing_a_subtask_warns_which_subtasks_the_experts_run(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    _copy_trained("grasp_cube", tmp_path / "lib" / "grasp_cube", checker="sim")
+    with caplog.at_level("INFO", logger="robomatch_bt.factories"):
+        library = factories.load_library(str(tmp_path / "lib"), "transfer_cube")
+    assert library.get("grasp_cube").meta["checker"] == "sim"
+    warnings = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    assert len(warnings) == 1 and "handover_cube" in warnings[0] and "scripted expert runs it" in warnings[0]
+
+
+def test_a_folder_of_a_whole_task_policy_does_not_warn_about_subtask_experts(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    """An end-to-end policy runs as the tree's only leaf: the subtask experts it does not use are no warning."""
+    _copy_trained(
+        "grasp_cube", tmp_path / "e2e" / "transfer_cube_e2e", name="transfer_cube_e2e", subtask=None, checker="sim"
+    )
+    with caplog.at_level("INFO", logger="robomatch_bt.factories"):
+        library = factories.load_library(str(tmp_path / "e2e"), "transfer_cube")
+    assert library.get("transfer_cube_e2e").meta["checker"] == "sim"  # done when the whole task is
+    assert not [r for r in caplog.records if r.levelname == "WARNING"]
+    (info,) = [r.getMessage() for r in caplog.records if "whole-task skill" in r.getMessage()]
+    assert "transfer_cube_e2e" in info
