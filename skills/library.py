@@ -96,6 +96,26 @@ def write_skill_json(
     return path
 
 
+def read_skill_json(directory: str | Path, kind: str | None = None) -> dict[str, Any]:
+    """``directory``'s ``skill.json``; ``ValueError`` naming the file when it is unreadable, or
+    (given ``kind``, as a family's loader does) when it is another family's or another format's."""
+    meta_path = Path(directory) / SKILL_FILE
+    try:
+        meta: dict[str, Any] = json.loads(meta_path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{meta_path}: not a readable skill file ({exc})") from exc
+    if not isinstance(meta, dict):
+        raise ValueError(f"{meta_path}: not a readable skill file (a JSON object is expected)")
+    if kind is not None:
+        if meta.get("kind") != kind:
+            raise ValueError(f"{meta_path}: kind {meta.get('kind')!r} is not {kind!r}")
+        if meta.get("format_version") != SKILL_FORMAT_VERSION:
+            raise ValueError(
+                f"{meta_path}: format_version {meta.get('format_version')!r}, expected {SKILL_FORMAT_VERSION}"
+            )
+    return meta
+
+
 def skill_from_json(directory: Path, meta: dict[str, Any], policy: Policy, extra: dict[str, Any]) -> Skill:
     """The ``Skill`` a family's loader returns: ``policy`` with the spec ``skill.json`` (``meta``)
     gives and its checker (the learned one in ``checker/`` where ``"checker": "learned"``, else the
@@ -248,16 +268,14 @@ def load_skill_dir(directory: str | Path, **options: Any) -> Skill:
     """Load one trained skill directory through the loader registered for its kind (``options``
     are passed to it; a loader ignores none it does not know: it raises ``TypeError``)."""
     directory = Path(directory)
-    meta_path = directory / SKILL_FILE
-    try:
-        meta = json.loads(meta_path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{meta_path}: not a readable skill file ({exc})") from exc
+    meta = read_skill_json(directory)
     from skills.families import family_names, get_family
 
     kind = meta.get("kind")
     if kind not in family_names():
-        raise ValueError(f"{meta_path}: unknown skill kind {kind!r}; registered policy families: {family_names()}")
+        raise ValueError(
+            f"{directory / SKILL_FILE}: unknown skill kind {kind!r}; registered policy families: {family_names()}"
+        )
     loader = get_family(str(kind)).function("load")
     log.info("loading skill %s (%s) from %s", meta.get("name"), kind, directory)
     skill: Skill = loader(directory, **options)

@@ -107,3 +107,36 @@ def test_transfer_cube_from_a_sentence_on_learned_skills_only(
     assert ("grasp_cube", "PVEDPPolicy", "LearnedChecker") in ran
     assert all(p == "PVEDPPolicy" and c == "LearnedChecker" for _, p, c in ran), ran
     assert all(s["source"].endswith(s["skill"]) for s in out["subtasks"])
+
+
+@pytest.mark.parametrize(
+    ("skill_json", "message"),
+    [
+        ('{"kind": "pvedp", "name": ', "not a readable skill file"),
+        ("[1, 2]", "a JSON object is expected"),
+        ('{"kind": "forest", "format_version": 1, "name": "x"}', "unknown skill kind 'forest'; registered"),
+    ],
+)
+def test_a_broken_skill_json_is_an_error_that_names_the_file(tmp_path: Path, skill_json: str, message: str) -> None:
+    from skills.library import load_skill_dir
+
+    d = tmp_path / "grasp_cube"
+    d.mkdir()
+    (d / "skill.json").write_text(skill_json)
+    with pytest.raises(ValueError, match=message) as err:
+        load_skill_dir(d)
+    assert str(d / "skill.json") in str(err.value)
+
+
+def test_a_family_loader_refuses_another_familys_or_another_formats_skill(tmp_path: Path) -> None:
+    from skills.act.skill import load_skill as load_act_skill
+    from skills.pvedp.skill import load_skill as load_pvedp_skill
+
+    with pytest.raises(ValueError, match="kind 'pvedp' is not 'act'"):
+        load_act_skill(TRAINED / "grasp_cube")
+    d = tmp_path / "grasp_cube"
+    d.mkdir()
+    meta = json.loads((TRAINED / "grasp_cube" / "skill.json").read_text())
+    (d / "skill.json").write_text(json.dumps({**meta, "format_version": 99}))
+    with pytest.raises(ValueError, match="format_version 99, expected 1"):
+        load_pvedp_skill(d)

@@ -18,12 +18,11 @@ Layout::
 
 from __future__ import annotations
 
-import json
 import logging
 from pathlib import Path
 
 from skills.base import Skill
-from skills.library import SKILL_FORMAT_VERSION, skill_from_json
+from skills.library import read_skill_json, skill_from_json
 
 log = logging.getLogger(__name__)
 
@@ -50,15 +49,7 @@ def load_skill(
     from skills.pvedp.policy import PVEDPPolicy
 
     directory = Path(directory)
-    meta_path = directory / "skill.json"
-    try:
-        meta = json.loads(meta_path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{meta_path}: not a readable skill file ({exc})") from exc
-    if meta.get("kind") != "pvedp":
-        raise ValueError(f"{meta_path}: kind {meta.get('kind')!r} is not 'pvedp'")
-    if meta.get("format_version") != SKILL_FORMAT_VERSION:
-        raise ValueError(f"{meta_path}: format_version {meta.get('format_version')!r}, expected {SKILL_FORMAT_VERSION}")
+    meta = read_skill_json(directory, kind="pvedp")
     ckpt = load_checkpoint(directory, device=device)
     policy = PVEDPPolicy(
         ckpt.model,
