@@ -5,6 +5,7 @@ from __future__ import annotations
 import builtins
 import importlib.util
 import logging
+import warnings
 
 import numpy as np
 import pytest
@@ -65,7 +66,11 @@ def test_openvino_chunks_match_eager_fp32(precision: str, tol: float) -> None:
 @needs_openvino
 def test_openvino_encodes_any_number_of_frames() -> None:
     model = _model()
-    engine = make_engine(model, "openvino", precision="fp32")
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        engine = make_engine(model, "openvino", precision="fp32")
+    # OpenVINO's converter traces through TorchScript: its deprecation notice is not the user's to act on
+    assert not [str(w.message) for w in seen if "torch.jit" in str(w.message)]
     h, w = model.cfg.image_size
     for n in (1, 3):
         images = torch.rand(n, 2, 3, h, w) * 255

@@ -131,6 +131,9 @@ class OpenVINOEngine:
         with torch.no_grad(), warnings.catch_warnings():
             # tracing sees the image size as a constant: it is one (fixed by the config)
             warnings.simplefilter("ignore", torch.jit.TracerWarning)
+            # OpenVINO's PyTorch front end converts through torch.jit.trace, which torch deprecates:
+            # a notice about the converter's internals, not something a user of the skill can change
+            warnings.filterwarnings("ignore", r"`torch\.jit\.trace(_method)?` is deprecated", FutureWarning)
             images = torch.zeros(1, n_cams, 3, h, w)
             enc = ov.convert_model(
                 _Encoder(model), example_input=(images,), input=[ov.PartialShape([-1, n_cams, 3, h, w])]
