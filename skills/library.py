@@ -16,6 +16,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from hardware.atomic_file import write_json_atomic
 from skills.base import ARMS_VALUES, Policy, Skill, SkillSpec, SuccessChecker
 
 log = logging.getLogger(__name__)
@@ -92,8 +93,7 @@ def write_skill_json(
         "checker": checker,
         **(extra or {}),
     }
-    path.write_text(json.dumps(meta, indent=1))
-    return path
+    return write_json_atomic(path, meta)
 
 
 def read_skill_json(directory: str | Path, kind: str | None = None) -> dict[str, Any]:

@@ -431,9 +431,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"error: fine-tuning in round {k} failed (exit {code})", file=sys.stderr)
             return code
         current = next_skill
-        (out / "aggregate.json").write_text(
-            json.dumps({"task": args.task, "settings": settings, "rounds": rows}, indent=1)
-        )
+        write_json_atomic(out / "aggregate.json", {"task": args.task, "settings": settings, "rounds": rows})
     if earlier is not None and not args.no_final_eval:
         print(f"final rollouts already done ({out / 'aggregate.json'})", file=sys.stderr)
         rows.append(earlier)
@@ -496,7 +494,7 @@ def run(args: argparse.Namespace) -> int:
     if args.final:
         _copy_skill(current, Path(args.final))
         report["final_copy"] = str(args.final)
-    (out / "aggregate.json").write_text(json.dumps(report, indent=1))
+    write_json_atomic(out / "aggregate.json", report)
     (out / FINAL_PARTIAL_RECORD).unlink(missing_ok=True)  # aggregate.json holds the final rollouts' row now
     if rows:
         _plot(out, rows, kept["round"])
