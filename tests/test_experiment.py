@@ -370,7 +370,18 @@ def test_aggregation_rounds_add_a_row_per_method_and_a_rerun_keeps_them(
     assert main([*_argv("table5", "transfer_cube", work, *agg), "--dry-run"]) == 0
     plan = capsys.readouterr().out
     assert "6 done, 0 to resume, 5 to run" in plan  # collect, 2 trainings, 3 evaluations of BC; 2 + 3 more
-    assert "left: 1 training step and 3 evaluations: about" in plan  # at the pace the BC steps measured
+    # at the pace the BC steps measured; one round and the final rollouts of the kept round's skill
+    assert "left: 1 training step, 2 aggregation rollouts and 3 evaluations: about" in plan
+    assert "rollouts not timed yet" in plan
+    # a round under way records its rollouts with their time: the rest are estimated at that pace
+    partial = work / "aggregate" / "pvedp+agg1" / "grasp_cube" / "round_1" / "rollouts.partial.json"
+    partial.parent.mkdir(parents=True)
+    partial.write_text(json.dumps({"seeds": [5000], "seconds": 40.0, "outcomes": [{"seed": 5000}]}))
+    assert main([*_argv("table5", "transfer_cube", work, *agg), "--dry-run"]) == 0
+    plan = capsys.readouterr().out
+    assert "left: 1 training step, 1 aggregation rollout and 3 evaluations: about" in plan
+    assert "40 s an aggregation rollout" in plan
+    shutil.rmtree(partial.parent.parent.parent)  # the fake record goes before the real run
     assert main(_argv("table5", "transfer_cube", work, *agg)) == 0
     summary = json.loads((work / "results" / "table5_transfer_cube.json").read_text())
     rows = {r["method"]: r for r in summary["rows"]}

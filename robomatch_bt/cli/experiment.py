@@ -258,21 +258,25 @@ def _print_plan(cfg: Any, steps: list[Any], state: dict[str, Any]) -> None:
     counts = {k: sum(s.status == k for s in steps) for k in ("done", "resume", "pending")}
     print(f"{counts['done']} done, {counts['resume']} to resume, {counts['pending']} to run")
     left = remaining(cfg, steps, state)
-    if left["training_steps"] or left["evaluations"]:
+    n, r, e = left["training_steps"], left["rollouts"], left["evaluations"]
+    if n or r or e:
+        paces = [f"{left['seconds_per_step']:.2f} s a training step"] if left["seconds_per_step"] else []
+        if r:
+            rollout = left["seconds_per_rollout"]
+            paces.append(f"{rollout:.0f} s an aggregation rollout" if rollout else "rollouts not timed yet")
+        if left["seconds_per_evaluation"]:
+            paces.append(f"{left['seconds_per_evaluation'] / 60:.0f} min an evaluation")
         pace = (
             f": about {left['hours_one_process']:.1f} h in one process at this folder's pace "
-            f"({left['seconds_per_step']:.2f} s a training step"
-            + (
-                f", {left['seconds_per_evaluation'] / 60:.0f} min an evaluation"
-                if left["seconds_per_evaluation"]
-                else ""
-            )
-            + "; two processes side by side about halve it)"
+            f"({', '.join(paces)}; two processes side by side about halve it)"
             if left["hours_one_process"] is not None
             else " (no pace measured in this folder yet)"
         )
-        n, e = left["training_steps"], left["evaluations"]
-        print(f"left: {n:,} training step{'' if n == 1 else 's'} and {e} evaluation{'' if e == 1 else 's'}{pace}")
+        parts = [f"{n:,} training step{'' if n == 1 else 's'}"]
+        if r:
+            parts.append(f"{r} aggregation rollout{'' if r == 1 else 's'}")
+        parts.append(f"{e} evaluation{'' if e == 1 else 's'}")
+        print(f"left: {', '.join(parts[:-1])} and {parts[-1]}{pace}")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -4,6 +4,7 @@ budget and the wall time it took."""
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 import json
 import os
@@ -111,16 +112,41 @@ def wall_times(state: dict[str, Any], steps: list[Step]) -> dict[str, Any]:
     }
 
 
+def _rollouts_recorded(work: Path, rounds: int) -> tuple[int, int, float]:
+    """An aggregation's rollouts recorded so far in its work folder ``work``: how many, how many of
+    them with their time, and that time in seconds (finished rounds, a round under way, the final
+    rollouts under way)."""
+    done, timed, seconds = 0, 0, 0.0
+    for k in range(1, rounds + 1):
+        for name in ("rollouts.json", "rollouts.partial.json"):
+            try:
+                record = json.loads((work / f"round_{k}" / name).read_text())
+            except (OSError, ValueError):
+                continue
+            n = int(record["rollouts"]) if "rollouts" in record else len(record.get("outcomes", []))
+            spent = record.get("rollout_seconds", record.get("seconds"))
+            done += n
+            if spent and n:
+                timed, seconds = timed + n, seconds + float(spent)
+            break
+    with contextlib.suppress(OSError, ValueError):
+        done += len(json.loads((work / "final_rollouts.partial.json").read_text()).get("outcomes", []))
+    return done, timed, seconds
+
+
 def remaining(cfg: ExperimentConfig, steps: list[Step], state: dict[str, Any]) -> dict[str, Any]:
     """What is left of the plan: gradient steps of unfinished trainings and aggregation rounds,
-    evaluations still to run, and the hours they take at the pace this folder measured (seconds
-    per step of its trainings, including data loading; per evaluation): None before a first
-    measurement. One process; two side by side roughly halve it."""
+    aggregation rollouts, evaluations still to run, and the hours they take at the pace this
+    folder measured (seconds per step of its trainings, including data loading; per rollout of
+    the same aggregation, else of any; per evaluation): None before a first training was measured.
+    One process; two side by side roughly halve it."""
     from skills.library import trained_steps
 
     recorded = state.get("steps", {})
     measured_steps, measured_s, left, evals_left = 0, 0.0, 0, 0
     eval_s: list[float] = []
+    rollouts: list[tuple[int, int, float]] = []  # (left, timed, seconds) per unfinished aggregation
+    all_timed, all_seconds = 0, 0.0
     for s in steps:
         seconds = float(recorded.get(s.name, {}).get("seconds", 0.0))
         if s.kind == "train":
@@ -129,11 +155,16 @@ def remaining(cfg: ExperimentConfig, steps: list[Step], state: dict[str, Any]) -
                 measured_steps, measured_s = measured_steps + reached, measured_s + seconds
             if s.status != "done":
                 left += max(0, train_steps(cfg, cfg.method(str(s.method))) - reached)
-        elif s.kind == "aggregate" and s.status != "done":
+        elif s.kind == "aggregate":
             work = aggregate_dir(cfg, cfg.method(str(s.method)), s.output.name)
             rounds, each = cfg.rounds_of(s.output.name), cfg.round_steps_of(cfg.method(str(s.method)))
-            done = sum(min(trained_steps(work / f"round_{k}" / "skill"), each) for k in range(1, rounds + 1))
-            left += rounds * each - done
+            rolled, timed, spent = _rollouts_recorded(work, rounds)
+            all_timed, all_seconds = all_timed + timed, all_seconds + spent
+            if s.status != "done" and rounds:
+                done = sum(min(trained_steps(work / f"round_{k}" / "skill"), each) for k in range(1, rounds + 1))
+                left += rounds * each - done
+                total = (rounds + (1 if cfg.round_keep == "best" else 0)) * cfg.round_episodes
+                rollouts.append((max(0, total - rolled), timed, spent))
         elif s.kind in ("eval", "eval_skill"):
             if s.status == "done" and seconds:
                 eval_s.append(seconds)
@@ -141,13 +172,17 @@ def remaining(cfg: ExperimentConfig, steps: list[Step], state: dict[str, Any]) -
                 evals_left += 1
     per_step = measured_s / measured_steps if measured_steps else None
     per_eval = sum(eval_s) / len(eval_s) if eval_s else None
+    per_rollout = all_seconds / all_timed if all_timed else None
+    rollout_s = sum(n * (spent / timed if timed else (per_rollout or 0.0)) for n, timed, spent in rollouts)
     hours = None
     if per_step is not None:
-        hours = (left * per_step + evals_left * (per_eval or 0.0)) / 3600
+        hours = (left * per_step + rollout_s + evals_left * (per_eval or 0.0)) / 3600
     return {
         "training_steps": left,
+        "rollouts": sum(n for n, _, _ in rollouts),
         "evaluations": evals_left,
         "seconds_per_step": per_step,
+        "seconds_per_rollout": per_rollout,
         "seconds_per_evaluation": per_eval,
         "hours_one_process": hours,
     }
