@@ -48,6 +48,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
+from hardware.atomic_file import write_text_atomic
 from hardware.episodes import EpisodeReader, list_episodes
 from hardware.interface import RobotSpec
 
@@ -393,7 +394,7 @@ def _export(readers: list[EpisodeReader], out: Path, robot_type: str) -> Path:
         "features": features,
         "source_format": {"name": "robomatch-episode", "version": int(first.meta["version"])},
     }
-    (out / "meta" / "info.json").write_text(json.dumps(info, indent=4))
-    (out / "meta" / "stats.json").write_text(json.dumps(stats, indent=4))
+    write_text_atomic(out / "meta" / "info.json", json.dumps(info, indent=4))
+    write_text_atomic(out / "meta" / "stats.json", json.dumps(stats, indent=4))
     log.info("exported %d episodes (%d frames) to %s", len(readers), total, out)
     return out

@@ -17,6 +17,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+from hardware.atomic_file import write_json_atomic
 from skills.base import Skill
 from skills.evaluate import EpisodeOutcome, SkillSource, evaluate_skill
 from skills.learned_checker import (
@@ -144,7 +145,7 @@ def fit_checker(
     counts["negative_frames"] = int((data.labels <= 0.5).sum())
     if frames_file is not None:
         data.save(frames_file)
-        Path(frames_file).with_suffix(".json").write_text(json.dumps({**counts, "view": _view(cfg)}))
+        write_json_atomic(Path(frames_file).with_suffix(".json"), {**counts, "view": _view(cfg)})
     return _fit(data, cfg, seed, counts, extras)
 
 
@@ -210,10 +211,10 @@ def save_skill_checker(
     meta_path = out / "checker.json"
     meta = json.loads(meta_path.read_text())
     meta["data"] = counts
-    meta_path.write_text(json.dumps(meta, indent=1))
+    write_json_atomic(meta_path, meta)
     skill_json = d / "skill.json"
     skill_meta = json.loads(skill_json.read_text())
     skill_meta["checker"] = "learned"
-    skill_json.write_text(json.dumps(skill_meta, indent=1))
+    write_json_atomic(skill_json, skill_meta)
     log.info("learned checker for %s: %s", d, asdict(report))
     return out

@@ -25,6 +25,7 @@ from pydantic import BaseModel, ConfigDict
 from safetensors.torch import load_file, save_file
 from torch import nn
 
+from hardware.atomic_file import write_json_atomic
 from hardware.interface import Observation, RobotDims
 from skills.base import Check, SuccessChecker
 from skills.data import Segment, prepare_frame, resize_frame
@@ -381,7 +382,7 @@ class LearnedChecker(SuccessChecker):
             "state_max": (self.state_lo + 2 * self.state_half).tolist(),
             "report": report.__dict__ if report else None,
         }
-        (d / "checker.json").write_text(json.dumps(meta, indent=1))
+        write_json_atomic(d / "checker.json", meta)
         return d
 
     @classmethod

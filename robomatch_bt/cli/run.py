@@ -157,8 +157,9 @@ def save_speech(transcript: Any, log_dir: Path, run_id: str) -> dict[str, Any]:
     """The transcript record of the run summary, also written beside the transition log as ``RUN.speech.json``."""
     record: dict[str, Any] = transcript.to_dict()
     path = Path(log_dir) / f"{run_id}.speech.json"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps({"version": 1, "run_id": run_id, **record}, indent=1) + "\n")
+    from hardware.atomic_file import write_text_atomic
+
+    write_text_atomic(path, json.dumps({"version": 1, "run_id": run_id, **record}, indent=1) + "\n")
     record["file"] = str(path)
     return record
 
