@@ -20,8 +20,13 @@ from typing import Any
 def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     """A temporary path to write ``path``'s new contents to. On a clean exit it replaces ``path``
     in one rename; on any exception (an interrupt included) it is removed and ``path`` is as it
-    was. The name holds the process id, so two processes writing the same file never share it."""
+    was. The name holds the process id, so two processes writing the same file never share it.
+    A target that exists and is not a regular file (a pipe, ``/dev/stdout``) is written directly."""
     target = Path(path)
+    if target.exists() and not target.is_file():
+        # a pipe, a terminal or a device (``--report /dev/stdout``): written to, never replaced
+        yield target
+        return
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
     try:

@@ -5,9 +5,11 @@ from __future__ import annotations
 import json
 import os
 import signal
+import stat
 import subprocess
 import sys
 import textwrap
+import threading
 from pathlib import Path
 
 import pytest
@@ -64,3 +66,17 @@ def test_a_signal_in_the_middle_of_a_write_leaves_the_old_file_and_no_temporary_
         proc.kill()
     assert target.read_text() == "old"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["journal.json", "ready"]
+
+
+def test_a_pipe_is_written_to_and_not_replaced(tmp_path: Path) -> None:
+    """``--report /dev/stdout`` and the like: a rename would replace the special file itself."""
+    fifo = tmp_path / "report.fifo"
+    os.mkfifo(fifo)
+    got: list[str] = []
+    reader = threading.Thread(target=lambda: got.append(fifo.read_text()), daemon=True)
+    reader.start()
+    write_json_atomic(fifo, {"n": 50})
+    reader.join(timeout=10)
+    assert json.loads(got[0]) == {"n": 50}
+    assert stat.S_ISFIFO(fifo.stat().st_mode)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["report.fifo"]

@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 from typing import Any
 
 from robomatch_bt.cli._skill_flags import add_planner_arguments, add_plugin_argument, planner_from_args
@@ -102,7 +101,9 @@ def _run(args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if args.out:
-        Path(args.out).write_text(json.dumps({"version": 1, "tree": plan.to_dict()["tree"]}, indent=2) + "\n")
+        from hardware.atomic_file import write_text_atomic
+
+        write_text_atomic(args.out, json.dumps({"version": 1, "tree": plan.to_dict()["tree"]}, indent=2) + "\n")
     if args.json:
         out = plan.to_dict()
         if transcript is not None:
