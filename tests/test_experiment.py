@@ -381,6 +381,7 @@ def test_aggregation_rounds_add_a_row_per_method_and_a_rerun_keeps_them(
     plan = capsys.readouterr().out
     assert "left: 1 training step, 1 aggregation rollout and 3 evaluations: about" in plan
     assert "40 s an aggregation rollout" in plan
+    assert "[resume] aggregate pvedp+agg1/grasp_cube (round 1 of 1: 1 of 1 rollouts)" in plan
     shutil.rmtree(partial.parent.parent.parent)  # the fake record goes before the real run
     assert main(_argv("table5", "transfer_cube", work, *agg)) == 0
     summary = json.loads((work / "results" / "table5_transfer_cube.json").read_text())
@@ -505,3 +506,30 @@ def test_the_table_grows_as_evaluations_finish(table5: Path, tmp_path: Path) -> 
     again = json.loads((work / "results" / "table5_transfer_cube.json").read_text())
     assert [r["method"] for r in again["rows"]] == rows and again["pending"] == ["pvedp"]
     assert _state(work)["steps"] == recorded
+
+
+def test_an_unfinished_aggregation_says_where_it_stands(tmp_path: Path) -> None:
+    """The plan's line for an aggregation under way, read from the records it leaves behind."""
+    from robomatch_bt.experiments.plan import _aggregation_progress
+
+    def progress() -> str:
+        return _aggregation_progress(tmp_path, rounds=2, episodes=30, round_steps=1500)
+
+    one = tmp_path / "round_1"
+    one.mkdir()
+    assert progress() == "round 1 of 2: 0 of 30 rollouts"
+    (one / "rollouts.partial.json").write_text(json.dumps({"seconds": 9.0, "outcomes": [{"seed": 5000}] * 7}))
+    assert progress() == "round 1 of 2: 7 of 30 rollouts"
+    (one / "rollouts.json").write_text(json.dumps({"rollouts": 30, "rollout_seconds": 400.0}))
+    assert progress() == "round 1 of 2: fine-tuning, 0 of 1500 steps"
+    (one / "skill").mkdir()
+    (one / "skill" / "train_state.json").write_text(json.dumps({"step": 750}))
+    assert progress() == "round 1 of 2: fine-tuning, 750 of 1500 steps"
+    (one / "skill" / "train_state.json").write_text(json.dumps({"step": 1500}))
+    assert progress() == "round 2 of 2: 0 of 30 rollouts"
+    two = tmp_path / "round_2"
+    (two / "skill").mkdir(parents=True)
+    (two / "rollouts.json").write_text(json.dumps({"rollouts": 30}))
+    (two / "skill" / "train_state.json").write_text(json.dumps({"step": 1500}))
+    (tmp_path / "final_rollouts.partial.json").write_text(json.dumps({"outcomes": [{"seed": 5060}] * 12}))
+    assert progress() == "final rollouts: 12 of 30"

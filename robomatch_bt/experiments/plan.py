@@ -338,6 +338,31 @@ def aggregate_dir(cfg: ExperimentConfig, method: Method, subtask: str) -> Path:
     return cfg.out / "aggregate" / method.key / subtask
 
 
+def _aggregation_progress(work: Path, rounds: int, episodes: int, round_steps: int) -> str:
+    """Where an unfinished ``robomatch aggregate`` in ``work`` stands, from the records it leaves
+    after each rollout and checkpoint: ``round 2 of 2: 7 of 30 rollouts``, ``round 1 of 2:
+    fine-tuning, 750 of 1500 steps``, ``final rollouts: 12 of 30``."""
+    from skills.library import trained_steps
+
+    def count(record: Path) -> int | None:
+        try:
+            data = json.loads(record.read_text())
+        except (OSError, ValueError):
+            return None
+        return int(data["rollouts"]) if "rollouts" in data else len(data.get("outcomes", []))
+
+    for k in range(1, rounds + 1):
+        round_dir = work / f"round_{k}"
+        if count(round_dir / "rollouts.json") is None:
+            done = count(round_dir / "rollouts.partial.json") or 0
+            return f"round {k} of {rounds}: {done} of {episodes} rollouts"
+        reached = trained_steps(round_dir / "skill")
+        if reached < round_steps:
+            return f"round {k} of {rounds}: fine-tuning, {reached} of {round_steps} steps"
+    done = count(work / "final_rollouts.partial.json") or 0
+    return f"final rollouts: {done} of {episodes}"
+
+
 def result_path(cfg: ExperimentConfig) -> Path:
     """``<results>/<table>_<task>.json`` (with ``.md`` and ``.png`` beside it)."""
     return cfg.results / f"{cfg.table}_{cfg.task}.json"
@@ -485,7 +510,7 @@ def aggregate_step(cfg: ExperimentConfig, method: Method, subtask: str) -> Step:
     elif settings is not None and (final / "skill.json").is_file():
         step.status, step.detail = "resume", f"rounds done; the {keep} round is kept instead"
     elif work.exists():
-        step.status, step.detail = "resume", "rounds under way"
+        step.status, step.detail = "resume", _aggregation_progress(work, rounds, cfg.round_episodes, round_steps)
     return step
 
 
