@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+import logging
 import os
+import re
 from pathlib import Path
 
 import pytest
@@ -158,3 +160,21 @@ def test_bf16_training_on_a_cpu_without_bf16_units_is_refused_before_any_work(
     monkeypatch.setattr(engine, "cpu_has_bf16", lambda: True)
     assert main([*base, "--out", str(tmp_path / "bf16")]) == 0
     assert (tmp_path / "bf16" / "skill.json").is_file()
+
+
+@pytest.mark.parametrize("policy", ["pvedp", "act"])
+def test_a_training_without_a_progress_bar_logs_its_checkpoints(
+    policy: str, tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    """--no-progress (a log file, an experiment): each checkpoint says its step, loss and pace."""
+    write_demo(tmp_path / "eps", steps=20, seed=0)
+    base = ["train", "--policy", policy, "--data", str(tmp_path / "eps"), "--subtask", "reach", "--config", "tiny"]
+    base += ["--steps", "3", "--out", str(tmp_path / "reach")]
+    with caplog.at_level(logging.DEBUG):
+        assert main([*base, "--no-progress"]) == 0
+    lines = [r.getMessage() for r in caplog.records if r.name == "skills.progress"]
+    assert len(lines) == 1 and re.fullmatch(r"reach: step 3 of 3, loss \d+\.\d{4}, \d+\.\d\d s a step", lines[0])
+    caplog.clear()
+    logging.getLogger().setLevel(logging.WARNING)  # as the CLI leaves it without -v
+    assert main([*base, "--steps", "4", "--resume"]) == 0  # with the bar: no lines
+    assert not [r for r in caplog.records if r.name == "skills.progress"]

@@ -34,6 +34,7 @@ from skills.act.model import ACTModel, kl_divergence, parameter_count
 from skills.data import WindowDataset
 from skills.normalize import MinMaxNormalizer
 from skills.pvedp.train import lr_lambda, pick_device, random_shift, to_tensors
+from skills.train_progress import log_checkpoint
 from skills.train_state import read_train_state_meta, restore_train_state, save_train_state
 
 log = logging.getLogger(__name__)
@@ -227,6 +228,8 @@ def train(
         )
         _save_train_state(out, step, model, optim, rng, noise_gen, curves, fingerprint, config)
         write_loss_curve(out, curves)
+        if curves.total:
+            log_checkpoint(out.name, step, total, curves.total[-1][1], start, t0)
 
     from tqdm import tqdm
 

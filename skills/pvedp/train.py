@@ -36,6 +36,7 @@ from skills.normalize import MinMaxNormalizer
 from skills.pvedp.checkpoint import save_checkpoint
 from skills.pvedp.config import PVEDPConfig
 from skills.pvedp.model import PVEDPModel, images_to_tensor
+from skills.train_progress import log_checkpoint
 from skills.train_state import read_train_state_meta, restore_train_state, save_train_state
 
 log = logging.getLogger(__name__)
@@ -348,6 +349,8 @@ def train(
         )
         _save_train_state(out, step, model, ema, optim, rng, noise_gen, losses, fingerprint, config, aux_losses)
         write_loss_curve(out, losses, aux_losses)
+        if losses:
+            log_checkpoint(out.name, step, total, losses[-1][1], start, t0)
 
     for step in range(start, total):
         idx = rng.integers(0, len(dataset), size=tc.batch_size)

@@ -1,0 +1,28 @@
+"""A line per checkpoint for trainings that run without a progress bar (``--no-progress``, logs).
+
+Hours of training otherwise leave a log silent. Every policy family's training loop calls
+:func:`log_checkpoint` when it saves; the lines go to the ``skills.progress`` logger, which the
+CLI turns on (INFO) when it turns the bar off.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+LOGGER = "skills.progress"
+log = logging.getLogger(LOGGER)
+
+
+def _duration(seconds: float) -> str:
+    minutes = round(seconds / 60)
+    return f"{minutes} min" if minutes < 90 else f"{minutes / 60:.1f} h"
+
+
+def log_checkpoint(name: str, step: int, total: int, loss: float, start: int, started: float) -> None:
+    """Log ``name``'s step, loss, pace and time left: ``step`` of ``total`` reached, the run began
+    at ``start`` at ``time.perf_counter()`` ``started`` (a resumed run is paced from where it began)."""
+    done = step - start
+    per_step = (time.perf_counter() - started) / done if done > 0 else float("nan")
+    left = f", about {_duration(per_step * (total - step))} left" if done > 0 and step < total else ""
+    log.info("%s: step %d of %d, loss %.4f, %.2f s a step%s", name, step, total, loss, per_step, left)
