@@ -20,8 +20,10 @@ def _duration(seconds: float) -> str:
 
 
 def log_checkpoint(name: str, step: int, total: int, loss: float, start: int, started: float) -> None:
-    """Log ``name``'s step, loss, pace and time left: ``step`` of ``total`` reached, the run began
-    at ``start`` at ``time.perf_counter()`` ``started`` (a resumed run is paced from where it began)."""
+    """Log the step, loss, pace and time left of a training: ``name`` says which (the last parts
+    of its folder: ``clean_trash_e2e/round_1/skill``), ``step`` of ``total`` is reached, and the
+    run began at step ``start`` at ``time.perf_counter()`` ``started`` (a resumed run is paced
+    from where it began)."""
     done = step - start
     per_step = (time.perf_counter() - started) / done if done > 0 else float("nan")
     left = f", about {_duration(per_step * (total - step))} left" if done > 0 and step < total else ""

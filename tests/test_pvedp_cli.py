@@ -173,7 +173,7 @@ def test_a_training_without_a_progress_bar_logs_its_checkpoints(
     with caplog.at_level(logging.DEBUG):
         assert main([*base, "--no-progress"]) == 0
     lines = [r.getMessage() for r in caplog.records if r.name == "skills.progress"]
-    assert len(lines) == 1 and re.fullmatch(r"reach: step 3 of 3, loss \d+\.\d{4}, \d+\.\d\d s a step", lines[0])
+    assert len(lines) == 1 and re.fullmatch(r"[^ ]*/reach: step 3 of 3, loss \d+\.\d{4}, \d+\.\d\d s a step", lines[0])
     caplog.clear()
     logging.getLogger().setLevel(logging.WARNING)  # as the CLI leaves it without -v
     assert main([*base, "--steps", "4", "--resume"]) == 0  # with the bar: no lines
