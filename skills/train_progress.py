@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import time
+from pathlib import Path
 
 LOGGER = "skills.progress"
 log = logging.getLogger(LOGGER)
@@ -19,11 +20,12 @@ def _duration(seconds: float) -> str:
     return f"{minutes} min" if minutes < 90 else f"{minutes / 60:.1f} h"
 
 
-def log_checkpoint(name: str, step: int, total: int, loss: float, start: int, started: float) -> None:
-    """Log the step, loss, pace and time left of a training: ``name`` says which (the last parts
-    of its folder: ``clean_trash_e2e/round_1/skill``), ``step`` of ``total`` is reached, and the
+def log_checkpoint(out: Path, step: int, total: int, loss: float, start: int, started: float) -> None:
+    """Log the step, loss, pace and time left of the training into ``out`` (named by its folder's
+    last three parts: ``clean_trash_e2e/round_1/skill``): ``step`` of ``total`` is reached, and the
     run began at step ``start`` at ``time.perf_counter()`` ``started`` (a resumed run is paced
     from where it began)."""
+    name = "/".join(out.parts[-3:])
     done = step - start
     per_step = (time.perf_counter() - started) / done if done > 0 else float("nan")
     left = f", about {_duration(per_step * (total - step))} left" if done > 0 and step < total else ""

@@ -41,8 +41,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     level = logging.WARNING - 10 * min(args.verbose, 2)
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
     # no progress bar: a training logs a line per checkpoint instead (skills.train_progress)
+    from skills.train_progress import LOGGER as PROGRESS_LOGGER
+
     no_bar = getattr(args, "no_progress", False)
-    logging.getLogger("skills.progress").setLevel(min(level, logging.INFO) if no_bar else logging.NOTSET)
+    logging.getLogger(PROGRESS_LOGGER).setLevel(min(level, logging.INFO) if no_bar else logging.NOTSET)
     func = getattr(args, "func", None)
     if func is None:
         parser.print_help()

@@ -338,29 +338,46 @@ def aggregate_dir(cfg: ExperimentConfig, method: Method, subtask: str) -> Path:
     return cfg.out / "aggregate" / method.key / subtask
 
 
+def _rollout_count(record: Path) -> tuple[int, float | None] | None:
+    """A rollout record's count and seconds (a round's ``rollouts.json``, or a partial record that
+    aggregate rewrites after each rollout); None where there is none or it is unreadable."""
+    try:
+        data = json.loads(record.read_text())
+    except (OSError, ValueError):
+        return None
+    n = int(data["rollouts"]) if "rollouts" in data else len(data.get("outcomes", []))
+    spent = data.get("rollout_seconds", data.get("seconds"))
+    return n, (float(spent) if spent else None)
+
+
+def rollout_records(work: Path, rounds: int) -> tuple[list[tuple[int, float | None, bool]], int]:
+    """What an aggregation in ``work`` has recorded: per round ``(rollouts, seconds, finished)``
+    (finished: the round's ``rollouts.json`` exists; else its partial record, or nothing yet),
+    and how many final rollouts are recorded so far."""
+    per_round = []
+    for k in range(1, rounds + 1):
+        done = _rollout_count(work / f"round_{k}" / "rollouts.json")
+        partial = None if done else _rollout_count(work / f"round_{k}" / "rollouts.partial.json")
+        n, spent = done or partial or (0, None)
+        per_round.append((n, spent, done is not None))
+    final = _rollout_count(work / "final_rollouts.partial.json")
+    return per_round, (final[0] if final else 0)
+
+
 def _aggregation_progress(work: Path, rounds: int, episodes: int, round_steps: int) -> str:
     """Where an unfinished ``robomatch aggregate`` in ``work`` stands, from the records it leaves
     after each rollout and checkpoint: ``round 2 of 2: 7 of 30 rollouts``, ``round 1 of 2:
     fine-tuning, 750 of 1500 steps``, ``final rollouts: 12 of 30``."""
     from skills.library import trained_steps
 
-    def count(record: Path) -> int | None:
-        try:
-            data = json.loads(record.read_text())
-        except (OSError, ValueError):
-            return None
-        return int(data["rollouts"]) if "rollouts" in data else len(data.get("outcomes", []))
-
-    for k in range(1, rounds + 1):
-        round_dir = work / f"round_{k}"
-        if count(round_dir / "rollouts.json") is None:
-            done = count(round_dir / "rollouts.partial.json") or 0
-            return f"round {k} of {rounds}: {done} of {episodes} rollouts"
-        reached = trained_steps(round_dir / "skill")
+    per_round, final = rollout_records(work, rounds)
+    for k, (n, _, finished) in enumerate(per_round, start=1):
+        if not finished:
+            return f"round {k} of {rounds}: {n} of {episodes} rollouts"
+        reached = trained_steps(work / f"round_{k}" / "skill")
         if reached < round_steps:
             return f"round {k} of {rounds}: fine-tuning, {reached} of {round_steps} steps"
-    done = count(work / "final_rollouts.partial.json") or 0
-    return f"final rollouts: {done} of {episodes}"
+    return f"final rollouts: {final} of {episodes}"
 
 
 def result_path(cfg: ExperimentConfig) -> Path:

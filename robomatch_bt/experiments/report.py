@@ -4,7 +4,6 @@ budget and the wall time it took."""
 
 from __future__ import annotations
 
-import contextlib
 import datetime
 import json
 import os
@@ -28,6 +27,7 @@ from robomatch_bt.experiments.plan import (
     plan,
     reported,
     result_path,
+    rollout_records,
     seed_spec,
     skill_dirs,
     skill_eval_report,
@@ -113,25 +113,11 @@ def wall_times(state: dict[str, Any], steps: list[Step]) -> dict[str, Any]:
 
 
 def _rollouts_recorded(work: Path, rounds: int) -> tuple[int, int, float]:
-    """An aggregation's rollouts recorded so far in its work folder ``work``: how many, how many of
-    them with their time, and that time in seconds (finished rounds, a round under way, the final
-    rollouts under way)."""
-    done, timed, seconds = 0, 0, 0.0
-    for k in range(1, rounds + 1):
-        for name in ("rollouts.json", "rollouts.partial.json"):
-            try:
-                record = json.loads((work / f"round_{k}" / name).read_text())
-            except (OSError, ValueError):
-                continue
-            n = int(record["rollouts"]) if "rollouts" in record else len(record.get("outcomes", []))
-            spent = record.get("rollout_seconds", record.get("seconds"))
-            done += n
-            if spent and n:
-                timed, seconds = timed + n, seconds + float(spent)
-            break
-    with contextlib.suppress(OSError, ValueError):
-        done += len(json.loads((work / "final_rollouts.partial.json").read_text()).get("outcomes", []))
-    return done, timed, seconds
+    """An aggregation's rollouts recorded so far in ``work``: how many, how many of them with
+    their time, and that time in seconds."""
+    per_round, final = rollout_records(work, rounds)
+    timed = [(n, spent) for n, spent, _ in per_round if n and spent]
+    return sum(n for n, _, _ in per_round) + final, sum(n for n, _ in timed), sum(s for _, s in timed)
 
 
 def remaining(cfg: ExperimentConfig, steps: list[Step], state: dict[str, Any]) -> dict[str, Any]:

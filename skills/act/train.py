@@ -229,7 +229,7 @@ def train(
         _save_train_state(out, step, model, optim, rng, noise_gen, curves, fingerprint, config)
         write_loss_curve(out, curves)
         if curves.total:
-            log_checkpoint("/".join(out.parts[-3:]), step, total, curves.total[-1][1], start, t0)
+            log_checkpoint(out, step, total, curves.total[-1][1], start, t0)
 
     from tqdm import tqdm
 

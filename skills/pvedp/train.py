@@ -350,7 +350,7 @@ def train(
         _save_train_state(out, step, model, ema, optim, rng, noise_gen, losses, fingerprint, config, aux_losses)
         write_loss_curve(out, losses, aux_losses)
         if losses:
-            log_checkpoint("/".join(out.parts[-3:]), step, total, losses[-1][1], start, t0)
+            log_checkpoint(out, step, total, losses[-1][1], start, t0)
 
     for step in range(start, total):
         idx = rng.integers(0, len(dataset), size=tc.batch_size)
